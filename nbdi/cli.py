@@ -1,0 +1,73 @@
+"""The ``nbdi`` command line. Subcommands are grouped by pipeline stage; each stage module
+contributes its own group through ``add_commands(subparsers)`` (listed in ``COMMAND_MODULES``),
+so a new stage is a new module plus one line here. Heavy imports (torch, MuJoCo) happen inside
+the handlers so that ``nbdi --help`` stays fast."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMAND_MODULES = [
+    "nbdi.data.cli",  # nbdi data inspect | convert | sample | synthetic
+    "nbdi.demo",  # nbdi demo
+]
+
+EPILOG = """pipeline: data -> novelty -> decision points -> skills -> rl -> report.
+Run `nbdi COMMAND --help` for the options of each command. Every command that produces results
+writes a run folder (config.yaml, metrics.csv, log.txt, checkpoints/, plots/)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="nbdi",
+        description="NBDI: skill-based RL from task-agnostic demonstrations, with skills that end "
+                    "at novelty-based decision points (Kim et al., ICML 2025).",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"nbdi {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).add_commands(sub)
+    return parser
+
+
+def add_config_arguments(p: argparse.ArgumentParser) -> None:
+    """``--config FILE`` and repeatable ``--set key=value``, for commands with a typed config."""
+    p.add_argument("--config", metavar="YAML", help="load config values from a YAML file "
+                   "(e.g. a previous run's config.yaml)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config value, e.g. --set batch_size=64 (repeatable)")
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true", help="continue an existing run folder")
+    g.add_argument("--overwrite", action="store_true", help="replace the results in an existing run folder")
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .config import ConfigError
+    from .data.errors import DatasetError
+    from .runs import RunFolderError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        # a group without a subcommand prints that group's help
+        (getattr(args, "group_parser", None) or parser).print_help()
+        return 0 if args.command is None else 2
+    try:
+        return int(args.func(args) or 0)
+    except (DatasetError, ConfigError, RunFolderError) as exc:
+        print(f"nbdi: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("nbdi: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

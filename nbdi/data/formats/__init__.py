@@ -1,0 +1,134 @@
+"""Readers for the demonstration formats users already have, behind one registry.
+
+A format is a :class:`Format`: ``detect(path)`` says whether a path is in that format, and
+``read(path)`` returns an :class:`EpisodeSource` that streams ``(episode, metadata, final)``
+triples. ``load_dataset`` builds an in-memory :class:`TrajectoryDataset` from a source (or
+opens a native file lazily); ``convert`` streams a source into a native file without holding
+the whole dataset in memory. A new format is a new module plus one ``register_format`` call.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping
+
+from ..dataset import TrajectoryDataset
+from ..errors import DatasetError
+
+Triple = tuple[Mapping[str, Any], Mapping[str, Any], Mapping[str, Any]]
+
+
+@dataclass
+class EpisodeSource:
+    """A stream of episodes read from some format."""
+
+    attrs: dict[str, Any]
+    num_episodes: int | None
+    episodes: Iterator[Triple]
+    path: str = ""
+
+
+@dataclass(frozen=True)
+class Format:
+    name: str
+    description: str
+    detect: Callable[[str], bool]
+    read: Callable[..., EpisodeSource]
+    aliases: tuple[str, ...] = field(default_factory=tuple)
+
+
+FORMATS: dict[str, Format] = {}
+
+
+def register_format(fmt: Format) -> Format:
+    FORMATS[fmt.name] = fmt
+    return fmt
+
+
+def detect_format(path: str | os.PathLike) -> str:
+    """Name of the first registered format that recognises ``path``."""
+    p = str(path)
+    if not p.startswith("minari:") and not Path(p).exists():
+        raise DatasetError("no such file or folder", path=p)
+    if Path(p).is_file() and Path(p).suffix.lower() in (".h5", ".hdf5"):
+        from ..native import open_hdf5
+
+        open_hdf5(p).close()  # an unreadable/truncated HDF5 file gets its own clear error
+    for fmt in FORMATS.values():
+        if fmt.detect(p):
+            return fmt.name
+    known = ", ".join(f"{f.name} ({f.description})" for f in FORMATS.values())
+    raise DatasetError(f"format not recognised; supported formats: {known}", path=p)
+
+
+def _resolve(path, format: str | None) -> tuple[str, Format]:
+    p = str(path)
+    name = format or detect_format(p)
+    if name not in FORMATS:
+        raise DatasetError(f"unknown format '{name}' (choose from {sorted(FORMATS)})", path=p)
+    return p, FORMATS[name]
+
+
+def open_source(path, format: str | None = None, **kwargs) -> EpisodeSource:
+    p, fmt = _resolve(path, format)
+    src = fmt.read(p, **kwargs)
+    src.attrs.setdefault("format", fmt.name)
+    src.path = p
+    return src
+
+
+def load_dataset(path: str | os.PathLike, format: str | None = None, *, lazy: bool = True,
+                 validate: bool = True, **kwargs) -> TrajectoryDataset:
+    """Read any supported format into a :class:`TrajectoryDataset`.
+
+    Native files open lazily (``lazy=True``); other formats are read into memory (convert them
+    to native first for data larger than RAM). With ``validate`` every check of
+    :func:`nbdi.data.validation.validate` runs and a problem raises ``DatasetError``.
+    """
+    from ..native import read_native
+    from ..validation import validate as _validate
+
+    p, fmt = _resolve(path, format)
+    if fmt.name == "native":
+        ds = read_native(p, lazy=lazy)
+    else:
+        src = open_source(p, fmt.name, **kwargs)
+        eps, metas, finals = [], [], []
+        for ep, meta, final in src.episodes:
+            eps.append(ep)
+            metas.append(meta)
+            finals.append(final)
+        has_final = any(len(f) for f in finals)
+        ds = TrajectoryDataset.from_episodes(eps, metadata=metas, final=finals if has_final else None,
+                                             attrs=src.attrs, source=p)
+    return _validate(ds) if validate else ds
+
+
+def convert(src_path, dst_path, format: str | None = None, *, compression: str | None = "lzf",
+            progress: bool = False, **kwargs) -> TrajectoryDataset:
+    """Stream any supported format into a native file at ``dst_path`` (atomic), validate the
+    result and return it (opened lazily)."""
+    from ...progress import progress_bar
+    from ..native import NativeWriter, read_native
+    from ..validation import validate as _validate
+
+    p, fmt = _resolve(src_path, format)
+    src = open_source(p, fmt.name, **kwargs)
+    attrs = dict(src.attrs)
+    attrs.pop("format", None)
+    attrs.setdefault("converted_from", fmt.name)
+    attrs["converted_from_path"] = os.path.abspath(p) if not p.startswith("minari:") else p
+    with NativeWriter(dst_path, attrs=attrs, compression=compression) as w:
+        for ep, meta, final in progress_bar(src.episodes, desc="converting", unit="ep",
+                                            total=src.num_episodes, disable=not progress):
+            w.append(ep, meta, final)
+    return _validate(read_native(dst_path, lazy=True))
+
+
+# the built-in formats register themselves on import; order is detection order
+from . import native_format as _native  # noqa: E402,F401
+from . import d4rl as _d4rl  # noqa: E402,F401
+from . import spirl as _spirl  # noqa: E402,F401
+from . import minari_format as _minari  # noqa: E402,F401

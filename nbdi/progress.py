@@ -1,0 +1,13 @@
+"""Progress bars (tqdm), written to stderr so that ``--json`` output on stdout stays clean."""
+
+from __future__ import annotations
+
+import sys
+
+from tqdm.auto import tqdm
+
+
+def progress_bar(iterable=None, *, desc: str = "", total=None, unit: str = "it",
+                 disable: bool = False, **kwargs):
+    return tqdm(iterable, desc=desc, total=total, unit=unit, disable=disable,
+                file=sys.stderr, dynamic_ncols=True, leave=False, **kwargs)

@@ -1,0 +1,103 @@
+"""Run folders: every command that produces results writes one.
+
+    RUN/
+      config.yaml     the resolved config (defaults + YAML + command-line overrides)
+      metrics.csv     one row per logged step; appended as the run goes
+      log.txt         the run's log
+      checkpoints/    resumable state (later stages)
+      plots/          figures
+
+Opening an existing run folder with ``resume=True`` keeps its metrics and log; opening it
+without refuses to overwrite unless the folder is empty, so results are never lost by accident.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+from .config import dump_config
+from .io import write_text_atomic
+
+
+class RunFolderError(ValueError):
+    pass
+
+
+class Run:
+    def __init__(self, path: str | os.PathLike, config: Any = None, *, resume: bool = False,
+                 overwrite: bool = False, name: str = "nbdi"):
+        self.path = Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise RunFolderError(f"{self.path}: exists and is not a folder")
+        existing = self.path.is_dir() and any(self.path.iterdir())
+        if existing and not (resume or overwrite):
+            raise RunFolderError(
+                f"{self.path}: run folder exists and is not empty; pass --resume to continue it "
+                f"or --overwrite to replace its results")
+        self.path.mkdir(parents=True, exist_ok=True)
+        (self.path / "checkpoints").mkdir(exist_ok=True)
+        (self.path / "plots").mkdir(exist_ok=True)
+        if overwrite and not resume:
+            for f in ("metrics.csv", "log.txt"):
+                (self.path / f).unlink(missing_ok=True)
+        if config is not None:
+            write_text_atomic(self.path / "config.yaml", dump_config(config))
+        self.metrics_path = self.path / "metrics.csv"
+        self._fieldnames: list[str] | None = None
+        if self.metrics_path.exists() and self.metrics_path.stat().st_size > 0:
+            with open(self.metrics_path, newline="") as f:
+                self._fieldnames = next(csv.reader(f), None)
+        self.logger = logging.getLogger(f"{name}.run.{id(self)}")
+        self.logger.setLevel(logging.INFO)
+        self.logger.propagate = False
+        self._handler = logging.FileHandler(self.path / "log.txt")
+        self._handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        self.logger.addHandler(self._handler)
+
+    def log(self, message: str, *args) -> None:
+        self.logger.info(message, *args)
+
+    def log_metrics(self, row: Mapping[str, Any]) -> None:
+        """Append one row to ``metrics.csv``. The first row fixes the columns."""
+        row = dict(row)
+        if self._fieldnames is None:
+            self._fieldnames = list(row)
+            with open(self.metrics_path, "w", newline="") as f:
+                csv.writer(f).writerow(self._fieldnames)
+        extra = set(row) - set(self._fieldnames)
+        if extra:
+            raise RunFolderError(f"{self.metrics_path}: new metric column(s) {sorted(extra)} "
+                                 f"after the header {self._fieldnames}")
+        with open(self.metrics_path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=self._fieldnames).writerow(
+                {k: _fmt(row.get(k, "")) for k in self._fieldnames})
+
+    def close(self) -> None:
+        self.logger.removeHandler(self._handler)
+        self._handler.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return repr(v)  # full precision, so identical runs give identical files
+    if hasattr(v, "item"):
+        return _fmt(v.item())
+    return v
+
+
+def read_metrics(path: str | os.PathLike) -> list[dict[str, str]]:
+    p = Path(path)
+    if p.is_dir():
+        p = p / "metrics.csv"
+    with open(p, newline="") as f:
+        return list(csv.DictReader(f))

@@ -1,0 +1,124 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from nbdi.cli import build_parser, main
+from nbdi.data import TrajectoryDataset, save_dataset
+from nbdi.runs import read_metrics
+from tests.conftest import SPIRL_SAMPLE, make_episodes
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "nbdi", *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture
+def native_file(tmp_path):
+    return save_dataset(TrajectoryDataset.from_episodes(make_episodes(6, images=True)), tmp_path / "d.h5")
+
+
+def test_inspect_json(native_file):
+    r = run_cli("data", "inspect", native_file, "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info["format"] == "native" and info["episodes"] == 6
+    assert info["transitions"] == sum(info["keys"]["actions"]["shape"][:1])
+    assert info["keys"]["images"] == {"shape": [info["transitions"], 8, 8, 3], "step_shape": [8, 8, 3],
+                                      "dtype": "uint8"}
+    assert set(info["episode_length"]) == {"min", "mean", "max"}
+
+
+@pytest.mark.skipif(not SPIRL_SAMPLE.exists(), reason="real SPiRL sample not present")
+def test_inspect_real_spirl_sample():
+    r = run_cli("data", "inspect", SPIRL_SAMPLE, "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info["format"] == "spirl" and info["episodes"] == 10
+    assert info["keys"]["observations"]["step_shape"] == [4]
+
+
+def test_truncated_file_clear_error_no_traceback(native_file, tmp_path):
+    data = native_file.read_bytes()
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(data[: len(data) // 3])
+    r = run_cli("data", "inspect", cut)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert str(cut) in r.stderr and "truncated" in r.stderr
+
+
+def test_convert_and_refuse_overwrite(native_file, tmp_path):
+    dst = tmp_path / "copy.h5"
+    assert run_cli("data", "convert", native_file, dst).returncode == 0
+    r = run_cli("data", "convert", native_file, dst)
+    assert r.returncode == 2 and "exists; pass --force" in r.stderr
+    assert run_cli("data", "convert", native_file, dst, "--force").returncode == 0
+
+
+def test_sample_same_seed_identical_metrics(native_file, tmp_path):
+    def sample(out, seed):
+        rc = main(["data", "sample", str(native_file), "--out", str(out), "--seed", str(seed),
+                   "--batches", "5", "--batch-size", "16", "--length", "4"])
+        assert rc == 0
+        return (out / "metrics.csv").read_text()
+
+    a, b, c = sample(tmp_path / "a", 1), sample(tmp_path / "b", 1), sample(tmp_path / "c", 2)
+    assert a == b and a != c
+    rows = read_metrics(tmp_path / "a")
+    assert len(rows) == 5 and float(rows[0]["valid_fraction"]) == 1.0
+    assert (tmp_path / "a" / "config.yaml").read_text().count("seed: 1") == 1
+    assert "sampling 5 batches" in (tmp_path / "a" / "log.txt").read_text()
+
+
+def test_run_folder_not_overwritten_by_accident(native_file, tmp_path):
+    args = ["data", "sample", str(native_file), "--out", str(tmp_path / "r"), "--batches", "2", "--length", "4"]
+    assert main(args) == 0
+    assert main(args) == 2  # refuses: folder exists
+    assert main(args + ["--overwrite"]) == 0
+    assert len(read_metrics(tmp_path / "r")) == 2
+
+
+def test_sample_config_file_and_set(native_file, tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("batch_size: 8\nlength: 3\n")
+    assert main(["data", "sample", str(native_file), "--out", str(tmp_path / "r"), "--config", str(cfg),
+                 "--set", "batches=3", "--set", "min_length=2"]) == 0
+    text = (tmp_path / "r" / "config.yaml").read_text()
+    assert "batch_size: 8" in text and "batches: 3" in text and "min_length: 2" in text
+    assert main(["data", "sample", str(native_file), "--out", str(tmp_path / "q"), "--set", "nope=1"]) == 2
+
+
+def _all_subparsers(parser, prefix=()):
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield prefix + (name,), sub
+                yield from _all_subparsers(sub, prefix + (name,))
+
+
+def test_every_command_has_help():
+    commands = list(_all_subparsers(build_parser()))
+    names = {" ".join(c) for c, _ in commands}
+    assert {"data", "data inspect", "data convert", "demo"} <= names
+    for cmd, sub in commands:
+        text = sub.format_help()
+        assert sub.description, f"nbdi {' '.join(cmd)} has no description"
+        assert "usage: nbdi" in text
+
+
+def test_synthetic_t_junction(tmp_path):
+    assert main(["data", "synthetic", "--out", str(tmp_path / "t.h5"), "--episodes", "10", "--images"]) == 0
+    from nbdi.data import load_dataset
+
+    ds = load_dataset(tmp_path / "t.h5")
+    assert ds.num_episodes == 10 and ds.step_shape("images") == (32, 32, 3)
+    # the agent goes straight up, then sideways, turning at the junction step
+    ep, meta = ds.episode(0), ds.metadata[0]
+    j = meta["junction_step"]
+    assert np.sign(ep["actions"][j + 1, 0]) == meta["turn"] and ep["actions"][: j, 1].min() > 0.5
+    ds.close()

@@ -1,0 +1,61 @@
+from dataclasses import dataclass, field
+from typing import Optional
+
+import pytest
+
+from nbdi.config import ConfigError, apply_override, dump_config, load_config, save_config
+
+
+@dataclass
+class Inner:
+    lr: float = 1e-3
+    hidden: list[int] = field(default_factory=lambda: [128, 128])
+
+
+@dataclass
+class Outer:
+    seed: int = 0
+    name: str = "x"
+    threshold: Optional[float] = None
+    fast: bool = False
+    model: Inner = field(default_factory=Inner)
+
+
+def test_defaults_yaml_then_overrides(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("seed: 3\nmodel:\n  lr: 0.01\n")
+    cfg = load_config(Outer, p, ["model.hidden=[64]", "threshold=0.3", "fast=true"])
+    assert cfg.seed == 3 and cfg.model.lr == 0.01 and cfg.model.hidden == [64]
+    assert cfg.threshold == 0.3 and cfg.fast is True and cfg.name == "x"
+
+
+def test_saved_config_reloads_identically(tmp_path):
+    cfg = load_config(Outer, None, ["seed=9", "model.lr=5e-4"])
+    save_config(cfg, tmp_path / "config.yaml")
+    assert load_config(Outer, tmp_path / "config.yaml") == cfg
+    assert "lr: 0.0005" in dump_config(cfg)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("sed=1", "unknown key 'sed'"),
+    ("seed=abc", "seed: expected an integer, found 'abc'"),
+    ("model.lr=fast", "model.lr: expected a number"),
+    ("fast=3", "fast: expected true/false"),
+    ("seed", "must look like key=value"),
+    ("seed.x=1", "'seed' is not a config section"),
+])
+def test_bad_overrides(override, message):
+    with pytest.raises(ConfigError, match=message):
+        apply_override(Outer(), override)
+
+
+def test_bad_yaml_files(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("model:\n  depth: 3\n")
+    with pytest.raises(ConfigError, match=r"c.yaml: model: unknown key\(s\) \['depth'\]"):
+        load_config(Outer, p)
+    p.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="expected a mapping"):
+        load_config(Outer, p)
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(Outer, tmp_path / "none.yaml")
