@@ -5,7 +5,10 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SPIRL_SAMPLE = Path(os.environ.get("NBDI_SPIRL_SAMPLE", REPO.parent / "shared" / "data" / "spirl_maze_sample"))
+_SAMPLE_CANDIDATES = [REPO.parent / "shared" / "data" / "spirl_maze_sample",
+                      Path("/work/shared/data/spirl_maze_sample")]
+SPIRL_SAMPLE = Path(os.environ["NBDI_SPIRL_SAMPLE"]) if "NBDI_SPIRL_SAMPLE" in os.environ else next(
+    (p for p in _SAMPLE_CANDIDATES if p.exists()), _SAMPLE_CANDIDATES[0])
 
 
 def make_episodes(n=5, seed=0, obs_dim=3, act_dim=2, images=False, min_len=5, max_len=12):
