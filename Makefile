@@ -6,7 +6,7 @@ PYTHON ?= python3
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.nbdi-installed
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench clean figures
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,3 +28,7 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
+
+# regenerate docs/figures/grid_*.png (the discrete grid study; about 30 s)
+figures: $(STAMP)
+	MPLBACKEND=Agg sh docs/figures/make_grid_figures.sh

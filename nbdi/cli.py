@@ -11,6 +11,7 @@ import sys
 
 COMMAND_MODULES = [
     "nbdi.data.cli",  # nbdi data inspect | convert | sample | synthetic
+    "nbdi.experiments.grid_study",  # nbdi grid-study
     "nbdi.demo",  # nbdi demo
 ]
 

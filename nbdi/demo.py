@@ -1,7 +1,8 @@
 """``nbdi demo``: the README's main job, on built-in data (nothing to download).
 
-Until the later stages land it runs the most complete thing that exists: it writes the built-in
-T-junction dataset in native format, inspects it, and samples window batches into a run folder.
+Until the later stages land it runs the most complete things that exist: the discrete grid-maze
+study (count novelties vs exact termination improvement, paper Figure 3) and the dataset layer on
+the built-in T-junction dataset (write, inspect, sample window batches into a run folder).
 """
 
 from __future__ import annotations
@@ -35,5 +36,8 @@ def cmd_demo(args) -> int:
     ds.close()
     rc = nbdi_main(["data", "sample", str(data_path), "--out", str(out / "sample_run"), "--overwrite",
                     "--seed", str(args.seed), "--batches", "50"])
-    print(f"demo results in {out}/", file=sys.stderr)
+    print()
+    rc = rc or nbdi_main(["grid-study", "--out", str(out / "grid_study"), "--overwrite",
+                          "--seed", str(args.seed)])
+    print(f"demo results in {out}/ (grid study figures: {out}/grid_study/plots/)", file=sys.stderr)
     return rc

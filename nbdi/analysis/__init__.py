@@ -1,0 +1,1 @@
+"""Analyses: exact termination improvement, heatmaps and other pictures of the pipeline."""

@@ -1,0 +1,1 @@
+"""Baselines the paper compares NBDI's terminations against."""

@@ -1,0 +1,1 @@
+"""Novelty measures: count-based (discrete, exact) here; the ICM module joins later."""
