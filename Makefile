@@ -25,10 +25,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sampling.py
+	$(PY) benchmarks/bench_maze.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
 
-# regenerate docs/figures/grid_*.png (the discrete grid study; about 30 s)
+# regenerate docs/figures/*.png (grid study and mazes; about a minute)
 figures: $(STAMP)
 	MPLBACKEND=Agg sh docs/figures/make_grid_figures.sh
+	MPLBACKEND=Agg sh docs/figures/make_maze_figures.sh

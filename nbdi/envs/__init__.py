@@ -8,14 +8,20 @@ from __future__ import annotations
 import gymnasium as gym
 
 ENV_IDS = {
-    "nbdi/GridMaze-v0": "nbdi.envs.grid_maze:GridMazeEnv",
+    # id: (entry point, default kwargs)
+    "nbdi/GridMaze-v0": ("nbdi.envs.grid_maze:GridMazeEnv", {}),
+    # downstream PointMaze tasks: fixed unseen mazes, fixed far-apart start and goal, 2,000 steps
+    "nbdi/Maze30-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "maze30"}),
+    "nbdi/Maze40-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "maze40"}),
+    # a 20x20 training maze (pass maze="train:SEED"), random start and goal
+    "nbdi/MazeRandom-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "train:0"}),
 }
 
 
 def register_all() -> None:
-    for env_id, entry_point in ENV_IDS.items():
+    for env_id, (entry_point, kwargs) in ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point)
+            gym.register(id=env_id, entry_point=entry_point, kwargs=kwargs)
 
 
 register_all()

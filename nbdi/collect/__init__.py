@@ -1,0 +1,1 @@
+"""Data collection: scripted experts that write task-agnostic demonstration datasets."""

@@ -1,0 +1,63 @@
+"""``nbdi collect``: write task-agnostic demonstration datasets with scripted experts."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def add_commands(sub) -> None:
+    from ..cli import add_config_arguments
+
+    group = sub.add_parser("collect", help="collect demonstration datasets with scripted experts",
+                           description="Collect task-agnostic demonstrations with scripted experts into "
+                                       "a native nbdi dataset.")
+    group.set_defaults(group_parser=group)
+    gsub = group.add_subparsers(dest="collect_command", metavar="ENV")
+    p = gsub.add_parser(
+        "maze", help="PointMaze demonstrations in random 20x20 mazes (planner + PD expert)",
+        description="Run the planner expert (shortest path on the cell graph + waypoint PD control) on "
+                    "gymnasium-robotics PointMaze in random 20x20 training mazes, random start and goal, "
+                    "and write states, actions, 32x32 agent-centred views and per-episode metadata "
+                    "(layout seed, start, goal, success) to a native dataset. Failed episodes are kept, "
+                    "flagged and counted. A run folder PATH.collect/ holds the config, per-maze metrics "
+                    "and the log.")
+    p.add_argument("--episodes", type=int, help="number of episodes (default 1000)")
+    p.add_argument("--out", required=True, metavar="PATH", help="output dataset (.h5)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--workers", type=int, help="parallel processes (default 1)")
+    p.add_argument("--noise", type=float, help="std of Gaussian action noise (default 0)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    p.add_argument("--force", action="store_true", help="replace PATH (and its run folder) if they exist")
+    add_config_arguments(p)
+    p.set_defaults(func=cmd_collect_maze)
+
+
+def cmd_collect_maze(args) -> int:
+    from pathlib import Path
+
+    from ..config import ConfigError, load_config
+    from ..data.errors import DatasetError
+    from .maze import MazeCollectConfig, collect_maze
+
+    overrides = list(args.overrides)
+    for key in ("episodes", "seed", "workers", "noise"):
+        v = getattr(args, key)
+        if v is not None:
+            overrides.append(f"{key}={v}")
+    cfg = load_config(MazeCollectConfig, args.config, overrides)
+    if Path(args.out).exists() and not args.force:
+        raise DatasetError("output exists; pass --force to replace it", path=args.out)
+    try:
+        summary = collect_maze(cfg, args.out, overwrite=args.force)
+    except ValueError as exc:
+        if isinstance(exc, (ConfigError, DatasetError)):
+            raise
+        raise ConfigError(str(exc)) from None
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
+              f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures), "
+              f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
+    return 0

@@ -1,0 +1,70 @@
+"""Agent-centred top-down views of a maze, rasterised with vectorised NumPy (no OpenGL).
+
+Positions are in *cell coordinates*: ``u`` along columns, ``v`` along rows, so the cell
+``(row, col)`` covers ``[col, col + 1) x [row, row + 1)`` and its centre is ``(col + .5, row + .5)``.
+A view of ``size x size`` pixels covers ``fov_cells x fov_cells`` cells centred on the agent,
+row 0 at the top (smaller row index, the maze's "north"). Walls, floor and the agent (a disc
+drawn at the centre) have distinct colours; outside the map counts as wall. Rendering a batch
+of positions is one gather: pixel -> cell index -> wall flag -> colour.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .grid_maze import Layout
+
+WALL_RGB = (178, 128, 76)  # the wall colour of gymnasium-robotics' maze blocks
+FLOOR_RGB = (38, 51, 77)
+AGENT_RGB = (76, 230, 76)
+
+
+class MazeViewRenderer:
+    def __init__(self, layout: Layout, size: int = 32, fov_cells: float = 5.0,
+                 agent_radius_cells: float = 0.25):
+        if size < 4 or fov_cells <= 0:
+            raise ValueError(f"view size must be >= 4 and fov > 0, got {size}, {fov_cells}")
+        self.size, self.fov = int(size), float(fov_cells)
+        self.pad = int(np.ceil(fov_cells / 2)) + 1
+        walls = ~layout.free
+        self.walls = np.pad(walls, self.pad, constant_values=True)
+        # pixel-centre offsets from the agent, in cells
+        self.offsets = ((np.arange(self.size) + 0.5) / self.size - 0.5) * self.fov
+        r2 = self.offsets[:, None] ** 2 + self.offsets[None, :] ** 2
+        # at least the 2x2 central pixels, however coarse the view
+        self.agent_mask = r2 <= max(agent_radius_cells, 0.75 * self.fov / self.size) ** 2
+        lut = np.array([FLOOR_RGB, WALL_RGB], dtype=np.uint8)
+        self.lut = lut
+
+    def render(self, uv: np.ndarray) -> np.ndarray:
+        """``uv (B, 2)`` or ``(2,)`` cell coordinates -> views ``(B, size, size, 3)`` (or one)."""
+        uv = np.asarray(uv, dtype=np.float64)
+        single = uv.ndim == 1
+        uv = uv.reshape(-1, 2)
+        h, w = self.walls.shape
+        cols = np.floor(uv[:, 0:1] + self.offsets[None, :]).astype(np.int64) + self.pad
+        rows = np.floor(uv[:, 1:2] + self.offsets[None, :]).astype(np.int64) + self.pad
+        np.clip(cols, 0, w - 1, out=cols)
+        np.clip(rows, 0, h - 1, out=rows)
+        wall = self.walls[rows[:, :, None], cols[:, None, :]]  # (B, S, S)
+        views = self.lut[wall.view(np.uint8)]
+        views[:, self.agent_mask] = AGENT_RGB
+        return views[0] if single else views
+
+
+def xy_to_uv(xy: np.ndarray, layout: Layout) -> np.ndarray:
+    """gymnasium-robotics maze coordinates (centred, y up, 1 unit per cell) -> cell coordinates."""
+    xy = np.asarray(xy, dtype=np.float64)
+    h, w = layout.shape
+    return np.stack([xy[..., 0] + w / 2.0, h / 2.0 - xy[..., 1]], axis=-1)
+
+
+def uv_to_xy(uv: np.ndarray, layout: Layout) -> np.ndarray:
+    uv = np.asarray(uv, dtype=np.float64)
+    h, w = layout.shape
+    return np.stack([uv[..., 0] - w / 2.0, h / 2.0 - uv[..., 1]], axis=-1)
+
+
+def cell_centre_xy(cell_rc, layout: Layout) -> np.ndarray:
+    r, c = cell_rc
+    return uv_to_xy(np.array([c + 0.5, r + 0.5]), layout)

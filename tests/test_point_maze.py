@@ -1,0 +1,166 @@
+"""PointMaze navigation: layouts, the view rasteriser, the expert, collection."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import nbdi.envs  # noqa: F401
+from nbdi.cli import main
+from nbdi.collect.maze import MazeCollectConfig, collect_maze
+from nbdi.collect.maze_expert import MazeExpert
+from nbdi.envs.grid_maze import Layout
+from nbdi.envs.maze_layouts import (all_pairs_distances, downstream_maze, random_walls_layout,
+                                    training_maze)
+from nbdi.envs.maze_view import AGENT_RGB, FLOOR_RGB, WALL_RGB, MazeViewRenderer, uv_to_xy, xy_to_uv
+from nbdi.envs.point_maze import PointMazeNavEnv
+
+HAND = Layout.from_text("""
+#######
+#.....#
+#.###.#
+#...#.#
+###.#.#
+#.....#
+#######
+""")
+
+
+def test_rasteriser_hand_made_map():
+    # 4 cells across, 8 pixels: 2 pixels per cell; agent at the centre of cell (1, 1)
+    r = MazeViewRenderer(HAND, size=8, fov_cells=4.0, agent_radius_cells=0.1)
+    view = r.render(np.array([1.5, 1.5]))
+    assert view.shape == (8, 8, 3) and view.dtype == np.uint8
+    # the view spans cells -0.5 .. 3.5: pixel rows/cols 0 are in cell -1 (outside: wall),
+    # 1-2 in cell 0 (border wall), 3-4 in cell 1, 5-6 in cell 2, 7 in cell 3
+    assert (view[0, :] == WALL_RGB).all() and (view[1:3, :] == WALL_RGB).all()
+    assert (view[:, 1:3] == WALL_RGB).all()
+    assert (view[5, 5] == WALL_RGB).all()  # cell (2, 2) is '#'
+    assert (view[3, 5] == FLOOR_RGB).all()  # cell (1, 2) is free
+    assert (view[5, 3] == FLOOR_RGB).all()  # cell (2, 1) is free
+    assert (view[3:5, 3:5] == AGENT_RGB).all()  # the agent disc at the centre
+    assert (view == AGENT_RGB).all(-1).sum() == 4
+    # batched rendering equals one-by-one
+    uv = np.array([[1.5, 1.5], [3.2, 5.7], [5.5, 2.5]])
+    np.testing.assert_array_equal(r.render(uv), np.stack([r.render(p) for p in uv]))
+
+
+def test_coordinates_round_trip():
+    uv = np.array([[1.5, 2.5], [0.2, 6.9]])
+    np.testing.assert_allclose(xy_to_uv(uv_to_xy(uv, HAND), HAND), uv)
+    env = PointMazeNavEnv(HAND, view="none", start_cell=(5, 1), goal_cell=(1, 1))
+    obs, info = env.reset(seed=0)
+    assert info["cell"] == (5, 1) and info["goal_cell"] == (1, 1)
+    env.close()
+
+
+def test_training_mazes_are_connected_and_seeded():
+    a, b = training_maze(7), training_maze(7)
+    assert a == b and a != training_maze(8)
+    assert a.shape == (22, 22) and a.is_connected()
+    wall_fraction = (~a.free[1:-1, 1:-1]).mean()
+    assert 0.2 <= wall_fraction <= 0.35
+
+
+def test_all_pairs_distances_match_bfs():
+    cells, dist = all_pairs_distances(HAND)
+    for i in (0, 3, len(cells) - 1):
+        np.testing.assert_array_equal(dist[i], HAND.distances_to(int(cells[i]))[cells])
+
+
+def test_downstream_mazes_fixed_far_apart_and_solvable():
+    for size in (30, 40):
+        m = downstream_maze(size)
+        again = random_walls_layout(size, {30: 30_000, 40: 40_000}[size])
+        assert m.layout == again and m.layout.shape == (size + 2, size + 2)
+        assert m.path_length >= 0.6 * m.diameter
+    m = downstream_maze(30)
+    env = gym.make("nbdi/Maze30-v0", view="none")
+    obs, info = env.reset(seed=1)
+    assert info["start_cell"] == m.start and info["goal_cell"] == m.goal
+    expert = MazeExpert(m.layout)
+    expert.reset(env.unwrapped.goal_xy, m.goal)
+    for t in range(2000):
+        obs, r, term, trunc, info = env.step(expert.act(obs["state"]))
+        if term or trunc:
+            break
+    assert term and info["success"] and r == 1.0 and t < 2000
+    env.close()
+
+
+def test_env_observation_and_time_limit():
+    env = gym.make("nbdi/MazeRandom-v0", max_episode_steps=20)
+    obs, info = env.reset(seed=0)
+    assert obs["state"].shape == (4,) and obs["state"].dtype == np.float32
+    assert obs["view"].shape == (32, 32, 6)
+    np.testing.assert_array_equal(obs["view"][..., :3], obs["view"][..., 3:])  # first frame repeated
+    for t in range(20):
+        obs, r, term, trunc, info = env.step(np.zeros(2))
+    assert trunc and not term and not info["success"]
+    env.close()
+
+
+def test_expert_solves_hand_made_maze():
+    env = PointMazeNavEnv(HAND, view="none", start_cell=(1, 1), goal_cell=(5, 1), max_episode_steps=500)
+    expert = MazeExpert(HAND)
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        expert.reset(env.goal_xy, env.goal_rc)
+        cells = set()
+        for t in range(500):
+            obs, r, term, trunc, info = env.step(expert.act(obs["state"]))
+            cells.add(info["cell"])
+            if term or trunc:
+                break
+        assert info["success"], f"seed {seed}: expert did not reach the goal"
+        # the only route: along the top, down the right side, back along the bottom... or the
+        # middle passage (3,1)-(3,3)-(4,3); the shortest goes through the middle
+        assert (4, 3) in cells
+    env.close()
+
+
+def test_collect_round_trip_and_worker_independence(tmp_path):
+    cfg = MazeCollectConfig(episodes=6, episodes_per_maze=3, seed=3)
+    s1 = collect_maze(cfg, tmp_path / "a.h5", progress=False)
+    from nbdi.data import load_dataset
+
+    ds = load_dataset(tmp_path / "a.h5")
+    assert ds.num_episodes == 6 and s1["success_rate"] == 1.0
+    assert ds.step_shape("observations") == (4,) and ds.step_shape("images") == (32, 32, 3)
+    assert ds.step_shape("actions") == (2,) and ds["actions"][:].min() >= -1
+    meta = ds.metadata[0]
+    assert {"layout_seed", "start_cell", "goal_cell", "success", "length"} <= set(meta)
+    assert ds.metadata[0]["layout_seed"] == ds.metadata[2]["layout_seed"] != ds.metadata[3]["layout_seed"]
+    # images are the views of the recorded states
+    layout = training_maze(meta["layout_seed"])
+    r = MazeViewRenderer(layout)
+    ep = ds.episode(0)
+    np.testing.assert_array_equal(ep["images"][:5], r.render(xy_to_uv(ep["observations"][:5, :2], layout)))
+    assert ep["terminals"][-1] and not ep["terminals"][:-1].any()
+    # the final state lies within the success distance of the goal
+    assert np.linalg.norm(ds.final["observations"][0][:2] - np.array(meta["goal_xy"])) <= 0.45
+    ds.close()
+    cfg2 = MazeCollectConfig(episodes=6, episodes_per_maze=3, seed=3, workers=2)
+    collect_maze(cfg2, tmp_path / "b.h5", progress=False)
+    a, b = load_dataset(tmp_path / "a.h5"), load_dataset(tmp_path / "b.h5")
+    for k in a.keys:
+        np.testing.assert_array_equal(a[k][:], b[k][:])
+    a.close()
+    b.close()
+
+
+def test_collect_cli_json_and_render(tmp_path, capsys):
+    out = tmp_path / "m.h5"
+    assert main(["collect", "maze", "--episodes", "4", "--out", str(out), "--json", "--seed", "1"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["episodes"] == 4 and summary["success_rate"] == 1.0 and summary["transitions"] > 0
+    assert (tmp_path / "m.collect" / "config.yaml").exists()
+    assert main(["collect", "maze", "--episodes", "4", "--out", str(out)]) == 2  # exists
+    from nbdi.data import load_dataset
+
+    seed = load_dataset(out).metadata[0]["layout_seed"]
+    assert main(["maze", "render", "--maze", f"train:{seed}", "--data", str(out), "--out", str(tmp_path / "t.png")]) == 0
+    assert (tmp_path / "t.png").stat().st_size > 1000 and (tmp_path / "t_views.png").exists()
+    assert main(["maze", "render", "--maze", "train:12345", "--data", str(out), "--out", str(tmp_path / "x.png")]) == 2
+    assert main(["maze", "render", "--maze", "nonsense", "--out", str(tmp_path / "y.png")]) == 2
