@@ -2,7 +2,8 @@
 
 Until the later stages land it runs the most complete things that exist: the discrete grid-maze
 study (count novelties vs exact termination improvement, paper Figure 3) and the dataset layer on
-the built-in T-junction dataset (write, inspect, sample window batches into a run folder).
+the built-in T-junction dataset (write, inspect, sample window batches into a run folder), and
+collects 50 PointMaze expert episodes and draws the 40x40 downstream maze.
 """
 
 from __future__ import annotations
@@ -39,5 +40,10 @@ def cmd_demo(args) -> int:
     print()
     rc = rc or nbdi_main(["grid-study", "--out", str(out / "grid_study"), "--overwrite",
                           "--seed", str(args.seed)])
+    print()
+    maze_data = out / "maze_demos.h5"
+    rc = rc or nbdi_main(["collect", "maze", "--episodes", "50", "--seed", str(args.seed), "--out",
+                          str(maze_data), "--force"])
+    rc = rc or nbdi_main(["maze", "render", "--maze", "maze40", "--out", str(out / "maze40.png")])
     print(f"demo results in {out}/ (grid study figures: {out}/grid_study/plots/)", file=sys.stderr)
     return rc
