@@ -10,4 +10,4 @@ from tqdm.auto import tqdm
 def progress_bar(iterable=None, *, desc: str = "", total=None, unit: str = "it",
                  disable: bool = False, **kwargs):
     return tqdm(iterable, desc=desc, total=total, unit=unit, disable=disable,
-                file=sys.stderr, dynamic_ncols=True, leave=False, **kwargs)
+                file=sys.stderr, dynamic_ncols=True, leave=False, mininterval=1.0, **kwargs)

@@ -3,8 +3,11 @@
 A point agent walks up a vertical corridor from ``(0, 0)`` to the junction at ``(0, stem)``,
 then turns left or right (chosen at random per episode) and walks to the end of that arm at
 ``(-arm, stem)`` or ``(+arm, stem)``. Actions are unit-speed velocity commands plus Gaussian
-noise; observations are ``(x, y, vx, vy)``. Every transition is common except those at the
-junction, where the action distribution splits in two: the place a novelty module must find.
+noise. Observations are agent-centred, like the paper's maze views: the previous velocity
+``(vx, vy)`` and the distances to the walls left, right, up and down (clipped at
+``sensor_range``); the position is kept as the extra key ``positions``. Corridor and arm steps
+look alike episode after episode; the junction, open on both sides, is seen once per episode
+and is where the action distribution splits: the place a novelty module must find.
 With ``images=True`` each step also carries a 32x32 RGB top-down view (walls grey, floor black,
 agent white) so image pipelines can be exercised without an environment.
 """
@@ -18,8 +21,25 @@ from .dataset import TrajectoryDataset
 IMAGE_SIZE = 32
 
 
+CORRIDOR_HALF_WIDTH = 1.0
+
+
+def wall_distances(positions: np.ndarray, stem: float, arm: float, sensor_range: float = 3.0) -> np.ndarray:
+    """Distances ``(T, 4)`` to the walls left, right, up, down of the T map (corridor and arms
+    2 wide), clipped at ``sensor_range``."""
+    x, y = positions[:, 0], positions[:, 1]
+    hw = CORRIDOR_HALF_WIDTH
+    in_arm = y >= stem - hw  # the horizontal bar of the T spans y in [stem - hw, stem + hw]
+    left = np.where(in_arm, x + arm + hw, x + hw)
+    right = np.where(in_arm, arm + hw - x, hw - x)
+    up = stem + hw - y
+    down = np.where(np.abs(x) <= hw, y + hw, y - (stem - hw))
+    return np.clip(np.stack([left, right, up, down], axis=1), 0.0, sensor_range)
+
+
 def t_junction_episode(rng: np.random.Generator, *, stem: float = 10.0, arm: float = 6.0,
-                       speed: float = 0.5, noise: float = 0.05) -> tuple[dict[str, np.ndarray], dict]:
+                       speed: float = 0.5, noise: float = 0.05,
+                       sensor_range: float = 3.0) -> tuple[dict[str, np.ndarray], dict]:
     """One episode; returns ``(steps, metadata)`` with ``metadata['turn']`` = ``-1`` or ``+1``."""
     turn = int(rng.choice([-1, 1]))
     n_up = int(np.ceil(stem / speed))
@@ -29,8 +49,10 @@ def t_junction_episode(rng: np.random.Generator, *, stem: float = 10.0, arm: flo
     velocity = speed * actions
     positions = np.concatenate([[[0.0, 0.0]], np.cumsum(velocity, axis=0)[:-1]])
     prev_velocity = np.concatenate([[[0.0, 0.0]], velocity[:-1]])
-    observations = np.concatenate([positions, prev_velocity], axis=1).astype(np.float32)
-    return {"observations": observations, "actions": actions}, {"turn": turn, "junction_step": n_up}
+    observations = np.concatenate([prev_velocity, wall_distances(positions, stem, arm, sensor_range)],
+                                  axis=1).astype(np.float32)
+    return ({"observations": observations, "actions": actions, "positions": positions.astype(np.float32)},
+            {"turn": turn, "junction_step": n_up})
 
 
 def render_views(positions: np.ndarray, *, stem: float = 10.0, arm: float = 6.0) -> np.ndarray:
@@ -58,7 +80,7 @@ def make_t_junction_dataset(n_episodes: int = 100, seed: int = 0, *, images: boo
     for _ in range(n_episodes):
         ep, meta = t_junction_episode(rng, **kwargs)
         if images:
-            ep["images"] = render_views(ep["observations"][:, :2])
+            ep["images"] = render_views(ep["positions"])
         episodes.append(ep)
         metadata.append(meta)
     return TrajectoryDataset.from_episodes(

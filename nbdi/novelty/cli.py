@@ -1,0 +1,177 @@
+"""``nbdi novelty``: fit the state-action novelty module, score transitions, label decision
+points and segment skills, and draw the paper's Figure 2."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def add_commands(sub) -> None:
+    from ..cli import add_config_arguments, add_run_arguments
+
+    group = sub.add_parser("novelty", help="state-action novelty (ICM): fit, score, label, show",
+                           description="The state-action novelty module (ICM): its forward-prediction "
+                                       "error is the novelty chi(s, a); transitions above a percentile "
+                                       "threshold are decision points, where skills are cut.")
+    group.set_defaults(group_parser=group)
+    gsub = group.add_subparsers(dest="novelty_command", metavar="SUBCOMMAND")
+
+    p = gsub.add_parser("fit", help="train the ICM (and the chi(s) network) on a dataset",
+                        description="Train the ICM on PATH with an episode-wise train/validation split, "
+                                    "early stopping on the validation loss, checkpoints (resumable with "
+                                    "--resume), then distil the state-novelty network chi(s). Paper "
+                                    "sizes per environment family come from --set preset=maze|kitchen|"
+                                    "stacking (auto: maze when the data has views).")
+    p.add_argument("--data", required=True, metavar="PATH")
+    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument("--obs", choices=["state", "image", "both", "auto"],
+                   help="what the encoder reads (default auto: image+state when the data has views)")
+    p.add_argument("--steps", type=int, help="maximum training steps (default 20000)")
+    p.add_argument("--seed", type=int)
+    add_config_arguments(p)
+    add_run_arguments(p)
+    p.set_defaults(func=cmd_fit)
+
+    measure_help = ("state_action: chi(s,a) (NBDI); state: chi(s), the distilled state novelty; "
+                    "conditional_action: chi(s,a)/chi(s)")
+    p = gsub.add_parser("score", help="per-transition novelty for every episode of a dataset",
+                        description="Score every transition of PATH with a trained model and write the "
+                                    "per-step novelty (NaN where a step has no successor) to FILE.")
+    p.add_argument("--model", required=True, metavar="RUN")
+    p.add_argument("--data", required=True, metavar="PATH")
+    p.add_argument("--out", metavar="FILE", help="output .h5 (default RUN/scores.h5)")
+    p.add_argument("--measure", default="state_action", choices=["state_action", "state", "conditional_action"],
+                   help=measure_help)
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=cmd_score)
+
+    p = gsub.add_parser("label", help="decision points and skill segmentation",
+                        description="Mark decision points (novelty >= threshold; the threshold is a "
+                                    "percentile of the data's novelty, or absolute) and segment skills: "
+                                    "a skill ends just before the next decision point or after H steps. "
+                                    "Writes per-step termination labels for the skill model.")
+    p.add_argument("--model", required=True, metavar="RUN")
+    p.add_argument("--data", required=True, metavar="PATH")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--percentile", type=float, help="threshold at this percentile of the novelty (default 97)")
+    g.add_argument("--threshold", type=float, help="absolute threshold")
+    p.add_argument("--max-skill-length", type=int, default=30, help="H (default 30)")
+    p.add_argument("--measure", default="state_action", choices=["state_action", "state", "conditional_action"],
+                   help=measure_help)
+    p.add_argument("--segmentation", default="threshold", choices=["threshold", "cumsum"],
+                   help="threshold: cut at decision points; cumsum: cut once the running novelty sum "
+                        "reaches the threshold")
+    p.add_argument("--out", metavar="FILE", help="labels .h5 (default RUN/labels.h5)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_label)
+
+    p = gsub.add_parser("show", help="pictures: extreme transitions, novelty along trajectories, maps",
+                        description="The paper's Figure 2: the three highest- and lowest-novelty "
+                                    "transitions with their views, novelty along 25 random trajectories, "
+                                    "novelty over positions and, for nbdi maze data, the mean novelty per "
+                                    "maze cell.")
+    p.add_argument("--model", required=True, metavar="RUN")
+    p.add_argument("--data", required=True, metavar="PATH")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_show)
+
+
+def cmd_fit(args) -> int:
+    from ..config import ConfigError, load_config
+    from .train import NoveltyFitConfig, fit_novelty
+
+    overrides = list(args.overrides) + [f"data={args.data}"]
+    for flag, key in (("obs", "icm.obs"), ("steps", "steps"), ("seed", "seed")):
+        if getattr(args, flag) is not None:
+            overrides.append(f"{key}={getattr(args, flag)}")
+    cfg = load_config(NoveltyFitConfig, args.config, overrides)
+    try:
+        summary = fit_novelty(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
+    except ValueError as exc:
+        if isinstance(exc, ConfigError) or type(exc).__name__ in ("DatasetError", "RunFolderError"):
+            raise
+        raise ConfigError(str(exc)) from None
+    print(json.dumps(summary))
+    return 0
+
+
+def _score(args, measure):
+    from ..data import load_dataset
+    from .train import NoveltyModel
+
+    model = NoveltyModel.load(args.model)
+    ds = load_dataset(args.data)
+    novelty = model.score(ds, measure, progress=True)
+    return model, ds, novelty
+
+
+def cmd_score(args) -> int:
+    import numpy as np
+
+    from .io import write_scores
+
+    model, ds, novelty = _score(args, args.measure)
+    finite = novelty[np.isfinite(novelty)]
+    summary = {"measure": args.measure, "transitions": int(len(novelty)), "scored": int(len(finite)),
+               "mean": float(finite.mean()), "percentiles": {str(p): float(np.percentile(finite, p))
+                                                             for p in (50, 90, 97, 99)}}
+    out = Path(args.out) if args.out else Path(args.model) / "scores.h5"
+    write_scores(out, novelty, ds.starts, ds.lengths, summary, args.data, args.model)
+    summary["path"] = str(out)
+    print(json.dumps(summary) if args.json else
+          f"wrote {out}: {summary['scored']} of {summary['transitions']} transitions scored, "
+          f"median {summary['percentiles']['50']:.4g}, 97th percentile {summary['percentiles']['97']:.4g}")
+    return 0
+
+
+def cmd_label(args) -> int:
+    import numpy as np
+
+    from .io import write_labels
+    from .labels import cumsum_threshold_from_percentile, segment, summarise
+
+    model, ds, novelty = _score(args, args.measure)
+    h = args.max_skill_length
+    percentile = None
+    if args.threshold is not None:
+        threshold = args.threshold
+    else:
+        percentile = 97.0 if args.percentile is None else args.percentile
+        if args.segmentation == "cumsum":
+            threshold = cumsum_threshold_from_percentile(novelty, ds.starts, ds.lengths, percentile, h)
+        else:
+            threshold = float(np.nanpercentile(novelty, percentile))
+    seg = segment(novelty, ds.starts, ds.lengths, threshold, h, args.segmentation)
+    summary = summarise(seg, threshold, percentile, h, args.measure, args.segmentation)
+    out = Path(args.out) if args.out else Path(args.model) / "labels.h5"
+    write_labels(out, novelty, ds.starts, ds.lengths, seg, summary, args.data, args.model)
+    summary["path"] = str(out)
+    from ..io import write_json_atomic
+
+    write_json_atomic(out.with_suffix(".json"), summary)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        b = summary["skill_length_bins"]
+        print(f"threshold {threshold:.4g}" + (f" (percentile {percentile:g})" if percentile is not None else "")
+              + f": {summary['decision_point_fraction']:.1%} of transitions are decision points; "
+              f"{summary['skills']} skills, mean length {summary['mean_skill_length']:.1f}, "
+              f"{summary['skills_shorter_than_H']:.1%} shorter than H={h} "
+              f"(1-10: {b['1-10']:.1%}, 11-20: {b['11-20']:.1%}, 21-30: {b['21-30']:.1%}); wrote {out}")
+    return 0
+
+
+def cmd_show(args) -> int:
+    from ..data import load_dataset
+    from .pictures import novelty_figures
+    from .train import NoveltyModel
+
+    model = NoveltyModel.load(args.model)
+    ds = load_dataset(args.data)
+    paths = novelty_figures(model, ds, args.out, seed=args.seed)
+    for p in paths:
+        print(f"wrote {p}", file=sys.stderr)
+    return 0

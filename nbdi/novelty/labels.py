@@ -1,0 +1,134 @@
+"""Decision points and skill segmentation (SPEC stages 2-3).
+
+Threshold rule: step ``t`` is a decision point when ``novelty[t] >= threshold``. A skill that
+starts at ``i`` has length ``k = min(H, smallest j >= 1 such that i + j is a decision point)``,
+cut further by the end of the episode; the next skill starts at ``i + k``. So a skill ends just
+*before* the next decision point, and a new one starts there. The termination label
+``beta = 1`` sits on the last step of a skill that ended at a decision point with ``k < H``;
+skills capped at ``H`` or cut by the episode's end carry no positive label.
+
+Cumulative-sum rule: a skill ends once the running sum of novelty from its first step reaches
+the threshold (the step that reaches it is the skill's last step), or at ``H``; ``beta = 1`` on
+that last step when the sum ended it before ``H`` and before the episode's end.
+
+Undefined novelty (NaN: a step with no successor) never makes a decision point and adds
+nothing to a running sum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SEGMENTATIONS = ("threshold", "cumsum")
+LENGTH_BINS = ((1, 10), (11, 20), (21, 30))
+
+
+@dataclass
+class Segmentation:
+    skill_starts: list[np.ndarray]  # per episode: start index of each skill
+    skill_lengths: list[np.ndarray]  # per episode: length of each skill
+    terminations: list[np.ndarray]  # per episode: (T,) int8 beta labels
+    decision_points: list[np.ndarray]  # per episode: (T,) bool
+    ended_by_rule: list[np.ndarray]  # per episode, per skill: ended by the novelty rule (k < H)
+
+
+def segment_episode(novelty: np.ndarray, threshold: float, max_skill_length: int = 30,
+                    rule: str = "threshold") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Segment one episode. Returns ``(starts, lengths, beta (T,), decision_points (T,), by_rule)``."""
+    if rule not in SEGMENTATIONS:
+        raise ValueError(f"unknown segmentation '{rule}' (choose from {', '.join(SEGMENTATIONS)})")
+    h = int(max_skill_length)
+    if h < 1:
+        raise ValueError(f"max skill length must be >= 1, got {max_skill_length}")
+    nov = np.asarray(novelty, dtype=np.float64)
+    t_len = len(nov)
+    finite = np.where(np.isfinite(nov), nov, 0.0)
+    dp = np.isfinite(nov) & (nov >= threshold)
+    beta = np.zeros(t_len, dtype=np.int8)
+    starts, lengths, by_rule = [], [], []
+    i = 0
+    if rule == "threshold":
+        # next decision point strictly after each index: nxt[i] = min{j > i : dp[j]} (or T)
+        nxt = np.full(t_len + 1, t_len, dtype=np.int64)
+        for t in range(t_len - 1, -1, -1):
+            nxt[t] = t + 1 if t + 1 < t_len and dp[t + 1] else nxt[t + 1]
+        while i < t_len:
+            k_rule = nxt[i] - i  # steps until the next decision point (or past the end)
+            k = min(h, k_rule, t_len - i)
+            ended = k_rule <= h and k == k_rule and nxt[i] < t_len and k < h
+            starts.append(i)
+            lengths.append(k)
+            by_rule.append(ended)
+            if ended:
+                beta[i + k - 1] = 1
+            i += k
+    else:
+        while i < t_len:
+            csum = np.cumsum(finite[i:min(t_len, i + h)])
+            hit = np.flatnonzero(csum >= threshold)
+            if len(hit) and hit[0] + 1 < h:
+                k, ended = int(hit[0]) + 1, True
+            else:
+                k, ended = min(h, t_len - i), False
+            if ended and i + k >= t_len:
+                ended = False  # no next skill to start: like an episode end, no label
+            starts.append(i)
+            lengths.append(k)
+            by_rule.append(ended)
+            if ended:
+                beta[i + k - 1] = 1
+            i += k
+    return (np.asarray(starts, dtype=np.int64), np.asarray(lengths, dtype=np.int64), beta, dp,
+            np.asarray(by_rule, dtype=bool))
+
+
+def segment(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, threshold: float,
+            max_skill_length: int = 30, rule: str = "threshold") -> Segmentation:
+    """Segment every episode of a flat per-step novelty array."""
+    out = Segmentation([], [], [], [], [])
+    for s, n in zip(np.asarray(starts).tolist(), np.asarray(lengths).tolist()):
+        st, ln, beta, dp, br = segment_episode(novelty[s:s + n], threshold, max_skill_length, rule)
+        out.skill_starts.append(st)
+        out.skill_lengths.append(ln)
+        out.terminations.append(beta)
+        out.decision_points.append(dp)
+        out.ended_by_rule.append(br)
+    return out
+
+
+def cumsum_threshold_from_percentile(novelty: np.ndarray, starts, lengths, percentile: float, h: int) -> float:
+    """For the cumulative-sum rule a percentile means: the ``percentile``-th percentile of the
+    sum of novelty over windows of ``H`` consecutive steps (so a skill ends early only where
+    novelty is unusually concentrated)."""
+    sums = []
+    for s, n in zip(np.asarray(starts).tolist(), np.asarray(lengths).tolist()):
+        x = np.where(np.isfinite(novelty[s:s + n]), novelty[s:s + n], 0.0)
+        if n >= h:
+            c = np.concatenate([[0.0], np.cumsum(x)])
+            sums.append(c[h:] - c[:-h])
+        elif n:
+            sums.append(np.array([x.sum()]))
+    return float(np.percentile(np.concatenate(sums), percentile))
+
+
+def summarise(seg: Segmentation, threshold: float, percentile: float | None, h: int, measure: str,
+              rule: str) -> dict:
+    lengths = np.concatenate(seg.skill_lengths) if seg.skill_lengths else np.zeros(0, int)
+    dps = np.concatenate(seg.decision_points) if seg.decision_points else np.zeros(0, bool)
+    by_rule = np.concatenate(seg.ended_by_rule) if seg.ended_by_rule else np.zeros(0, bool)
+    n = max(1, len(lengths))
+    bins = {f"{a}-{b}": float(((lengths >= a) & (lengths <= b)).sum() / n) for a, b in LENGTH_BINS}
+    if h > LENGTH_BINS[-1][1]:
+        bins[f">{LENGTH_BINS[-1][1]}"] = float((lengths > LENGTH_BINS[-1][1]).sum() / n)
+    return {
+        "measure": measure, "segmentation": rule, "threshold": float(threshold),
+        "percentile": percentile, "max_skill_length": h,
+        "transitions": int(len(dps)), "decision_points": int(dps.sum()),
+        "decision_point_fraction": float(dps.mean()) if len(dps) else 0.0,
+        "skills": int(len(lengths)), "mean_skill_length": float(lengths.mean()) if len(lengths) else 0.0,
+        "skills_shorter_than_H": float((lengths < h).sum() / n),
+        "skills_ended_at_decision_point": float(by_rule.sum() / n),
+        "skill_length_bins": bins,
+    }

@@ -1,0 +1,347 @@
+"""Training the state-action novelty module, and the runtime model that scores datasets.
+
+``fit_novelty`` splits episodes into train/validation, trains the ICM with Adam (batch 150,
+lr 1e-3) with early stopping on the validation loss, then (optionally) distils the state-novelty
+network ``chi(s)``. The run folder holds ``checkpoints/last.pt`` (everything needed to resume:
+weights, optimiser, step, RNG states, early-stopping counters) and ``checkpoints/best.pt``
+(the weights with the lowest validation loss, which ``NoveltyModel.load`` reads).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+
+from ..data import DatasetError, TrajectoryDataset, load_dataset
+from .data import Normaliser, TransitionData, discrete_action_count
+from .icm import ICM, ICMConfig, StateNovelty
+
+MEASURES = ("state_action", "state", "conditional_action")
+
+# paper appendix, forward-model width per environment family
+PRESETS = {"maze": {"forward_hidden": 52}, "kitchen": {"forward_hidden": 120, "obs": "state"},
+           "stacking": {"forward_hidden": 70}}
+
+
+@dataclass
+class NoveltyFitConfig:
+    data: str = ""
+    icm: ICMConfig = field(default_factory=ICMConfig)
+    preset: str = "auto"  # auto | maze | kitchen | stacking | none: paper sizes per env family
+    steps: int = 20_000  # at most; early stopping usually ends sooner
+    batch_size: int = 150
+    lr: float = 1e-3
+    val_fraction: float = 0.1  # episodes held out
+    eval_every: int = 250
+    val_transitions: int = 4096
+    patience: int = 8  # evaluations without improvement before stopping
+    state_novelty_steps: int = 3000  # distillation steps for chi(s); 0 skips it
+    seed: int = 0
+    threads: int = 0  # torch threads; 0 keeps torch's default
+
+
+def resolve_icm_config(cfg: NoveltyFitConfig, ds: TrajectoryDataset) -> ICMConfig:
+    icm = dataclasses.replace(cfg.icm)
+    preset = cfg.preset
+    if preset == "auto":
+        preset = "maze" if "images" in ds else "kitchen"
+    if preset not in ("none", *PRESETS):
+        raise ValueError(f"unknown preset '{cfg.preset}' (auto, none, {', '.join(PRESETS)})")
+    if preset != "none":
+        defaults = ICMConfig()
+        for k, v in PRESETS[preset].items():
+            if getattr(icm, k) == getattr(defaults, k):  # an explicit user value wins
+                setattr(icm, k, v)
+    if icm.obs == "auto":
+        icm.obs = "both" if "images" in ds else "state"
+    if icm.obs not in ("state", "image", "both"):
+        raise ValueError(f"obs must be state, image, both or auto, got '{icm.obs}'")
+    return icm
+
+
+def split_episodes(n_episodes: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(n_episodes)
+    n_val = int(round(val_fraction * n_episodes)) if n_episodes > 1 else 0
+    n_val = min(max(n_val, 1 if n_episodes > 1 and val_fraction > 0 else 0), n_episodes - 1)
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+class NoveltyModel:
+    """A trained novelty module: ICM, optional chi(s) network, and the state normaliser."""
+
+    def __init__(self, icm: ICM, normaliser: Normaliser, icm_cfg: ICMConfig,
+                 state_net: Optional[StateNovelty] = None, meta: Optional[dict] = None):
+        self.icm, self.normaliser, self.cfg, self.state_net = icm, normaliser, icm_cfg, state_net
+        self.meta = dict(meta or {})
+        self.icm.eval()
+        if self.state_net is not None:
+            self.state_net.eval()
+
+    @property
+    def use_images(self) -> bool:
+        return self.cfg.obs in ("image", "both")
+
+    @classmethod
+    def load(cls, run: str | Path) -> "NoveltyModel":
+        path = Path(run)
+        ckpt_path = path / "checkpoints" / "best.pt" if path.is_dir() else path
+        if not ckpt_path.exists():
+            raise DatasetError("no trained novelty model here (expected checkpoints/best.pt; run "
+                               "`nbdi novelty fit` first)", path=path)
+        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        icm_cfg = ICMConfig(**ckpt["icm_cfg"])
+        dims = ckpt["dims"]
+        icm = ICM(icm_cfg, dims["state_dim"], dims["action_dim"], discrete_actions=dims["discrete_actions"],
+                  image_shape=tuple(dims["image_shape"]) if dims["image_shape"] else None)
+        icm.load_state_dict(ckpt["icm"])
+        state_net = None
+        if ckpt.get("state_net") is not None:
+            state_net = StateNovelty(icm_cfg, dims["state_dim"],
+                                     tuple(dims["image_shape"]) if dims["image_shape"] else None)
+            state_net.load_state_dict(ckpt["state_net"])
+        return cls(icm, Normaliser.from_state_dict(ckpt["normaliser"]), icm_cfg, state_net, ckpt.get("meta"))
+
+    def check_dataset(self, ds: TrajectoryDataset) -> None:
+        dims = self.meta.get("dims", {})
+        sd = int(np.prod(ds.step_shape("observations")))
+        if dims and sd != dims["state_dim"]:
+            raise DatasetError(f"observations have {sd} dims, the model was trained on {dims['state_dim']}",
+                               path=ds.source, key="observations")
+        if self.use_images:
+            if "images" not in ds:
+                raise DatasetError("the model uses image observations but the dataset has none",
+                                   path=ds.source, key="images")
+            shape = ds.step_shape("images")
+            want = tuple(dims["image_shape"][:2]) if dims else shape[:2]
+            if shape[:2] != want:
+                raise DatasetError(f"views are {shape}, the model expects {want} x 3",
+                                   path=ds.source, key="images")
+
+    @torch.no_grad()
+    def score(self, ds: TrajectoryDataset, measure: str = "state_action", batch: int = 4096,
+              progress: bool = False) -> np.ndarray:
+        """Per-step novelty ``(N,)`` aligned with the dataset's rows; NaN where a step has no
+        successor (the last step of an episode without a final observation)."""
+        from ..progress import progress_bar
+
+        if measure not in MEASURES:
+            raise ValueError(f"unknown measure '{measure}' (choose from {', '.join(MEASURES)})")
+        if measure != "state_action" and self.state_net is None:
+            raise DatasetError("this model has no state-novelty network chi(s) "
+                               "(fit with state_novelty_steps > 0)")
+        self.check_dataset(ds)
+        data = TransitionData(ds, use_images=self.use_images, frame_stack=self.cfg.frame_stack,
+                              normaliser=self.normaliser)
+        out = np.full(data.n, np.nan, dtype=np.float64)
+        rows = data.valid_rows()
+        for lo in progress_bar(range(0, len(rows), batch), desc="scoring", unit="batch", disable=not progress):
+            r = rows[lo:lo + batch]
+            b = data.batch(r)
+            chi_sa = self.icm.novelty(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
+            if measure == "state_action":
+                out[r] = chi_sa.numpy()
+            else:
+                chi_s = self.state_net.log_novelty(b["state"], b.get("image")).exp()
+                out[r] = (chi_s if measure == "state" else chi_sa / chi_s).numpy()
+        return out
+
+
+def _rng_state(rng: np.random.Generator) -> dict:
+    return rng.bit_generator.state
+
+
+def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
+                progress: bool = True) -> dict:
+    from ..plots import plot_curves
+    from ..progress import progress_bar
+    from ..runs import Run
+    from ..seeding import seed_everything
+
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    ds = load_dataset(cfg.data)
+    if ds.num_episodes < 2 and cfg.val_fraction > 0:
+        raise DatasetError("needs at least 2 episodes for a train/validation split", path=cfg.data)
+    icm_cfg = resolve_icm_config(cfg, ds)
+    use_images = icm_cfg.obs in ("image", "both")
+    rng = seed_everything(cfg.seed)
+    train_eps, val_eps = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)
+    obs_all = np.asarray(ds["observations"][...], dtype=np.float32).reshape(ds.num_transitions, -1)
+    train_mask = np.isin(ds.episode_ids(), train_eps)
+    normaliser = Normaliser.fit(obs_all[train_mask])
+    data = TransitionData(ds, use_images=use_images, frame_stack=icm_cfg.frame_stack, normaliser=normaliser)
+    train_rows, val_rows = data.valid_rows(train_eps), data.valid_rows(val_eps)
+    if len(train_rows) == 0:
+        raise DatasetError("no (s, a, s') transition in the training episodes", path=cfg.data)
+    if len(val_rows) > cfg.val_transitions:
+        val_rows = np.sort(np.random.default_rng(cfg.seed + 1).choice(val_rows, cfg.val_transitions, replace=False))
+    n_discrete = discrete_action_count(np.asarray(ds["actions"][...]))
+    image_shape = None
+    if use_images:
+        h, w, c = ds.step_shape("images")
+        image_shape = (h, w, c * icm_cfg.frame_stack)
+    dims = {"state_dim": int(data.states.shape[1]), "action_dim": int(data.actions.shape[1]),
+            "discrete_actions": n_discrete, "image_shape": list(image_shape) if image_shape else None}
+    icm = ICM(icm_cfg, dims["state_dim"], dims["action_dim"], discrete_actions=n_discrete, image_shape=image_shape)
+    opt = torch.optim.Adam(icm.parameters(), lr=cfg.lr, betas=(0.9, 0.999))
+    state_net = StateNovelty(icm_cfg, dims["state_dim"], image_shape) if cfg.state_novelty_steps > 0 else None
+    state_opt = torch.optim.Adam(state_net.parameters(), lr=cfg.lr) if state_net is not None else None
+    saved_cfg = dataclasses.replace(cfg, icm=icm_cfg)
+    run = Run(run_dir, saved_cfg, resume=resume, overwrite=overwrite)
+    ckpt_dir = run.path / "checkpoints"
+    last_path, best_path = ckpt_dir / "last.pt", ckpt_dir / "best.pt"
+    state = {"step": 0, "phase": "icm", "best_val": math.inf, "bad_evals": 0, "state_step": 0}
+    best_icm = {k: v.clone() for k, v in icm.state_dict().items()}
+    if resume and last_path.exists():
+        ck = torch.load(last_path, map_location="cpu", weights_only=False)
+        icm.load_state_dict(ck["icm"])
+        opt.load_state_dict(ck["opt"])
+        best_icm = ck["best_icm"]
+        if state_net is not None and ck.get("state_net") is not None:
+            state_net.load_state_dict(ck["state_net"])
+            state_opt.load_state_dict(ck["state_opt"])
+        state = ck["state"]
+        rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        run.log(f"resumed at step {state['step']} (phase {state['phase']})")
+    meta = {"dims": dims, "train_episodes": train_eps.tolist(), "val_episodes": val_eps.tolist(),
+            "data": str(cfg.data)}
+
+    def save_last():
+        from ..io import atomic_path
+
+        with atomic_path(last_path, suffix=".pt") as tmp:
+            torch.save({"icm": icm.state_dict(), "opt": opt.state_dict(), "best_icm": best_icm,
+                        "state_net": state_net.state_dict() if state_net is not None else None,
+                        "state_opt": state_opt.state_dict() if state_opt is not None else None,
+                        "state": state, "rng": _rng_state(rng), "torch_rng": torch.get_rng_state()}, tmp)
+
+    def save_best():
+        from ..io import atomic_path
+
+        with atomic_path(best_path, suffix=".pt") as tmp:
+            torch.save({"icm": best_icm, "icm_cfg": dataclasses.asdict(icm_cfg), "dims": dims,
+                        "normaliser": normaliser.state_dict(),
+                        "state_net": state_net.state_dict() if (state_net is not None and state["phase"] == "done") else None,
+                        "meta": meta}, tmp)
+
+    @torch.no_grad()
+    def validate() -> dict[str, float]:
+        if len(val_rows) == 0:
+            return {}
+        icm.eval()
+        tot = {"loss": 0.0, "inverse": 0.0, "forward": 0.0}
+        for lo in range(0, len(val_rows), 1024):
+            r = val_rows[lo:lo + 1024]
+            b = data.batch(r)
+            ls = icm.losses(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
+            for k in tot:
+                tot[k] += float(ls[k]) * len(r)
+        icm.train()
+        return {k: v / len(val_rows) for k, v in tot.items()}
+
+    t0 = time.perf_counter()
+    icm.train()
+    if state["phase"] == "icm":
+        bar = progress_bar(total=cfg.steps, initial=state["step"], desc="fitting ICM", unit="step",
+                           disable=not progress)
+        run_loss = {"loss": 0.0, "inverse": 0.0, "forward": 0.0}
+        n_run = 0
+        while state["step"] < cfg.steps:
+            rows = train_rows[rng.integers(0, len(train_rows), cfg.batch_size)]
+            b = data.batch(rows)
+            ls = icm.losses(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
+            opt.zero_grad(set_to_none=True)
+            ls["loss"].backward()
+            opt.step()
+            for k in run_loss:
+                run_loss[k] += ls[k].item()
+            n_run += 1
+            state["step"] += 1
+            bar.update(1)
+            if state["step"] % cfg.eval_every == 0 or state["step"] == cfg.steps:
+                val = validate()
+                row = {"phase": "icm", "step": state["step"],
+                       "train_loss": run_loss["loss"] / n_run, "train_inverse": run_loss["inverse"] / n_run,
+                       "train_forward": run_loss["forward"] / n_run,
+                       "val_loss": val.get("loss", float("nan")), "val_inverse": val.get("inverse", float("nan")),
+                       "val_forward": val.get("forward", float("nan")), "elapsed_s": time.perf_counter() - t0}
+                run.log_metrics(row)
+                run_loss = {k: 0.0 for k in run_loss}
+                n_run = 0
+                score = val.get("loss", row["train_loss"])
+                if score < state["best_val"] - 1e-6:
+                    state["best_val"], state["bad_evals"] = score, 0
+                    best_icm = {k: v.clone() for k, v in icm.state_dict().items()}
+                    save_best()
+                else:
+                    state["bad_evals"] += 1
+                bar.set_postfix(val=f"{score:.4f}", best=f"{state['best_val']:.4f}")
+                save_last()
+                if state["bad_evals"] >= cfg.patience:
+                    run.log(f"early stop at step {state['step']}: no improvement in {cfg.patience} evaluations")
+                    break
+        bar.close()
+        icm.load_state_dict(best_icm)
+        state["phase"] = "state" if state_net is not None else "done"
+        save_last()
+        save_best()
+    icm.load_state_dict(best_icm)
+    icm.eval()
+    if state["phase"] == "state":
+        # distil chi(s): regress log chi(s, a) of the best ICM from the state alone
+        bar = progress_bar(total=cfg.state_novelty_steps, initial=state["state_step"], desc="fitting chi(s)",
+                           unit="step", disable=not progress)
+        state_net.train()
+        running, n_run = 0.0, 0
+        while state["state_step"] < cfg.state_novelty_steps:
+            rows = train_rows[rng.integers(0, len(train_rows), cfg.batch_size)]
+            b = data.batch(rows)
+            target = icm.novelty(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
+            pred = state_net.log_novelty(b["state"], b.get("image"))
+            loss = torch.nn.functional.mse_loss(pred, torch.log(target + 1e-8))
+            state_opt.zero_grad(set_to_none=True)
+            loss.backward()
+            state_opt.step()
+            running += loss.item()
+            n_run += 1
+            state["state_step"] += 1
+            bar.update(1)
+            if state["state_step"] % cfg.eval_every == 0 or state["state_step"] == cfg.state_novelty_steps:
+                run.log_metrics({"phase": "state_novelty", "step": state["state_step"], "train_loss": running / n_run,
+                                 "train_inverse": float("nan"), "train_forward": float("nan"),
+                                 "val_loss": float("nan"), "val_inverse": float("nan"), "val_forward": float("nan"),
+                                 "elapsed_s": time.perf_counter() - t0})
+                running, n_run = 0.0, 0
+                save_last()
+        bar.close()
+        state["phase"] = "done"
+        save_last()
+        save_best()
+    from ..runs import read_metrics
+
+    rows = [r for r in read_metrics(run.path) if r["phase"] == "icm"]
+    if rows:
+        steps = [int(r["step"]) for r in rows]
+        plot_curves(run.path / "plots" / "loss.png", steps,
+                    {"train loss": [float(r["train_loss"]) for r in rows],
+                     "validation loss": [float(r["val_loss"]) for r in rows],
+                     "validation inverse": [float(r["val_inverse"]) for r in rows],
+                     "validation forward": [float(r["val_forward"]) for r in rows]},
+                    xlabel="step", title="ICM losses", logy=True)
+    summary = {"steps": state["step"], "best_val_loss": state["best_val"], "obs": icm_cfg.obs,
+               "train_episodes": len(train_eps), "val_episodes": len(val_eps),
+               "train_transitions": int(len(train_rows)), "seconds": time.perf_counter() - t0,
+               "state_novelty": state_net is not None}
+    run.log(f"done: {summary}")
+    run.close()
+    ds.close()
+    return summary

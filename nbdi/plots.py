@@ -1,0 +1,35 @@
+"""Small plotting helpers shared by the stages (matplotlib, Agg, atomic PNG writes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+
+def plot_curves(path: str | Path, x: Sequence[float], curves: Mapping[str, Sequence[float]], *,
+                xlabel: str = "", ylabel: str = "", title: str = "", logy: bool = False) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for name, y in curves.items():
+        y = np.asarray(y, dtype=float)
+        if np.isfinite(y).any():
+            ax.plot(x, y, label=name)
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    plt.close(fig)
+    return Path(path)
