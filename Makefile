@@ -6,7 +6,7 @@ PYTHON ?= python3
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.nbdi-installed
 
-.PHONY: install demo test bench clean figures
+.PHONY: install demo test bench clean figures novelty-figures
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_sampling.py
 	$(PY) benchmarks/bench_maze.py
+	$(PY) benchmarks/bench_novelty.py
+	$(PY) benchmarks/bench_skills.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
@@ -34,3 +36,7 @@ clean:
 figures: $(STAMP)
 	MPLBACKEND=Agg sh docs/figures/make_grid_figures.sh
 	MPLBACKEND=Agg sh docs/figures/make_maze_figures.sh
+
+# regenerate docs/figures/novelty_*.png (two ICM fits; about 20 minutes)
+novelty-figures: $(STAMP)
+	MPLBACKEND=Agg sh docs/figures/make_novelty_figures.sh

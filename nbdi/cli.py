@@ -13,6 +13,7 @@ COMMAND_MODULES = [
     "nbdi.data.cli",  # nbdi data inspect | convert | sample | synthetic
     "nbdi.collect.cli",  # nbdi collect maze
     "nbdi.novelty.cli",  # nbdi novelty fit | score | label | show
+    "nbdi.skills.cli",  # nbdi skills fit
     "nbdi.analysis.maze_pictures",  # nbdi maze render | info
     "nbdi.experiments.grid_study",  # nbdi grid-study
     "nbdi.demo",  # nbdi demo

@@ -198,7 +198,8 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
     run = Run(run_dir, saved_cfg, resume=resume, overwrite=overwrite)
     ckpt_dir = run.path / "checkpoints"
     last_path, best_path = ckpt_dir / "last.pt", ckpt_dir / "best.pt"
-    state = {"step": 0, "phase": "icm", "best_val": math.inf, "bad_evals": 0, "state_step": 0}
+    state = {"step": 0, "phase": "icm", "best_val": math.inf, "bad_evals": 0, "state_step": 0,
+             "stopped_early": False}
     best_icm = {k: v.clone() for k, v in icm.state_dict().items()}
     if resume and last_path.exists():
         ck = torch.load(last_path, map_location="cpu", weights_only=False)
@@ -208,9 +209,12 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
         if state_net is not None and ck.get("state_net") is not None:
             state_net.load_state_dict(ck["state_net"])
             state_opt.load_state_dict(ck["state_opt"])
-        state = ck["state"]
+        state = {"stopped_early": False, **ck["state"]}
         rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
+        if state["step"] < cfg.steps and not state["stopped_early"] and state["phase"] != "icm":
+            # a finished run resumed with a larger step budget: train the ICM on, then redo chi(s)
+            state["phase"], state["state_step"] = "icm", 0
         run.log(f"resumed at step {state['step']} (phase {state['phase']})")
     meta = {"dims": dims, "train_episodes": train_eps.tolist(), "val_episodes": val_eps.tolist(),
             "data": str(cfg.data)}
@@ -287,6 +291,8 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
                 bar.set_postfix(val=f"{score:.4f}", best=f"{state['best_val']:.4f}")
                 save_last()
                 if state["bad_evals"] >= cfg.patience:
+                    state["stopped_early"] = True
+                    save_last()
                     run.log(f"early stop at step {state['step']}: no improvement in {cfg.patience} evaluations")
                     break
         bar.close()

@@ -1,0 +1,68 @@
+"""Skill-model training throughput, samples (skills) per second, side by side with the reference.
+
+  python benchmarks/bench_skills.py
+
+Kitchen-sized model: state 60, action 9, H = 30, batch 128, LSTM 128, decoder 6x128, prior
+6x128. The authors' model at these shapes takes about 65 ms per batch-128 step on a 2-core CPU
+(about 2,000 samples/s, the issue's figure); the target is at least 3x that. Also the maze image
+model (two stacked 32x32 views + state 4, action 2). Segment lengths are drawn like NBDI skills
+(uniform 5-30); "full" uses every step (SPiRL-style fixed length 30).
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+
+from nbdi.skills.model import SkillModel, SkillModelConfig
+
+REFERENCE_MS = 65.0
+
+
+def batch(b, h, s, a, full: bool, image=None, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    lengths = torch.full((b,), h) if full else torch.randint(5, h + 1, (b,), generator=g)
+    mask = torch.arange(h)[None] < lengths[:, None]
+    out = {"state": torch.randn(b, h, s, generator=g), "action": torch.randn(b, h, a, generator=g),
+           "beta": torch.zeros(b, h), "mask": mask, "lengths": lengths}
+    if image is not None:
+        out["image"] = torch.randint(0, 255, (b, h, *image), dtype=torch.uint8, generator=g)
+    return out
+
+
+def time_steps(model, b, seconds=4.0) -> float:
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=True)
+
+    def step():
+        out = model.losses(b)
+        opt.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        opt.step()
+
+    for _ in range(3):
+        step()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        step()
+        n += 1
+    return (time.perf_counter() - t0) / n
+
+
+def main() -> None:
+    torch.manual_seed(0)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; reference: {REFERENCE_MS:.0f} ms/step "
+          f"= {128 / REFERENCE_MS * 1000:.0f} samples/s")
+    kitchen = SkillModel(SkillModelConfig(alpha=5e-4), 60, 9, termination=True)
+    for full in (False, True):
+        dt = time_steps(kitchen, batch(128, 30, 60, 9, full))
+        sps = 128 / dt
+        print(f"  kitchen model, {'all 30 steps' if full else 'lengths 5-30'}: {dt * 1000:6.1f} ms/step, "
+              f"{sps:6.0f} samples/s, {REFERENCE_MS / (dt * 1000):.1f}x the reference (target 3x)")
+    maze = SkillModel(SkillModelConfig(), 4, 2, termination=True, image_shape=(32, 32, 6))
+    dt = time_steps(maze, batch(128, 30, 4, 2, False, image=(32, 32, 6)))
+    print(f"  maze image model, lengths 5-30: {dt * 1000:6.1f} ms/step, {128 / dt:6.0f} samples/s")
+
+
+if __name__ == "__main__":
+    main()

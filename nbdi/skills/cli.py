@@ -1,0 +1,54 @@
+"""``nbdi skills``: train skill models (NBDI variable-length or SPiRL fixed-length)."""
+
+from __future__ import annotations
+
+import json
+
+
+def add_commands(sub) -> None:
+    from ..cli import add_config_arguments, add_run_arguments
+
+    group = sub.add_parser("skills", help="skill models: fit NBDI or SPiRL skills with a learned prior",
+                           description="Skill models: a posterior q(z | s, a, beta), a closed-loop decoder "
+                                       "p(a, beta | z, s) with a termination head, and a state-conditioned "
+                                       "prior p(z | s).")
+    group.set_defaults(group_parser=group)
+    gsub = group.add_subparsers(dest="skills_command", metavar="SUBCOMMAND")
+    p = gsub.add_parser("fit", help="train a skill model on a dataset (and its decision-point labels)",
+                        description="Train the skill model. --mode nbdi (default): variable-length skills "
+                                    "that end at decision points (H = 30), from LABELS of `nbdi novelty "
+                                    "label`; --mode spirl: fixed-length skills (H = 10), no termination "
+                                    "head, labels ignored. Validation on held-out episodes every epoch: "
+                                    "action MSE, termination precision/recall/F1, KL, prior NLL "
+                                    "(RUN/metrics.csv, RUN/plots/loss.png). Resumable with --resume.")
+    p.add_argument("--data", required=True, metavar="PATH")
+    p.add_argument("--labels", metavar="LABELS", help="labels.h5 from `nbdi novelty label` (nbdi mode)")
+    p.add_argument("--out", required=True, metavar="RUN")
+    p.add_argument("--mode", choices=["nbdi", "spirl"])
+    p.add_argument("--epochs", type=int, help="epochs (default 20)")
+    p.add_argument("--max-skill-length", type=int, help="H (default: 30 nbdi, 10 spirl)")
+    p.add_argument("--seed", type=int)
+    add_config_arguments(p)
+    add_run_arguments(p)
+    p.set_defaults(func=cmd_fit)
+
+
+def cmd_fit(args) -> int:
+    from ..config import ConfigError, load_config
+    from .train import SkillFitConfig, fit_skills
+
+    overrides = list(args.overrides) + [f"data={args.data}"]
+    for flag, key in (("labels", "labels"), ("mode", "mode"), ("epochs", "epochs"),
+                      ("max_skill_length", "max_skill_length"), ("seed", "seed")):
+        v = getattr(args, flag)
+        if v is not None:
+            overrides.append(f"{key}={v}")
+    cfg = load_config(SkillFitConfig, args.config, overrides)
+    try:
+        summary = fit_skills(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
+    except ValueError as exc:
+        if isinstance(exc, ConfigError) or type(exc).__name__ in ("DatasetError", "RunFolderError"):
+            raise
+        raise ConfigError(str(exc)) from None
+    print(json.dumps(summary))
+    return 0

@@ -1,0 +1,97 @@
+"""Training segments for the skill model.
+
+NBDI mode: a segment may start at any step ``i``; its length is
+``k = min(H, next decision point after i - i, steps left in the episode)`` (SPEC stage 3), and
+``beta = 1`` on its last step when it ended at a decision point with ``k < H``. Sampling every
+start (not only the segmentation's own skill starts) gives the model all the data. With labels
+from the cumulative-sum rule, whose skill boundaries depend on where a skill starts, the
+segments are exactly the labelled skills.
+
+SPiRL mode: every window of exactly ``H`` steps inside an episode; no termination labels.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+import torch
+
+from ..data import DatasetError, TrajectoryDataset
+from ..novelty.data import Normaliser
+
+
+def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.ndarray, h: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every row: ``(start row, length, ended_at_decision_point)`` of the segment starting there."""
+    n = int(lengths.sum())
+    ep_end = np.repeat(starts + lengths, lengths)  # first row after each row's episode
+    # next decision point strictly after each row, within the episode (else the episode end)
+    nxt = np.empty(n, dtype=np.int64)
+    upcoming = n
+    dp = np.asarray(decision_point, dtype=bool)
+    for r in range(n - 1, -1, -1):
+        if r + 1 < n and dp[r + 1] and r + 1 < ep_end[r]:
+            upcoming = r + 1
+        if upcoming >= ep_end[r]:
+            upcoming = ep_end[r]
+        nxt[r] = upcoming
+    rows = np.arange(n)
+    k_rule = nxt - rows
+    k = np.minimum(np.minimum(h, k_rule), ep_end - rows)
+    ended = (nxt < ep_end) & (k == k_rule) & (k < h)
+    return rows, k, ended
+
+
+def fixed_segments(starts: np.ndarray, lengths: np.ndarray, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rows = []
+    for s, n in zip(starts.tolist(), lengths.tolist()):
+        if n >= h:
+            rows.append(np.arange(s, s + n - h + 1))
+    rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    return rows, np.full(len(rows), h, dtype=np.int64), np.zeros(len(rows), dtype=bool)
+
+
+class SkillData:
+    """In-memory states (normalised), actions, views; batches of padded segments as tensors."""
+
+    def __init__(self, ds: TrajectoryDataset, *, normaliser: Normaliser, use_images: bool, frame_stack: int = 2):
+        obs = np.asarray(ds["observations"][...], dtype=np.float32).reshape(ds.num_transitions, -1)
+        self.states = normaliser(obs)
+        act = np.asarray(ds["actions"][...])
+        if np.issubdtype(act.dtype, np.integer):
+            raise DatasetError("the skill model needs continuous actions (found integer actions)",
+                               path=ds.source, key="actions")
+        self.actions = act.reshape(len(act), -1).astype(np.float32)
+        self.use_images, self.frame_stack = use_images, int(frame_stack)
+        if use_images and "images" not in ds:
+            raise DatasetError("image observations requested but the dataset has no 'images'", path=ds.source,
+                               key="images")
+        self.images = np.asarray(ds["images"][...]) if use_images else None
+        self.episode = ds.episode_ids()
+        self.step = np.arange(ds.num_transitions) - ds.starts[self.episode]
+
+    def stacked(self, idx: np.ndarray) -> np.ndarray:
+        """Views of rows ``idx`` (any shape) with ``frame_stack`` frames of history on channels."""
+        step = self.step[idx]
+        parts = [self.images[idx - np.minimum(j, step)] for j in range(self.frame_stack - 1, -1, -1)]
+        return np.concatenate(parts, axis=-1)
+
+    def batch(self, start: np.ndarray, length: np.ndarray, ended: np.ndarray, h: int) -> dict[str, torch.Tensor]:
+        steps = np.arange(h)
+        mask = steps[None, :] < length[:, None]
+        idx = np.where(mask, start[:, None] + steps[None, :], start[:, None])
+        state = self.states[idx]
+        action = self.actions[idx]
+        state[~mask] = 0.0
+        action[~mask] = 0.0
+        beta = np.zeros(mask.shape, dtype=np.float32)
+        beta[np.arange(len(start))[ended], (length - 1)[ended]] = 1.0
+        out = {"state": torch.from_numpy(state), "action": torch.from_numpy(action),
+               "beta": torch.from_numpy(beta), "mask": torch.from_numpy(mask),
+               "lengths": torch.from_numpy(length.astype(np.int64))}
+        if self.use_images:
+            img = self.stacked(idx)
+            img[~mask] = 0
+            out["image"] = torch.from_numpy(img)
+        return out

@@ -1,0 +1,188 @@
+"""The skill model (SPEC stage 4): a SPiRL-style closed-loop skill VAE with a termination head.
+
+- posterior ``q(z | s_{i:i+k}, a_{i:i+k}, beta_{i:i+k})``: an LSTM (hidden 128, one layer) over
+  the *valid* steps only: its output at each sequence's last valid step (the LSTM is causal, so
+  padding after it never reaches it) is mapped to a diagonal Gaussian;
+- decoder ``p(a_t, beta_t | z, s_t)``: an MLP (hidden 128) with an action head and a termination
+  logit, run closed-loop on the current observation;
+- prior ``p(z | s_i)``: an MLP (hidden 128, 6 layers) on the state, or a conv net plus state on
+  image observations; trained with ``KL(sg(q) || p)``.
+
+Loss ``L_rec + alpha * KL(q || N(0, I)) + KL(sg(q) || p) [+ w * BCE(beta)]``, all over valid steps.
+``termination=False`` (SPiRL) drops the termination head and its loss: the same model otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+@dataclass
+class SkillModelConfig:
+    latent_dim: int = 10  # reference configs (the paper's table says 32)
+    lstm_hidden: int = 128
+    lstm_buckets: int = 2  # run the posterior LSTM in this many length buckets (speed only)
+    decoder_hidden: int = 128
+    decoder_layers: int = 6  # hidden layers of the decoder MLP
+    prior_hidden: int = 128
+    prior_layers: int = 6
+    conv_channels: list[int] = field(default_factory=lambda: [16, 32, 32])
+    image_features: int = 64  # conv features joined to the state (image observations)
+    alpha: float = 1e-2  # KL weight: maze 1e-2, kitchen 5e-4, stacking 1e-4 (SPiRL configs)
+    termination_weight: float = 1.0
+    termination_pos_weight: float = 1.0  # BCE weight of beta = 1 steps (they are rare)
+
+
+def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
+    mods, d = [], inp
+    for _ in range(layers):
+        mods += [nn.Linear(d, hidden), nn.ReLU()]
+        d = hidden
+    mods.append(nn.Linear(d, out))
+    return nn.Sequential(*mods)
+
+
+class ObsEncoder(nn.Module):
+    """State vector, optionally joined by conv features of the (stacked) view."""
+
+    def __init__(self, state_dim: int, image_shape: Optional[tuple[int, int, int]], channels: list[int],
+                 image_features: int):
+        super().__init__()
+        self.state_dim = state_dim
+        self.conv = None
+        self.out_dim = state_dim
+        if image_shape is not None:
+            h, w, c = image_shape
+            layers, cin = [], c
+            for cout in channels:
+                layers += [nn.Conv2d(cin, cout, 4, stride=2, padding=1), nn.ReLU()]
+                cin = cout
+            self.conv = nn.Sequential(*layers, nn.Flatten())
+            with torch.no_grad():
+                n = self.conv(torch.zeros(1, c, h, w)).shape[1]
+            self.proj = nn.Sequential(nn.Linear(n, image_features), nn.ReLU())
+            self.out_dim = state_dim + image_features
+
+    def forward(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> torch.Tensor:
+        if self.conv is None:
+            return state
+        lead = state.shape[:-1]
+        img = image.reshape(-1, *image.shape[-3:]).permute(0, 3, 1, 2).float().div(255.0).sub(0.5)
+        feats = self.proj(self.conv(img)).reshape(*lead, -1)
+        return torch.cat([state, feats], dim=-1)
+
+
+def gaussian_kl(mu_q, logstd_q, mu_p, logstd_p) -> torch.Tensor:
+    """KL(q || p) of diagonal Gaussians, summed over the last dimension."""
+    var_q, var_p = (2 * logstd_q).exp(), (2 * logstd_p).exp()
+    return (logstd_p - logstd_q + (var_q + (mu_q - mu_p) ** 2) / (2 * var_p) - 0.5).sum(-1)
+
+
+class SkillModel(nn.Module):
+    def __init__(self, cfg: SkillModelConfig, state_dim: int, action_dim: int, *, termination: bool = True,
+                 image_shape: Optional[tuple[int, int, int]] = None):
+        super().__init__()
+        self.cfg, self.termination = cfg, bool(termination)
+        self.state_dim, self.action_dim = state_dim, action_dim
+        nz = cfg.latent_dim
+        self.dec_obs = ObsEncoder(state_dim, image_shape, list(cfg.conv_channels), cfg.image_features)
+        self.prior_obs = ObsEncoder(state_dim, image_shape, list(cfg.conv_channels), cfg.image_features)
+        # the posterior reads the same per-step observation features as the decoder
+        self.lstm = nn.LSTM(self.dec_obs.out_dim + action_dim + (1 if termination else 0), cfg.lstm_hidden,
+                            num_layers=1, batch_first=True)
+        self.post_head = nn.Linear(cfg.lstm_hidden, 2 * nz)
+        self.decoder = mlp(nz + self.dec_obs.out_dim, cfg.decoder_hidden, cfg.decoder_layers,
+                           action_dim + (1 if termination else 0))
+        self.prior = mlp(self.prior_obs.out_dim, cfg.prior_hidden, cfg.prior_layers, 2 * nz)
+
+    # ------------------------------------------------------------------ pieces
+    def posterior(self, obs_feats: torch.Tensor, actions: torch.Tensor, beta: Optional[torch.Tensor],
+                  lengths: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        parts = [obs_feats, actions]
+        if self.termination:
+            parts.append(beta.unsqueeze(-1).float())
+        x = torch.cat(parts, dim=-1)
+        # The LSTM is causal, so its output at each sequence's last valid step depends on the valid
+        # steps only: padding after it cannot leak in (the reference instead read the state after
+        # the zero padding). Gathering there is exact and, on a CPU, much faster than packing,
+        # whose backward pass re-materialises the whole packed tensor once per time step.
+        # Sequences are run in length buckets, each only as far as its longest member: skills that
+        # end at decision points are often short, and the recurrence is most of the cost.
+        lengths = lengths.to(torch.long)
+        h_last = x.new_empty(x.shape[0], self.cfg.lstm_hidden)
+        order = torch.argsort(lengths)
+        for idx in torch.chunk(order, max(1, min(self.cfg.lstm_buckets, len(order)))):
+            steps = int(lengths[idx].max())
+            out, _ = self.lstm(x[idx, :steps])
+            h_last[idx] = out[torch.arange(len(idx)), lengths[idx] - 1]
+        mu, logstd = self.post_head(h_last).chunk(2, dim=-1)
+        return mu, logstd.clamp(-10, 2)
+
+    def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None):
+        mu, logstd = self.prior(self.prior_obs(state, image)).chunk(2, dim=-1)
+        return mu, logstd.clamp(-10, 2)
+
+    def decode(self, z: torch.Tensor, state: torch.Tensor, image: Optional[torch.Tensor] = None,
+               obs_feats: Optional[torch.Tensor] = None) -> tuple[torch.Tensor, Optional[torch.Tensor]]:
+        """Actions and termination logits for ``z (..., nz)`` and observations ``(..., d)``."""
+        feats = self.dec_obs(state, image) if obs_feats is None else obs_feats
+        out = self.decoder(torch.cat([z.expand(*feats.shape[:-1], z.shape[-1]), feats], dim=-1))
+        if self.termination:
+            return out[..., :self.action_dim], out[..., self.action_dim]
+        return out, None
+
+    # ------------------------------------------------------------------ training loss
+    def losses(self, batch: dict, *, sample: bool = True) -> dict[str, torch.Tensor]:
+        """``batch``: ``state (B, L, d)``, ``action (B, L, a)``, ``beta (B, L)``, ``mask (B, L)``,
+        ``lengths (B,)``, optional ``image (B, L, H, W, C)``. Every term averages over valid steps
+        (or skills), so padding never changes the loss."""
+        state, action, mask = batch["state"], batch["action"], batch["mask"]
+        image = batch.get("image")
+        lengths = batch["lengths"]
+        if image is not None:  # convolve the valid steps only
+            valid_feats = self.dec_obs(state[mask], image[mask])
+            feats = state.new_zeros(*mask.shape, valid_feats.shape[-1])
+            feats[mask] = valid_feats
+        else:
+            feats = self.dec_obs(state)
+        mu_q, ls_q = self.posterior(feats, action, batch.get("beta"), lengths)
+        z = mu_q + ls_q.exp() * torch.randn_like(mu_q) if sample else mu_q
+        # decode the valid steps only: padding costs nothing and cannot leak into the loss
+        valid = mask.reshape(-1)
+        flat_feats = feats.reshape(-1, feats.shape[-1])[valid]
+        flat_z = z.unsqueeze(1).expand(-1, mask.shape[1], -1).reshape(-1, z.shape[-1])[valid]
+        out_flat = self.decoder(torch.cat([flat_z, flat_feats], dim=-1))
+        flat_action = action.reshape(-1, action.shape[-1])[valid]
+        flat_pred = out_flat[:, :self.action_dim]
+        n_valid = max(1, int(valid.sum()))
+        rec = 0.5 * ((flat_pred - flat_action) ** 2).sum(-1).sum() / n_valid
+        pred_a = torch.zeros_like(action).reshape(-1, action.shape[-1])
+        pred_a[valid] = flat_pred.detach()
+        pred_a = pred_a.reshape(action.shape)
+        kl = gaussian_kl(mu_q, ls_q, torch.zeros_like(mu_q), torch.zeros_like(ls_q)).mean()
+        first_state = state[:, 0]
+        first_image = image[:, 0] if image is not None else None
+        mu_p, ls_p = self.prior_dist(first_state, first_image)
+        prior = gaussian_kl(mu_q.detach(), ls_q.detach(), mu_p, ls_p).mean()
+        total = rec + self.cfg.alpha * kl + prior
+        out = {"rec": rec, "kl": kl, "prior": prior}
+        if self.termination:
+            beta = batch["beta"].float().reshape(-1)[valid]
+            logit = out_flat[:, self.action_dim]
+            pos_w = torch.where(beta > 0.5, torch.as_tensor(self.cfg.termination_pos_weight), torch.as_tensor(1.0))
+            term = (F.binary_cross_entropy_with_logits(logit, beta, reduction="none") * pos_w).sum() / n_valid
+            total = total + self.cfg.termination_weight * term
+            out["termination"] = term
+            full = torch.zeros(valid.shape[0])
+            full[valid] = logit.detach()
+            out["termination_logits"] = full.reshape(mask.shape)
+        out["loss"] = total
+        out["pred_action"] = pred_a.detach()
+        out["mu_q"], out["logstd_q"] = mu_q.detach(), ls_q.detach()
+        out["mu_p"], out["logstd_p"] = mu_p.detach(), ls_p.detach()
+        return out

@@ -1,0 +1,287 @@
+"""Training the skill model, its validation metrics, and the runtime API used by RL.
+
+``fit_skills`` trains on segments of the training episodes (``nbdi`` or ``spirl`` mode), evaluates
+on held-out episodes after every epoch (action reconstruction MSE; termination precision, recall
+and F1 at p > 0.5; KL to N(0, I); prior NLL of the posterior mean), keeps ``checkpoints/best.pt``
+(lowest validation loss) and ``checkpoints/last.pt`` (everything needed to resume), writes the
+metrics CSV and loss curves. ``LoadedSkills.load(run)`` gives the runtime API: batched over
+environments, ``prior(obs)`` and ``act(z, obs) -> actions, termination probabilities``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+
+from ..data import DatasetError, load_dataset
+from ..novelty.data import Normaliser
+from .data import SkillData, fixed_segments, nbdi_segments
+from .model import SkillModel, SkillModelConfig, gaussian_kl
+
+MODES = ("nbdi", "spirl")
+ALPHA_PRESETS = {"maze": 1e-2, "kitchen": 5e-4, "stacking": 1e-4}  # SPiRL configs
+
+
+@dataclass
+class SkillFitConfig:
+    data: str = ""
+    labels: str = ""  # nbdi mode: labels.h5 from `nbdi novelty label`
+    mode: str = "nbdi"  # nbdi (variable length, termination head) | spirl (fixed length)
+    max_skill_length: Optional[int] = None  # H: nbdi 30, spirl 10 when unset
+    model: SkillModelConfig = field(default_factory=SkillModelConfig)
+    preset: str = "auto"  # auto | maze | kitchen | stacking | none: alpha per env family
+    obs: str = "auto"  # state | both (state + views) | auto (both when the data has views)
+    frame_stack: int = 2
+    epochs: int = 20
+    steps_per_epoch: Optional[int] = None  # default: segments / batch size (one pass)
+    batch_size: int = 128
+    lr: float = 1e-3
+    val_fraction: float = 0.1
+    val_segments: int = 2048
+    seed: int = 0
+    threads: int = 0
+
+
+def horizon(cfg: SkillFitConfig) -> int:
+    return cfg.max_skill_length or (30 if cfg.mode == "nbdi" else 10)
+
+
+class LoadedSkills:
+    """A trained skill model for RL: prior and closed-loop decoder, batched over environments."""
+
+    def __init__(self, model: SkillModel, normaliser: Normaliser, meta: dict):
+        self.model, self.normaliser, self.meta = model.eval(), normaliser, meta
+        self.horizon = int(meta["horizon"])
+        self.uses_images = bool(meta["uses_images"])
+        self.frame_stack = int(meta.get("frame_stack", 2))
+
+    @classmethod
+    def load(cls, run: str | Path) -> "LoadedSkills":
+        p = Path(run)
+        path = p / "checkpoints" / "best.pt" if p.is_dir() else p
+        if not path.exists():
+            raise DatasetError("no trained skill model here (expected checkpoints/best.pt; run "
+                               "`nbdi skills fit` first)", path=p)
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        meta = ck["meta"]
+        model = SkillModel(SkillModelConfig(**ck["model_cfg"]), meta["state_dim"], meta["action_dim"],
+                           termination=meta["termination"],
+                           image_shape=tuple(meta["image_shape"]) if meta["image_shape"] else None)
+        model.load_state_dict(ck["model"])
+        return cls(model, Normaliser.from_state_dict(ck["normaliser"]), meta)
+
+    @property
+    def latent_dim(self) -> int:
+        return self.model.cfg.latent_dim
+
+    def _obs(self, state: np.ndarray, image: Optional[np.ndarray]):
+        s = torch.from_numpy(self.normaliser(np.asarray(state, np.float32).reshape(len(state), -1)))
+        img = torch.from_numpy(np.asarray(image)) if (self.uses_images and image is not None) else None
+        if self.uses_images and img is None:
+            raise ValueError("this skill model reads views: pass image=(E, H, W, 3*frame_stack)")
+        return s, img
+
+    @torch.no_grad()
+    def prior(self, state: np.ndarray, image: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and log-std ``(E, nz)`` of ``p(z | s)``."""
+        s, img = self._obs(state, image)
+        mu, ls = self.model.prior_dist(s, img)
+        return mu.numpy(), ls.numpy()
+
+    @torch.no_grad()
+    def act(self, z: np.ndarray, state: np.ndarray, image: Optional[np.ndarray] = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+        """Actions ``(E, a)`` and termination probabilities ``(E,)`` (zeros in SPiRL mode)."""
+        s, img = self._obs(state, image)
+        a, logit = self.model.decode(torch.as_tensor(np.asarray(z, np.float32)), s, img)
+        p = torch.sigmoid(logit).numpy() if logit is not None else np.zeros(len(s), np.float32)
+        return a.numpy(), p
+
+
+def _prf(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
+    tp = float((pred & true).sum())
+    p = tp / max(1.0, float(pred.sum()))
+    r = tp / max(1.0, float(true.sum()))
+    f = 2 * p * r / (p + r) if p + r > 0 else 0.0
+    return p, r, f
+
+
+def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
+               progress: bool = True) -> dict:
+    from ..novelty.io import read_labels
+    from ..novelty.train import split_episodes
+    from ..plots import plot_curves
+    from ..progress import progress_bar
+    from ..runs import Run, read_metrics
+    from ..seeding import seed_everything
+
+    if cfg.mode not in MODES:
+        raise ValueError(f"mode must be nbdi or spirl, got '{cfg.mode}'")
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    h = horizon(cfg)
+    ds = load_dataset(cfg.data)
+    model_cfg = dataclasses.replace(cfg.model)
+    preset = cfg.preset if cfg.preset != "auto" else ("maze" if "images" in ds else "kitchen")
+    if preset not in ("none", *ALPHA_PRESETS):
+        raise ValueError(f"unknown preset '{cfg.preset}'")
+    if preset != "none" and model_cfg.alpha == SkillModelConfig().alpha:
+        model_cfg.alpha = ALPHA_PRESETS[preset]
+    obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
+    if obs_kind not in ("state", "both"):
+        raise ValueError(f"obs must be state, both or auto, got '{cfg.obs}'")
+    use_images = obs_kind == "both"
+    rng = seed_everything(cfg.seed)
+    train_eps, val_eps = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)
+    obs_all = np.asarray(ds["observations"][...], np.float32).reshape(ds.num_transitions, -1)
+    normaliser = Normaliser.fit(obs_all[np.isin(ds.episode_ids(), train_eps)])
+    data = SkillData(ds, normaliser=normaliser, use_images=use_images, frame_stack=cfg.frame_stack)
+    if cfg.mode == "nbdi":
+        if not cfg.labels:
+            raise DatasetError("nbdi mode needs --labels (from `nbdi novelty label`)", path=cfg.data)
+        labels = read_labels(cfg.labels)
+        labels.check_matches(ds)
+        if labels.summary.get("segmentation") == "cumsum":
+            rows = ds.starts[labels.skill_episode] + labels.skill_start
+            seg = (rows, np.minimum(labels.skill_length, h), labels.ended_by_rule & (labels.skill_length < h))
+        else:
+            seg = nbdi_segments(labels.decision_point, ds.starts, ds.lengths, h)
+    else:
+        seg = fixed_segments(ds.starts, ds.lengths, h)
+    seg_ep = ds.episode_ids()[seg[0]] if len(seg[0]) else np.zeros(0, np.int64)
+    tr = np.isin(seg_ep, train_eps)
+    train_seg = tuple(a[tr] for a in seg)
+    val_seg = tuple(a[~tr] for a in seg)
+    if len(train_seg[0]) == 0:
+        raise DatasetError(f"no training segment (episodes shorter than H={h}?)", path=cfg.data)
+    if len(val_seg[0]) > cfg.val_segments:
+        pick = np.sort(np.random.default_rng(cfg.seed + 1).choice(len(val_seg[0]), cfg.val_segments, replace=False))
+        val_seg = tuple(a[pick] for a in val_seg)
+    image_shape = None
+    if use_images:
+        hh, ww, cc = ds.step_shape("images")
+        image_shape = (hh, ww, cc * cfg.frame_stack)
+    state_dim, action_dim = data.states.shape[1], data.actions.shape[1]
+    model = SkillModel(model_cfg, state_dim, action_dim, termination=cfg.mode == "nbdi", image_shape=image_shape)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)  # fused: ~1 ms less per step
+    steps_per_epoch = cfg.steps_per_epoch or max(1, len(train_seg[0]) // cfg.batch_size)
+    saved = dataclasses.replace(cfg, model=model_cfg, obs=obs_kind, max_skill_length=h)
+    run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
+    last_path, best_path = run.path / "checkpoints" / "last.pt", run.path / "checkpoints" / "best.pt"
+    state = {"epoch": 0, "best_val": math.inf}
+    if resume and last_path.exists():
+        ck = torch.load(last_path, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["opt"])
+        state = ck["state"]
+        rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        run.log(f"resumed after epoch {state['epoch']}")
+    meta = {"state_dim": int(state_dim), "action_dim": int(action_dim), "termination": cfg.mode == "nbdi",
+            "image_shape": list(image_shape) if image_shape else None, "uses_images": use_images,
+            "frame_stack": cfg.frame_stack, "horizon": h, "mode": cfg.mode, "data": str(cfg.data),
+            "labels": str(cfg.labels), "train_episodes": train_eps.tolist(), "val_episodes": val_eps.tolist()}
+
+    def save(path, with_opt: bool):
+        from ..io import atomic_path
+
+        obj = {"model": model.state_dict(), "model_cfg": dataclasses.asdict(model_cfg),
+               "normaliser": normaliser.state_dict(), "meta": meta}
+        if with_opt:
+            obj.update(opt=opt.state_dict(), state=state, rng=rng.bit_generator.state,
+                       torch_rng=torch.get_rng_state())
+        with atomic_path(path, suffix=".pt") as tmp:
+            torch.save(obj, tmp)
+
+    @torch.no_grad()
+    def validate() -> dict[str, float]:
+        if len(val_seg[0]) == 0:
+            return {}
+        model.eval()
+        sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "action_mse": 0.0, "prior_nll": 0.0}
+        preds, trues = [], []
+        n_seg, n_steps = 0, 0
+        for lo in range(0, len(val_seg[0]), 512):
+            b = data.batch(*(a[lo:lo + 512] for a in val_seg), h)
+            out = model.losses(b, sample=False)
+            m = b["mask"]
+            nb, nv = len(b["lengths"]), int(m.sum())
+            for k in ("loss", "rec", "kl", "prior"):
+                sums[k] += float(out[k]) * nb
+            sums["action_mse"] += float((((out["pred_action"] - b["action"]) ** 2).mean(-1) * m).sum())
+            mu_q, mu_p, ls_p = out["mu_q"], out["mu_p"], out["logstd_p"]
+            nll = (0.5 * ((mu_q - mu_p) / ls_p.exp()) ** 2 + ls_p + 0.5 * math.log(2 * math.pi)).sum(-1)
+            sums["prior_nll"] += float(nll.sum())
+            if model.termination:
+                preds.append((torch.sigmoid(out["termination_logits"]) > 0.5)[m].numpy())
+                trues.append((b["beta"] > 0.5)[m].numpy())
+            n_seg += nb
+            n_steps += nv
+        model.train()
+        res = {k: sums[k] / n_seg for k in ("loss", "rec", "kl", "prior", "prior_nll")}
+        res["action_mse"] = sums["action_mse"] / max(1, n_steps)
+        if preds:
+            p, r, f = _prf(np.concatenate(preds), np.concatenate(trues))
+            res.update(termination_precision=p, termination_recall=r, termination_f1=f)
+        return res
+
+    t0 = time.perf_counter()
+    model.train()
+    bar = progress_bar(total=cfg.epochs * steps_per_epoch, initial=state["epoch"] * steps_per_epoch,
+                       desc=f"fitting skills ({cfg.mode})", unit="step", disable=not progress)
+    n_tr = len(train_seg[0])
+    while state["epoch"] < cfg.epochs:
+        sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "termination": 0.0}
+        for _ in range(steps_per_epoch):
+            pick = rng.integers(0, n_tr, cfg.batch_size)
+            b = data.batch(*(a[pick] for a in train_seg), h)
+            out = model.losses(b)
+            opt.zero_grad(set_to_none=True)
+            out["loss"].backward()
+            opt.step()
+            for k in sums:
+                if k in out:
+                    sums[k] += out[k].item()
+            bar.update(1)
+        state["epoch"] += 1
+        val = validate()
+        row = {"epoch": state["epoch"], "step": state["epoch"] * steps_per_epoch}
+        row.update({f"train_{k}": v / steps_per_epoch for k, v in sums.items()})
+        for k in ("loss", "rec", "kl", "prior", "action_mse", "prior_nll", "termination_precision",
+                  "termination_recall", "termination_f1"):
+            row[f"val_{k}"] = val.get(k, float("nan"))
+        row["elapsed_s"] = time.perf_counter() - t0
+        run.log_metrics(row)
+        score = val.get("loss", row["train_loss"])
+        if score < state["best_val"]:
+            state["best_val"] = score
+            save(best_path, with_opt=False)
+        save(last_path, with_opt=True)
+        bar.set_postfix(val=f"{score:.3f}", f1=f"{val.get('termination_f1', float('nan')):.2f}")
+    bar.close()
+    rows = read_metrics(run.path)
+    if rows:
+        ep = [int(r["epoch"]) for r in rows]
+        curves = {k: [float(r[k]) for r in rows] for k in ("train_loss", "val_loss", "val_action_mse", "val_prior_nll")}
+        if cfg.mode == "nbdi":
+            curves["val_termination_f1"] = [float(r["val_termination_f1"]) for r in rows]
+        plot_curves(run.path / "plots" / "loss.png", ep, curves, xlabel="epoch", title=f"skill model ({cfg.mode})")
+    last = rows[-1] if rows else {}
+    summary = {"mode": cfg.mode, "horizon": h, "epochs": state["epoch"], "steps_per_epoch": steps_per_epoch,
+               "train_segments": int(n_tr), "val_segments": int(len(val_seg[0])), "best_val_loss": state["best_val"],
+               "seconds": time.perf_counter() - t0}
+    for k in ("val_action_mse", "val_termination_precision", "val_termination_recall", "val_termination_f1",
+              "val_kl", "val_prior_nll"):
+        if k in last:
+            summary[k] = float(last[k])
+    run.log(f"done: {summary}")
+    run.close()
+    ds.close()
+    return summary

@@ -1,0 +1,159 @@
+"""The skill model: known answers on synthetic primitives, padding invariance, modes, runtime API."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from nbdi.cli import main
+from nbdi.data import TrajectoryDataset, save_dataset
+from nbdi.novelty.io import write_labels
+from nbdi.novelty.labels import segment, summarise
+from nbdi.skills.data import fixed_segments, nbdi_segments
+from nbdi.skills.model import SkillModel, SkillModelConfig, gaussian_kl
+from nbdi.skills.train import LoadedSkills, SkillFitConfig, fit_skills
+
+DIRS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
+
+
+def primitives_dataset(n_episodes=300, seed=0, noise=0.05):
+    """Episodes of 2-3 straight motions of random length 5-15 along a corridor; the observation is
+    the previous action and the distance to the wall ahead, where the agent turns. The decision
+    points are the first steps of every motion after the first. Episodes end 1-4 steps before
+    the last wall (at a goal, not at a turn), so every turn is a labelled decision point."""
+    rng = np.random.default_rng(seed)
+    eps, dps = [], []
+    for _ in range(n_episodes):
+        prev_a, d_prev = np.zeros(2), -1
+        obs, acts, dp = [], [], []
+        n_prim = int(rng.integers(2, 4))
+        for p in range(n_prim):
+            d = int(rng.choice([i for i in range(4) if i != d_prev]))
+            d_prev = d
+            length = int(rng.integers(5, 16))
+            stop = length - int(rng.integers(1, 5)) if p == n_prim - 1 else length
+            for j in range(stop):
+                a = DIRS[d] + noise * rng.standard_normal(2)
+                obs.append(np.r_[prev_a, 0.1 * (length - j)])
+                acts.append(a)
+                dp.append(j == 0 and p > 0)
+                prev_a = a
+        eps.append({"observations": np.asarray(obs, np.float32), "actions": np.asarray(acts, np.float32)})
+        dps.append(np.asarray(dp))
+    return TrajectoryDataset.from_episodes(eps), np.concatenate(dps)
+
+
+@pytest.fixture(scope="module")
+def primitives(tmp_path_factory):
+    root = tmp_path_factory.mktemp("prim")
+    ds, dp = primitives_dataset()
+    data = save_dataset(ds, root / "prim.h5")
+    novelty = dp.astype(float)  # a perfect novelty signal: 1 at the switches
+    seg = segment(novelty, ds.starts, ds.lengths, 0.5, 30)
+    labels = write_labels(root / "labels.h5", novelty, ds.starts, ds.lengths, seg,
+                          summarise(seg, 0.5, None, 30, "state_action", "threshold"))
+    return data, labels, root
+
+
+def test_termination_at_switches_and_action_reconstruction(primitives):
+    data, labels, root = primitives
+    # vector data: the kitchen preset, alpha = 5e-4
+    s = fit_skills(SkillFitConfig(data=str(data), labels=str(labels), epochs=5, steps_per_epoch=150),
+                   root / "nbdi", progress=False)
+    assert s["val_termination_f1"] >= 0.8
+    # per-dimension MSE; the action noise alone is 0.0025, predicting from the state alone ~0.027
+    assert s["val_action_mse"] < 0.01
+    # the runtime API: closed-loop decoding, batched over "environments"
+    skills = LoadedSkills.load(root / "nbdi")
+    ds = TrajectoryDataset.from_episodes([primitives_dataset(1, seed=5)[0].episode(0)])
+    obs = ds["observations"]
+    mu, logstd = skills.prior(obs[:4])
+    assert mu.shape == (4, skills.latent_dim) and logstd.shape == (4, skills.latent_dim)
+    a, p = skills.act(mu, obs[:4])
+    assert a.shape == (4, 2) and p.shape == (4,) and ((p >= 0) & (p <= 1)).all()
+
+
+def test_spirl_mode_ignores_labels(primitives, tmp_path):
+    data, labels, root = primitives
+    base = dict(data=str(data), mode="spirl", epochs=1, steps_per_epoch=20, preset="none")
+    a = fit_skills(SkillFitConfig(labels=str(labels), **base), tmp_path / "a", progress=False)
+    b = fit_skills(SkillFitConfig(labels="", **base), tmp_path / "b", progress=False)
+    assert a["best_val_loss"] == b["best_val_loss"] and a["horizon"] == 10
+    assert "val_termination_f1" not in a or np.isnan(a.get("val_termination_f1", np.nan))
+    sk = LoadedSkills.load(tmp_path / "a")
+    assert sk.horizon == 10 and not sk.model.termination
+    _, p = sk.act(np.zeros((3, sk.latent_dim)), np.zeros((3, 3)))
+    assert (p == 0).all()
+
+
+def _batch(lengths, h, state_dim=3, action_dim=2, seed=0, pad_value=0.0):
+    g = torch.Generator().manual_seed(seed)
+    b = len(lengths)
+    lengths = torch.as_tensor(lengths)
+    mask = torch.arange(h)[None] < lengths[:, None]
+    state = torch.randn(b, h, state_dim, generator=g)
+    action = torch.randn(b, h, action_dim, generator=g)
+    beta = (torch.rand(b, h, generator=g) > 0.8).float()
+    for x in (state, action):
+        x[~mask] = pad_value
+    beta[~mask] = pad_value
+    return {"state": state, "action": action, "beta": beta * mask, "mask": mask, "lengths": lengths}
+
+
+def test_padding_never_changes_the_loss():
+    torch.manual_seed(0)
+    model = SkillModel(SkillModelConfig(), 3, 2, termination=True)
+    short = _batch([3, 5, 2], 5)
+    longer = {k: v.clone() for k, v in short.items()}
+    # pad to H = 9 with garbage in the padding
+    for k in ("state", "action", "beta"):
+        v = short[k]
+        pad = torch.full((v.shape[0], 4, *v.shape[2:]), 123.0)
+        longer[k] = torch.cat([v, pad], dim=1)
+    longer["mask"] = torch.cat([short["mask"], torch.zeros(3, 4, dtype=torch.bool)], dim=1)
+    a, b = model.losses(short, sample=False), model.losses(longer, sample=False)
+    for k in ("loss", "rec", "kl", "prior", "termination"):
+        assert torch.allclose(a[k], b[k], atol=1e-6), k
+
+
+def test_segments_by_hand():
+    dp = np.array([0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0], bool)
+    rows, k, ended = nbdi_segments(dp, np.array([0, 10]), np.array([10, 4]), 3)
+    assert k.tolist() == [2, 1, 3, 3, 2, 1, 3, 3, 2, 1, 1, 3, 2, 1]
+    assert ended.astype(int).tolist() == [1, 1, 0, 0, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0]
+    rows, k, ended = fixed_segments(np.array([0, 10]), np.array([10, 4]), 5)
+    assert rows.tolist() == [0, 1, 2, 3, 4, 5] and (k == 5).all() and not ended.any()
+
+
+def test_gaussian_kl_against_monte_carlo():
+    g = torch.Generator().manual_seed(1)
+    mu_q, ls_q = torch.randn(4, generator=g), 0.3 * torch.randn(4, generator=g)
+    mu_p, ls_p = torch.randn(4, generator=g), 0.3 * torch.randn(4, generator=g)
+    x = mu_q + ls_q.exp() * torch.randn(200_000, 4, generator=g)
+    logq = (-0.5 * ((x - mu_q) / ls_q.exp()) ** 2 - ls_q).sum(-1)
+    logp = (-0.5 * ((x - mu_p) / ls_p.exp()) ** 2 - ls_p).sum(-1)
+    assert float(gaussian_kl(mu_q, ls_q, mu_p, ls_p)) == pytest.approx(float((logq - logp).mean()), rel=0.02)
+
+
+def test_fit_command_and_errors(primitives, tmp_path, capsys):
+    data, labels, root = primitives
+    assert main(["skills", "fit", "--data", str(data), "--labels", str(labels), "--out", str(tmp_path / "r"),
+                 "--epochs", "1", "--set", "steps_per_epoch=10"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["mode"] == "nbdi" and s["horizon"] == 30 and s["epochs"] == 1
+    assert (tmp_path / "r" / "plots" / "loss.png").exists()
+    # resume with more epochs continues where it stopped
+    assert main(["skills", "fit", "--data", str(data), "--labels", str(labels), "--out", str(tmp_path / "r"),
+                 "--epochs", "2", "--set", "steps_per_epoch=10", "--resume"]) == 0
+    assert json.loads(capsys.readouterr().out)["epochs"] == 2
+    from nbdi.runs import read_metrics
+
+    assert [r["epoch"] for r in read_metrics(tmp_path / "r")] == ["1", "2"]
+    assert main(["skills", "fit", "--data", str(data), "--out", str(tmp_path / "q")]) == 2
+    assert "nbdi mode needs --labels" in capsys.readouterr().err
+    other = save_dataset(TrajectoryDataset.from_episodes([{"observations": np.zeros((5, 3), np.float32),
+                                                          "actions": np.zeros((5, 2), np.float32)}]),
+                         tmp_path / "o.h5")
+    assert main(["skills", "fit", "--data", str(other), "--labels", str(labels), "--out", str(tmp_path / "w")]) == 2
+    assert "labels made from another dataset" in capsys.readouterr().err
