@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 COMMAND_MODULES = [
@@ -53,6 +54,19 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--overwrite", action="store_true", help="replace the results in an existing run folder")
 
 
+def config_from_args(cls, args, flags: dict[str, str], extra: tuple[str, ...] = ()):
+    """The typed config of a command: defaults, then ``--config FILE``, then ``--set k=v``, then
+    ``extra`` and the command's own flags (``{attribute of args: config key}``) that were given."""
+    from .config import load_config
+
+    overrides = list(getattr(args, "overrides", [])) + list(extra)
+    for flag, key in flags.items():
+        value = getattr(args, flag, None)
+        if value is not None:
+            overrides.append(f"{key}={value}")
+    return load_config(cls, getattr(args, "config", None), overrides)
+
+
 def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError
     from .data.errors import DatasetError
@@ -66,7 +80,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if args.command is None else 2
     try:
         return int(args.func(args) or 0)
-    except (DatasetError, ConfigError, RunFolderError) as exc:
+    except (DatasetError, ConfigError, RunFolderError, ValueError) as exc:
+        # bad input (data, config, layout, arguments): one line naming the problem; a
+        # programming error raises something else and keeps its traceback. NBDI_DEBUG=1 shows all.
+        if os.environ.get("NBDI_DEBUG"):
+            raise
         print(f"nbdi: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

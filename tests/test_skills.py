@@ -80,7 +80,7 @@ def test_spirl_mode_ignores_labels(primitives, tmp_path):
     a = fit_skills(SkillFitConfig(labels=str(labels), **base), tmp_path / "a", progress=False)
     b = fit_skills(SkillFitConfig(labels="", **base), tmp_path / "b", progress=False)
     assert a["best_val_loss"] == b["best_val_loss"] and a["horizon"] == 10
-    assert "val_termination_f1" not in a or np.isnan(a.get("val_termination_f1", np.nan))
+    assert "val_termination_f1" not in a
     sk = LoadedSkills.load(tmp_path / "a")
     assert sk.horizon == 10 and not sk.model.termination
     _, p = sk.act(np.zeros((3, sk.latent_dim)), np.zeros((3, 3)))

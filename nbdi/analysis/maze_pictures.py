@@ -157,12 +157,7 @@ def maze_info(spec: str) -> dict:
 
 
 def cmd_info(args) -> int:
-    from ..config import ConfigError
-
-    try:
-        info = maze_info(args.maze)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    info = maze_info(args.maze)
     if args.json:
         print(json.dumps(info))
     else:
@@ -172,15 +167,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from ..config import ConfigError
-    from ..data.errors import DatasetError
-
-    try:
-        result = render_maze(args.maze, args.out, args.data, args.episodes, args.seed)
-    except ValueError as exc:
-        if isinstance(exc, (ConfigError, DatasetError)):
-            raise
-        raise ConfigError(str(exc)) from None
+    result = render_maze(args.maze, args.out, args.data, args.episodes, args.seed)
     print(f"wrote {result['png']}" + (f" and {result['views_png']}" if result["views_png"] else ""),
           file=sys.stderr)
     return 0

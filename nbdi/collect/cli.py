@@ -36,24 +36,14 @@ def add_commands(sub) -> None:
 def cmd_collect_maze(args) -> int:
     from pathlib import Path
 
-    from ..config import ConfigError, load_config
+    from ..cli import config_from_args
     from ..data.errors import DatasetError
     from .maze import MazeCollectConfig, collect_maze
 
-    overrides = list(args.overrides)
-    for key in ("episodes", "seed", "workers", "noise"):
-        v = getattr(args, key)
-        if v is not None:
-            overrides.append(f"{key}={v}")
-    cfg = load_config(MazeCollectConfig, args.config, overrides)
+    cfg = config_from_args(MazeCollectConfig, args, {k: k for k in ("episodes", "seed", "workers", "noise")})
     if Path(args.out).exists() and not args.force:
         raise DatasetError("output exists; pass --force to replace it", path=args.out)
-    try:
-        summary = collect_maze(cfg, args.out, overwrite=args.force)
-    except ValueError as exc:
-        if isinstance(exc, (ConfigError, DatasetError)):
-            raise
-        raise ConfigError(str(exc)) from None
+    summary = collect_maze(cfg, args.out, overwrite=args.force)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -140,18 +140,14 @@ def cmd_synthetic(args) -> int:
 def cmd_sample(args) -> int:
     import numpy as np
 
-    from ..config import load_config
+    from ..cli import config_from_args
     from ..progress import progress_bar
     from ..runs import Run
     from ..seeding import seed_everything
     from . import load_dataset
 
-    overrides = list(args.overrides) + [f"data={args.path}"]
-    for flag, key in (("batch_size", "batch_size"), ("length", "length"), ("min_length", "min_length"),
-                      ("batches", "batches"), ("seed", "seed")):
-        if getattr(args, flag) is not None:
-            overrides.append(f"{key}={getattr(args, flag)}")
-    cfg = load_config(SampleConfig, args.config, overrides)
+    cfg = config_from_args(SampleConfig, args, {k: k for k in ("batch_size", "length", "min_length", "batches",
+                                                                "seed")}, extra=(f"data={args.path}",))
     ds = load_dataset(cfg.data)
     rng = seed_everything(cfg.seed)
     keys = [k for k in ("observations", "actions") if k in ds]

@@ -356,20 +356,11 @@ def cmd_grid_compare(args) -> int:
 
 
 def cmd_grid_study(args) -> int:
-    from ..config import ConfigError, load_config
+    from ..cli import config_from_args
 
-    overrides = list(args.overrides)
-    for key in ("layout", "size", "seed", "regime", "trajectories", "percentile"):
-        v = getattr(args, key)
-        if v is not None:
-            overrides.append(f"{key}={v}")
-    cfg = load_config(GridStudyConfig, args.config, overrides)
-    try:
-        result = run_grid_study(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
-    except ValueError as exc:
-        if isinstance(exc, ConfigError):
-            raise
-        raise ConfigError(str(exc)) from None
+    cfg = config_from_args(GridStudyConfig, args, {k: k for k in ("layout", "size", "seed", "regime",
+                                                                   "trajectories", "percentile")})
+    result = run_grid_study(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
     print(result["summary"], end="")
     print(f"results in {args.out}/ (maps.json, summary.txt, plots/)", file=sys.stderr)
     return 0

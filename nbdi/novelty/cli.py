@@ -80,20 +80,12 @@ def add_commands(sub) -> None:
 
 
 def cmd_fit(args) -> int:
-    from ..config import ConfigError, load_config
+    from ..cli import config_from_args
     from .train import NoveltyFitConfig, fit_novelty
 
-    overrides = list(args.overrides) + [f"data={args.data}"]
-    for flag, key in (("obs", "icm.obs"), ("steps", "steps"), ("seed", "seed")):
-        if getattr(args, flag) is not None:
-            overrides.append(f"{key}={getattr(args, flag)}")
-    cfg = load_config(NoveltyFitConfig, args.config, overrides)
-    try:
-        summary = fit_novelty(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
-    except ValueError as exc:
-        if isinstance(exc, ConfigError) or type(exc).__name__ in ("DatasetError", "RunFolderError"):
-            raise
-        raise ConfigError(str(exc)) from None
+    cfg = config_from_args(NoveltyFitConfig, args, {"obs": "icm.obs", "steps": "steps", "seed": "seed"},
+                           extra=(f"data={args.data}",))
+    summary = fit_novelty(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
     print(json.dumps(summary))
     return 0
 

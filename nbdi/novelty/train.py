@@ -252,7 +252,7 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
         icm.train()
         return {k: v / len(val_rows) for k, v in tot.items()}
 
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() - state.get("elapsed_s", 0.0)  # elapsed time carries over a resume
     icm.train()
     if state["phase"] == "icm":
         bar = progress_bar(total=cfg.steps, initial=state["step"], desc="fitting ICM", unit="step",
@@ -278,6 +278,7 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
                        "train_forward": run_loss["forward"] / n_run,
                        "val_loss": val.get("loss", float("nan")), "val_inverse": val.get("inverse", float("nan")),
                        "val_forward": val.get("forward", float("nan")), "elapsed_s": time.perf_counter() - t0}
+                state["elapsed_s"] = row["elapsed_s"]
                 run.log_metrics(row)
                 run_loss = {k: 0.0 for k in run_loss}
                 n_run = 0

@@ -34,21 +34,11 @@ def add_commands(sub) -> None:
 
 
 def cmd_fit(args) -> int:
-    from ..config import ConfigError, load_config
+    from ..cli import config_from_args
     from .train import SkillFitConfig, fit_skills
 
-    overrides = list(args.overrides) + [f"data={args.data}"]
-    for flag, key in (("labels", "labels"), ("mode", "mode"), ("epochs", "epochs"),
-                      ("max_skill_length", "max_skill_length"), ("seed", "seed")):
-        v = getattr(args, flag)
-        if v is not None:
-            overrides.append(f"{key}={v}")
-    cfg = load_config(SkillFitConfig, args.config, overrides)
-    try:
-        summary = fit_skills(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
-    except ValueError as exc:
-        if isinstance(exc, ConfigError) or type(exc).__name__ in ("DatasetError", "RunFolderError"):
-            raise
-        raise ConfigError(str(exc)) from None
+    cfg = config_from_args(SkillFitConfig, args, {k: k for k in ("labels", "mode", "epochs", "max_skill_length",
+                                                                  "seed")}, extra=(f"data={args.data}",))
+    summary = fit_skills(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
     print(json.dumps(summary))
     return 0

@@ -31,7 +31,7 @@ class SkillModelConfig:
     decoder_layers: int = 6  # hidden layers of the decoder MLP
     prior_hidden: int = 128
     prior_layers: int = 6
-    conv_channels: list[int] = field(default_factory=lambda: [16, 32, 32])
+    conv_channels: list[int] = field(default_factory=lambda: [8, 16, 32])  # as the ICM (paper)
     image_features: int = 64  # conv features joined to the state (image observations)
     alpha: float = 1e-2  # KL weight: maze 1e-2, kitchen 5e-4, stacking 1e-4 (SPiRL configs)
     termination_weight: float = 1.0

@@ -232,7 +232,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
             res.update(termination_precision=p, termination_recall=r, termination_f1=f)
         return res
 
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() - state.get("elapsed_s", 0.0)  # elapsed time carries over a resume
     model.train()
     bar = progress_bar(total=cfg.epochs * steps_per_epoch, initial=state["epoch"] * steps_per_epoch,
                        desc=f"fitting skills ({cfg.mode})", unit="step", disable=not progress)
@@ -257,7 +257,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         for k in ("loss", "rec", "kl", "prior", "action_mse", "prior_nll", "termination_precision",
                   "termination_recall", "termination_f1"):
             row[f"val_{k}"] = val.get(k, float("nan"))
-        row["elapsed_s"] = time.perf_counter() - t0
+        row["elapsed_s"] = state["elapsed_s"] = time.perf_counter() - t0
         run.log_metrics(row)
         score = val.get("loss", row["train_loss"])
         if score < state["best_val"]:
@@ -279,7 +279,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
                "seconds": time.perf_counter() - t0}
     for k in ("val_action_mse", "val_termination_precision", "val_termination_recall", "val_termination_f1",
               "val_kl", "val_prior_nll"):
-        if k in last:
+        if k in last and math.isfinite(float(last[k])):  # spirl mode has no termination metrics
             summary[k] = float(last[k])
     run.log(f"done: {summary}")
     run.close()
