@@ -8,7 +8,9 @@
 - prior ``p(z | s_i)``: an MLP (hidden 128, 6 layers) on the state, or a conv net plus state on
   image observations; trained with ``KL(sg(q) || p)``.
 
-Loss ``L_rec + alpha * KL(q || N(0, I)) + KL(sg(q) || p) [+ w * BCE(beta)]``, all over valid steps.
+Loss ``L_rec + alpha * KL(q || N(0, I)) + KL(sg(q) || p) [+ w * BCE(beta)]``, all over valid steps,
+each reduced as SPiRL does (a mean over elements: step x action dim, latent dim), so that SPiRL's
+``alpha`` values mean the same here.
 ``termination=False`` (SPiRL) drops the termination head and its loss: the same model otherwise.
 """
 
@@ -160,15 +162,18 @@ class SkillModel(nn.Module):
         flat_action = action.reshape(-1, action.shape[-1])[valid]
         flat_pred = out_flat[:, :self.action_dim]
         n_valid = max(1, int(valid.sum()))
-        rec = 0.5 * ((flat_pred - flat_action) ** 2).sum(-1).sum() / n_valid
+        # SPiRL's reductions, so that its alpha values carry over: every term is a mean over its
+        # elements (valid step x action dim for the reconstruction, latent dim for the KLs)
+        rec = 0.5 * ((flat_pred - flat_action) ** 2).mean(-1).sum() / n_valid
         pred_a = torch.zeros_like(action).reshape(-1, action.shape[-1])
         pred_a[valid] = flat_pred.detach()
         pred_a = pred_a.reshape(action.shape)
-        kl = gaussian_kl(mu_q, ls_q, torch.zeros_like(mu_q), torch.zeros_like(ls_q)).mean()
+        nz = mu_q.shape[-1]
+        kl = gaussian_kl(mu_q, ls_q, torch.zeros_like(mu_q), torch.zeros_like(ls_q)).mean() / nz
         first_state = state[:, 0]
         first_image = image[:, 0] if image is not None else None
         mu_p, ls_p = self.prior_dist(first_state, first_image)
-        prior = gaussian_kl(mu_q.detach(), ls_q.detach(), mu_p, ls_p).mean()
+        prior = gaussian_kl(mu_q.detach(), ls_q.detach(), mu_p, ls_p).mean() / nz
         total = rec + self.cfg.alpha * kl + prior
         out = {"rec": rec, "kl": kl, "prior": prior}
         if self.termination:
