@@ -1,7 +1,5 @@
 """Readers of the formats users already have: SPiRL folders, D4RL-style HDF5, Minari."""
 
-import json
-import os
 
 import h5py
 import numpy as np

@@ -12,7 +12,7 @@ from nbdi.analysis.termination_improvement import OptionTable, evaluate_goal, te
 from nbdi.baselines.bpe import learn_bpe
 from nbdi.baselines.relative_novelty import relative_novelty_scores, state_novelty, visit_counts
 from nbdi.cli import main
-from nbdi.envs.grid_maze import GRID8, GridMazeEnv, Layout, ShortestPathExpert, generate_layout
+from nbdi.envs.grid_maze import GRID8, Layout, ShortestPathExpert, generate_layout
 from nbdi.experiments.grid_study import GridStudyConfig, cell_degrees, collect, compute_maps
 from nbdi.novelty.counts import CountNovelty
 

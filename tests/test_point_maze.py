@@ -4,7 +4,6 @@ import json
 
 import gymnasium as gym
 import numpy as np
-import pytest
 
 import nbdi.envs  # noqa: F401
 from nbdi.cli import main

@@ -31,7 +31,7 @@ import numpy as np
 
 from .grid_maze import Layout
 from .maze_layouts import DownstreamMaze, resolve_maze
-from .maze_view import MazeViewRenderer, cell_centre_xy, xy_to_uv
+from .maze_view import MazeViewRenderer, xy_to_uv
 
 
 def _point_maze_class():
@@ -183,7 +183,3 @@ class PointMazeNavEnv(gym.Env):
 
     def close(self):
         self._pm.close()
-
-
-def goal_xy_of(cell: tuple[int, int], layout: Layout) -> np.ndarray:
-    return cell_centre_xy(cell, layout)

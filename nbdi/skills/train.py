@@ -23,7 +23,7 @@ import torch
 from ..data import DatasetError, load_dataset
 from ..novelty.data import Normaliser
 from .data import SkillData, fixed_segments, nbdi_segments
-from .model import SkillModel, SkillModelConfig, gaussian_kl
+from .model import SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
 ALPHA_PRESETS = {"maze": 1e-2, "kitchen": 5e-4, "stacking": 1e-4}  # SPiRL configs
