@@ -40,6 +40,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def add_group(sub, name: str, help: str, description: str, metavar: str = "SUBCOMMAND"):
+    """A command group (``nbdi NAME ...``); without a subcommand it prints its own help."""
+    group = sub.add_parser(name, help=help, description=description)
+    group.set_defaults(group_parser=group)
+    return group.add_subparsers(dest=f"{name}_command", metavar=metavar)
+
+
 def add_config_arguments(p: argparse.ArgumentParser) -> None:
     """``--config FILE`` and repeatable ``--set key=value``, for commands with a typed config."""
     p.add_argument("--config", metavar="YAML", help="load config values from a YAML file "

@@ -95,6 +95,16 @@ def _fmt(v: Any) -> Any:
     return v
 
 
+def best_checkpoint(run: str | os.PathLike, what: str, command: str) -> Path:
+    """``RUN/checkpoints/best.pt`` (or ``run`` itself when it is a file), or a clear error."""
+    p = Path(run)
+    path = p / "checkpoints" / "best.pt" if p.is_dir() else p
+    if not path.exists():
+        raise RunFolderError(f"{p}: no trained {what} here (expected checkpoints/best.pt; run "
+                             f"`{command}` first)")
+    return path
+
+
 def read_metrics(path: str | os.PathLike) -> list[dict[str, str]]:
     p = Path(path)
     if p.is_dir():

@@ -119,11 +119,11 @@ def render_maze(spec: str, out: str | Path, data: str | None = None, max_episode
 
 
 def add_commands(sub) -> None:
-    group = sub.add_parser("maze", help="PointMaze layouts: render them, print their facts",
-                           description="The PointMaze layouts: 20x20 training mazes (train:SEED) and the "
-                                       "downstream mazes maze30 and maze40.")
-    group.set_defaults(group_parser=group)
-    gsub = group.add_subparsers(dest="maze_command", metavar="SUBCOMMAND")
+    from ..cli import add_group
+
+    gsub = add_group(sub, "maze", help="PointMaze layouts: render them, print their facts",
+                     description="The PointMaze layouts: 20x20 training mazes (train:SEED) and the "
+                                 "downstream mazes maze30 and maze40.")
     p = gsub.add_parser("render", help="draw a maze, its start and goal, and trajectories",
                         description="Draw the maze (walls black), start and goal, and either the "
                                     "trajectories of a dataset recorded in it (--data) or one expert "

@@ -6,13 +6,11 @@ import json
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments
+    from ..cli import add_config_arguments, add_group
 
-    group = sub.add_parser("collect", help="collect demonstration datasets with scripted experts",
-                           description="Collect task-agnostic demonstrations with scripted experts into "
-                                       "a native nbdi dataset.")
-    group.set_defaults(group_parser=group)
-    gsub = group.add_subparsers(dest="collect_command", metavar="ENV")
+    gsub = add_group(sub, "collect", help="collect demonstration datasets with scripted experts",
+                     description="Collect task-agnostic demonstrations with scripted experts into "
+                                 "a native nbdi dataset.", metavar="ENV")
     p = gsub.add_parser(
         "maze", help="PointMaze demonstrations in random 20x20 mazes (planner + PD expert)",
         description="Run the planner expert (shortest path on the cell graph + waypoint PD control) on "

@@ -24,13 +24,11 @@ class SampleConfig:
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_run_arguments
+    from ..cli import add_config_arguments, add_group, add_run_arguments
 
-    group = sub.add_parser("data", help="inspect, convert, sample and generate demonstration data",
-                           description="Demonstration datasets: inspect, convert to nbdi's native "
-                                       "HDF5 format, sample windows, generate synthetic data.")
-    gsub = group.add_subparsers(dest="data_command", metavar="SUBCOMMAND")
-    group.set_defaults(group_parser=group)
+    gsub = add_group(sub, "data", help="inspect, convert, sample and generate demonstration data",
+                     description="Demonstration datasets: inspect, convert to nbdi's native "
+                                 "HDF5 format, sample windows, generate synthetic data.")
 
     p = gsub.add_parser("inspect", help="summarise a dataset (format, episodes, keys, lengths)",
                         description="Detect the format of PATH, validate it, and print the number of "

@@ -9,14 +9,12 @@ from pathlib import Path
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_run_arguments
+    from ..cli import add_config_arguments, add_group, add_run_arguments
 
-    group = sub.add_parser("novelty", help="state-action novelty (ICM): fit, score, label, show",
-                           description="The state-action novelty module (ICM): its forward-prediction "
-                                       "error is the novelty chi(s, a); transitions above a percentile "
-                                       "threshold are decision points, where skills are cut.")
-    group.set_defaults(group_parser=group)
-    gsub = group.add_subparsers(dest="novelty_command", metavar="SUBCOMMAND")
+    gsub = add_group(sub, "novelty", help="state-action novelty (ICM): fit, score, label, show",
+                     description="The state-action novelty module (ICM): its forward-prediction "
+                                 "error is the novelty chi(s, a); transitions above a percentile "
+                                 "threshold are decision points, where skills are cut.")
 
     p = gsub.add_parser("fit", help="train the ICM (and the chi(s) network) on a dataset",
                         description="Train the ICM on PATH with an episode-wise train/validation split, "

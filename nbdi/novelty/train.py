@@ -91,12 +91,10 @@ class NoveltyModel:
 
     @classmethod
     def load(cls, run: str | Path) -> "NoveltyModel":
-        path = Path(run)
-        ckpt_path = path / "checkpoints" / "best.pt" if path.is_dir() else path
-        if not ckpt_path.exists():
-            raise DatasetError("no trained novelty model here (expected checkpoints/best.pt; run "
-                               "`nbdi novelty fit` first)", path=path)
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+        from ..runs import best_checkpoint
+
+        ckpt = torch.load(best_checkpoint(run, "novelty model", "nbdi novelty fit"), map_location="cpu",
+                          weights_only=False)
         icm_cfg = ICMConfig(**ckpt["icm_cfg"])
         dims = ckpt["dims"]
         icm = ICM(icm_cfg, dims["state_dim"], dims["action_dim"], discrete_actions=dims["discrete_actions"],

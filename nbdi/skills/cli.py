@@ -6,14 +6,12 @@ import json
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_run_arguments
+    from ..cli import add_config_arguments, add_group, add_run_arguments
 
-    group = sub.add_parser("skills", help="skill models: fit NBDI or SPiRL skills with a learned prior",
-                           description="Skill models: a posterior q(z | s, a, beta), a closed-loop decoder "
-                                       "p(a, beta | z, s) with a termination head, and a state-conditioned "
-                                       "prior p(z | s).")
-    group.set_defaults(group_parser=group)
-    gsub = group.add_subparsers(dest="skills_command", metavar="SUBCOMMAND")
+    gsub = add_group(sub, "skills", help="skill models: fit NBDI or SPiRL skills with a learned prior",
+                     description="Skill models: a posterior q(z | s, a, beta), a closed-loop decoder "
+                                 "p(a, beta | z, s) with a termination head, and a state-conditioned "
+                                 "prior p(z | s).")
     p = gsub.add_parser("fit", help="train a skill model on a dataset (and its decision-point labels)",
                         description="Train the skill model. --mode nbdi (default): variable-length skills "
                                     "that end at decision points (H = 30), from LABELS of `nbdi novelty "

@@ -64,12 +64,10 @@ class LoadedSkills:
 
     @classmethod
     def load(cls, run: str | Path) -> "LoadedSkills":
-        p = Path(run)
-        path = p / "checkpoints" / "best.pt" if p.is_dir() else p
-        if not path.exists():
-            raise DatasetError("no trained skill model here (expected checkpoints/best.pt; run "
-                               "`nbdi skills fit` first)", path=p)
-        ck = torch.load(path, map_location="cpu", weights_only=False)
+        from ..runs import best_checkpoint
+
+        ck = torch.load(best_checkpoint(run, "skill model", "nbdi skills fit"), map_location="cpu",
+                        weights_only=False)
         meta = ck["meta"]
         model = SkillModel(SkillModelConfig(**ck["model_cfg"]), meta["state_dim"], meta["action_dim"],
                            termination=meta["termination"],
