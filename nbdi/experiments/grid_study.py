@@ -159,14 +159,17 @@ def compute_maps(layout, demos: Demonstrations, eval_demos: Demonstrations, cfg:
     # BPE skills learned on the demonstrations, segmenting fresh goal-reaching trajectories
     bpe = learn_bpe(demos.actions, 4, cfg.bpe_vocab_size)
     ends, visits = np.zeros(n), np.zeros(n)
+    skill_lengths = []
     for c, a in zip(eval_demos.cells, eval_demos.actions):
+        cuts = bpe.boundaries(a)
         np.add.at(visits, c[:-1], 1)
-        np.add.at(ends, c[bpe.boundaries(a)], 1)
+        np.add.at(ends, c[cuts], 1)
+        if len(a):
+            skill_lengths.append(len(a) / (len(cuts) + 1))
     with np.errstate(invalid="ignore", divide="ignore"):
         maps["bpe_terminations"] = np.where(visits > 0, ends / visits, np.nan)
     info["bpe_vocab_size"] = bpe.vocab_size
-    info["bpe_mean_skill_length"] = float(np.mean([len(a) / (len(bpe.boundaries(a)) + 1)
-                                                   for a in eval_demos.actions if len(a)]))
+    info["bpe_mean_skill_length"] = float(np.mean(skill_lengths))
 
     # NBDI: decision points where chi(s,a) is in the top percentile of the data's transitions
     chi = np.concatenate([counts.score(c, a, "state_action") for c, a in zip(demos.cells, demos.actions)])

@@ -37,11 +37,8 @@ def add_commands(sub) -> None:
     p = gsub.add_parser("score", help="per-transition novelty for every episode of a dataset",
                         description="Score every transition of PATH with a trained model and write the "
                                     "per-step novelty (NaN where a step has no successor) to FILE.")
-    p.add_argument("--model", required=True, metavar="RUN")
-    p.add_argument("--data", required=True, metavar="PATH")
+    _model_data_measure(p, measure_help)
     p.add_argument("--out", metavar="FILE", help="output .h5 (default RUN/scores.h5)")
-    p.add_argument("--measure", default="state_action", choices=["state_action", "state", "conditional_action"],
-                   help=measure_help)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(func=cmd_score)
 
@@ -50,14 +47,11 @@ def add_commands(sub) -> None:
                                     "percentile of the data's novelty, or absolute) and segment skills: "
                                     "a skill ends just before the next decision point or after H steps. "
                                     "Writes per-step termination labels for the skill model.")
-    p.add_argument("--model", required=True, metavar="RUN")
-    p.add_argument("--data", required=True, metavar="PATH")
+    _model_data_measure(p, measure_help)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--percentile", type=float, help="threshold at this percentile of the novelty (default 97)")
     g.add_argument("--threshold", type=float, help="absolute threshold")
     p.add_argument("--max-skill-length", type=int, default=30, help="H (default 30)")
-    p.add_argument("--measure", default="state_action", choices=["state_action", "state", "conditional_action"],
-                   help=measure_help)
     p.add_argument("--segmentation", default="threshold", choices=["threshold", "cumsum"],
                    help="threshold: cut at decision points; cumsum: cut once the running novelty sum "
                         "reaches the threshold")
@@ -75,6 +69,13 @@ def add_commands(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_show)
+
+
+def _model_data_measure(p, measure_help: str) -> None:
+    p.add_argument("--model", required=True, metavar="RUN")
+    p.add_argument("--data", required=True, metavar="PATH")
+    p.add_argument("--measure", default="state_action", choices=["state_action", "state", "conditional_action"],
+                   help=measure_help)
 
 
 def cmd_fit(args) -> int:

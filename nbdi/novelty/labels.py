@@ -47,39 +47,33 @@ def segment_episode(novelty: np.ndarray, threshold: float, max_skill_length: int
     finite = np.where(np.isfinite(nov), nov, 0.0)
     dp = np.isfinite(nov) & (nov >= threshold)
     beta = np.zeros(t_len, dtype=np.int8)
-    starts, lengths, by_rule = [], [], []
-    i = 0
     if rule == "threshold":
         # next decision point strictly after each index: nxt[i] = min{j > i : dp[j]} (or T)
         nxt = np.full(t_len + 1, t_len, dtype=np.int64)
         for t in range(t_len - 1, -1, -1):
             nxt[t] = t + 1 if t + 1 < t_len and dp[t + 1] else nxt[t + 1]
-        while i < t_len:
-            k_rule = nxt[i] - i  # steps until the next decision point (or past the end)
-            k = min(h, k_rule, t_len - i)
-            ended = k_rule <= h and k == k_rule and nxt[i] < t_len and k < h
-            starts.append(i)
-            lengths.append(k)
-            by_rule.append(ended)
-            if ended:
-                beta[i + k - 1] = 1
-            i += k
+
+        def next_skill(i: int) -> tuple[int, bool]:
+            k_rule = int(nxt[i]) - i  # steps until the next decision point (or the end)
+            return min(h, k_rule, t_len - i), bool(nxt[i] < t_len and k_rule < h)
     else:
-        while i < t_len:
-            csum = np.cumsum(finite[i:min(t_len, i + h)])
-            hit = np.flatnonzero(csum >= threshold)
-            if len(hit) and hit[0] + 1 < h:
-                k, ended = int(hit[0]) + 1, True
-            else:
-                k, ended = min(h, t_len - i), False
-            if ended and i + k >= t_len:
-                ended = False  # no next skill to start: like an episode end, no label
-            starts.append(i)
-            lengths.append(k)
-            by_rule.append(ended)
-            if ended:
-                beta[i + k - 1] = 1
-            i += k
+        def next_skill(i: int) -> tuple[int, bool]:
+            hit = np.flatnonzero(np.cumsum(finite[i:min(t_len, i + h)]) >= threshold)
+            if len(hit) and hit[0] + 1 < h and i + hit[0] + 1 < t_len:
+                return int(hit[0]) + 1, True
+            # capped at H, or the sum fired on the episode's last step: no next skill, no label
+            return (int(hit[0]) + 1 if len(hit) and hit[0] + 1 < h else min(h, t_len - i)), False
+
+    starts, lengths, by_rule = [], [], []
+    i = 0
+    while i < t_len:
+        k, ended = next_skill(i)
+        starts.append(i)
+        lengths.append(k)
+        by_rule.append(ended)
+        if ended:
+            beta[i + k - 1] = 1
+        i += k
     return (np.asarray(starts, dtype=np.int64), np.asarray(lengths, dtype=np.int64), beta, dp,
             np.asarray(by_rule, dtype=bool))
 
