@@ -6,7 +6,9 @@ Kitchen-sized model: state 60, action 9, H = 30, batch 128, LSTM 128, decoder 6x
 6x128. The authors' model at these shapes takes about 65 ms per batch-128 step on a 2-core CPU
 (about 2,000 samples/s, the issue's figure); the target is at least 3x that. Also the maze image
 model (two stacked 32x32 views + state 4, action 2). Segment lengths are drawn like NBDI skills
-(uniform 5-30); "full" uses every step (SPiRL-style fixed length 30).
+(uniform 5-30); "full" uses every step (SPiRL-style fixed length 30). Each shape is timed in
+float32 and with bf16 autocast (the default ``precision: auto`` picks bf16 on CPUs with AMX /
+AVX512-BF16, as this machine has).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import time
 
 import torch
 
+from nbdi.precision import cpu_has_native_bf16
 from nbdi.skills.model import SkillModel, SkillModelConfig
 
 REFERENCE_MS = 65.0
@@ -53,15 +56,18 @@ def main() -> None:
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; reference: {REFERENCE_MS:.0f} ms/step "
           f"= {128 / REFERENCE_MS * 1000:.0f} samples/s")
-    kitchen = SkillModel(SkillModelConfig(alpha=5e-4), 60, 9, termination=True)
-    for full in (False, True):
-        dt = time_steps(kitchen, batch(128, 30, 60, 9, full))
-        sps = 128 / dt
-        print(f"  kitchen model, {'all 30 steps' if full else 'lengths 5-30'}: {dt * 1000:6.1f} ms/step, "
-              f"{sps:6.0f} samples/s, {REFERENCE_MS / (dt * 1000):.1f}x the reference (target 3x)")
-    maze = SkillModel(SkillModelConfig(), 4, 2, termination=True, image_shape=(32, 32, 6))
-    dt = time_steps(maze, batch(128, 30, 4, 2, False, image=(32, 32, 6)))
-    print(f"  maze image model, lengths 5-30: {dt * 1000:6.1f} ms/step, {128 / dt:6.0f} samples/s")
+    print(f"  native bf16 on this CPU: {cpu_has_native_bf16()}")
+    for precision in ("fp32", "bf16"):
+        kitchen = SkillModel(SkillModelConfig(alpha=5e-4, precision=precision), 60, 9, termination=True)
+        for full in (False, True):
+            dt = time_steps(kitchen, batch(128, 30, 60, 9, full))
+            sps = 128 / dt
+            print(f"  {precision} kitchen model, {'all 30 steps' if full else 'lengths 5-30'}: "
+                  f"{dt * 1000:6.1f} ms/step, {sps:6.0f} samples/s, "
+                  f"{REFERENCE_MS / (dt * 1000):.1f}x the reference (target 3x)")
+        maze = SkillModel(SkillModelConfig(precision=precision), 4, 2, termination=True, image_shape=(32, 32, 6))
+        dt = time_steps(maze, batch(128, 30, 4, 2, False, image=(32, 32, 6)))
+        print(f"  {precision} maze image model, lengths 5-30: {dt * 1000:6.1f} ms/step, {128 / dt:6.0f} samples/s")
 
 
 if __name__ == "__main__":

@@ -56,16 +56,19 @@ def primitives(tmp_path_factory):
     return data, labels, root
 
 
-def test_termination_at_switches_and_action_reconstruction(primitives):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_termination_at_switches_and_action_reconstruction(primitives, precision):
     data, labels, root = primitives
-    # vector data: the kitchen preset, alpha = 5e-4
-    s = fit_skills(SkillFitConfig(data=str(data), labels=str(labels), epochs=5, steps_per_epoch=150),
-                   root / "nbdi", progress=False)
+    # vector data: the kitchen preset, alpha = 5e-4; bf16 autocast must learn as well as fp32
+    cfg = SkillFitConfig(data=str(data), labels=str(labels), epochs=5, steps_per_epoch=150,
+                         model=SkillModelConfig(precision=precision))
+    s = fit_skills(cfg, root / f"nbdi_{precision}", progress=False)
     assert s["val_termination_f1"] >= 0.8
     # per-dimension MSE; the action noise alone is 0.0025, predicting from the state alone ~0.027
     assert s["val_action_mse"] < 0.01
     # the runtime API: closed-loop decoding, batched over "environments"
-    skills = LoadedSkills.load(root / "nbdi")
+    skills = LoadedSkills.load(root / f"nbdi_{precision}")
+    assert skills.model.cfg.precision == precision
     ds = TrajectoryDataset.from_episodes([primitives_dataset(1, seed=5)[0].episode(0)])
     obs = ds["observations"]
     mu, logstd = skills.prior(obs[:4])
@@ -101,9 +104,10 @@ def _batch(lengths, h, state_dim=3, action_dim=2, seed=0, pad_value=0.0):
     return {"state": state, "action": action, "beta": beta * mask, "mask": mask, "lengths": lengths}
 
 
-def test_padding_never_changes_the_loss():
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_padding_never_changes_the_loss(precision):
     torch.manual_seed(0)
-    model = SkillModel(SkillModelConfig(), 3, 2, termination=True)
+    model = SkillModel(SkillModelConfig(precision=precision), 3, 2, termination=True)
     short = _batch([3, 5, 2], 5)
     longer = {k: v.clone() for k, v in short.items()}
     # pad to H = 9 with garbage in the padding
@@ -115,6 +119,14 @@ def test_padding_never_changes_the_loss():
     a, b = model.losses(short, sample=False), model.losses(longer, sample=False)
     for k in ("loss", "rec", "kl", "prior", "termination"):
         assert torch.allclose(a[k], b[k], atol=1e-6), k
+
+
+def test_precision_names():
+    from nbdi.precision import resolve_precision
+
+    assert resolve_precision("fp32") == "fp32" and resolve_precision("auto") in ("fp32", "bf16")
+    with pytest.raises(ValueError, match="precision: expected one of auto, fp32, bf16, got 'fp16'"):
+        resolve_precision("fp16")
 
 
 def test_segments_by_hand():

@@ -23,6 +23,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..precision import resolve_precision
+
 
 @dataclass
 class SkillModelConfig:
@@ -38,6 +40,10 @@ class SkillModelConfig:
     alpha: float = 1e-2  # KL weight: maze 1e-2, kitchen 5e-4, stacking 1e-4 (SPiRL configs)
     termination_weight: float = 1.0
     termination_pos_weight: float = 1.0  # BCE weight of beta = 1 steps (they are rare)
+    # "bf16": run the networks' training forward pass under bfloat16 autocast (weights, optimiser
+    # state and losses stay float32); ~1.6x faster training on CPUs with AMX / AVX512-BF16.
+    # "auto" picks bf16 where the CPU has it natively (see nbdi.precision). Inference is float32.
+    precision: str = "auto"
 
 
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
@@ -116,11 +122,13 @@ class SkillModel(nn.Module):
         # Sequences are run in length buckets, each only as far as its longest member: skills that
         # end at decision points are often short, and the recurrence is most of the cost.
         lengths = lengths.to(torch.long)
-        h_last = x.new_empty(x.shape[0], self.cfg.lstm_hidden)
+        h_last = None
         order = torch.argsort(lengths)
         for idx in torch.chunk(order, max(1, min(self.cfg.lstm_buckets, len(order)))):
             steps = int(lengths[idx].max())
             out, _ = self.lstm(x[idx, :steps])
+            if h_last is None:
+                h_last = out.new_empty(x.shape[0], self.cfg.lstm_hidden)
             h_last[idx] = out[torch.arange(len(idx)), lengths[idx] - 1]
         mu, logstd = self.post_head(h_last).chunk(2, dim=-1)
         return mu, logstd.clamp(-10, 2)
@@ -138,6 +146,24 @@ class SkillModel(nn.Module):
             return out[..., :self.action_dim], out[..., self.action_dim]
         return out, None
 
+    def _forward_nets(self, batch, state, action, mask, image, lengths, sample):
+        """Posterior, decoder on the valid steps, prior: the part that autocast may run in bf16."""
+        if image is not None:  # convolve the valid steps only
+            valid_feats = self.dec_obs(state[mask], image[mask])
+            feats = valid_feats.new_zeros(*mask.shape, valid_feats.shape[-1])
+            feats[mask] = valid_feats
+        else:
+            feats = self.dec_obs(state)
+        mu_q, ls_q = (t.float() for t in self.posterior(feats, action, batch.get("beta"), lengths))
+        z = mu_q + ls_q.exp() * torch.randn_like(mu_q) if sample else mu_q  # sampled in float32
+        # decode the valid steps only: padding costs nothing and cannot leak into the loss
+        valid = mask.reshape(-1)
+        flat_feats = feats.reshape(-1, feats.shape[-1])[valid]
+        flat_z = z.unsqueeze(1).expand(-1, mask.shape[1], -1).reshape(-1, z.shape[-1])[valid]
+        out_flat = self.decoder(torch.cat([flat_z.to(flat_feats.dtype), flat_feats], dim=-1))
+        mu_p, ls_p = self.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
+        return mu_q, ls_q, out_flat, mu_p, ls_p
+
     # ------------------------------------------------------------------ training loss
     def losses(self, batch: dict, *, sample: bool = True) -> dict[str, torch.Tensor]:
         """``batch``: ``state (B, L, d)``, ``action (B, L, a)``, ``beta (B, L)``, ``mask (B, L)``,
@@ -146,19 +172,11 @@ class SkillModel(nn.Module):
         state, action, mask = batch["state"], batch["action"], batch["mask"]
         image = batch.get("image")
         lengths = batch["lengths"]
-        if image is not None:  # convolve the valid steps only
-            valid_feats = self.dec_obs(state[mask], image[mask])
-            feats = state.new_zeros(*mask.shape, valid_feats.shape[-1])
-            feats[mask] = valid_feats
-        else:
-            feats = self.dec_obs(state)
-        mu_q, ls_q = self.posterior(feats, action, batch.get("beta"), lengths)
-        z = mu_q + ls_q.exp() * torch.randn_like(mu_q) if sample else mu_q
-        # decode the valid steps only: padding costs nothing and cannot leak into the loss
+        bf16 = resolve_precision(self.cfg.precision) == "bf16"
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            nets = self._forward_nets(batch, state, action, mask, image, lengths, sample)
+        mu_q, ls_q, out_flat, mu_p, ls_p = (t.float() for t in nets)
         valid = mask.reshape(-1)
-        flat_feats = feats.reshape(-1, feats.shape[-1])[valid]
-        flat_z = z.unsqueeze(1).expand(-1, mask.shape[1], -1).reshape(-1, z.shape[-1])[valid]
-        out_flat = self.decoder(torch.cat([flat_z, flat_feats], dim=-1))
         flat_action = action.reshape(-1, action.shape[-1])[valid]
         flat_pred = out_flat[:, :self.action_dim]
         n_valid = max(1, int(valid.sum()))
@@ -170,9 +188,6 @@ class SkillModel(nn.Module):
         pred_a = pred_a.reshape(action.shape)
         nz = mu_q.shape[-1]
         kl = gaussian_kl(mu_q, ls_q, torch.zeros_like(mu_q), torch.zeros_like(ls_q)).mean() / nz
-        first_state = state[:, 0]
-        first_image = image[:, 0] if image is not None else None
-        mu_p, ls_p = self.prior_dist(first_state, first_image)
         prior = gaussian_kl(mu_q.detach(), ls_q.detach(), mu_p, ls_p).mean() / nz
         total = rec + self.cfg.alpha * kl + prior
         out = {"rec": rec, "kl": kl, "prior": prior}

@@ -23,6 +23,7 @@ import torch
 from ..data import DatasetError, load_dataset
 from ..novelty.data import Normaliser
 from .data import SkillData, fixed_segments, nbdi_segments
+from ..precision import resolve_precision
 from .model import SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
@@ -132,6 +133,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         raise ValueError(f"unknown preset '{cfg.preset}'")
     if preset != "none" and model_cfg.alpha == SkillModelConfig().alpha:
         model_cfg.alpha = ALPHA_PRESETS[preset]
+    model_cfg.precision = resolve_precision(model_cfg.precision)  # the run folder says which was used
     obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
     if obs_kind not in ("state", "both"):
         raise ValueError(f"obs must be state, both or auto, got '{cfg.obs}'")

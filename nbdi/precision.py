@@ -1,0 +1,36 @@
+"""Mixed precision on the CPU: bfloat16 autocast where the processor computes it natively.
+
+On CPUs with AMX or AVX512-BF16 (Intel Sapphire Rapids and later, AMD Zen 4 and later) oneDNN runs
+bf16 matrix products and LSTMs several times faster than float32; elsewhere bf16 is emulated and
+slower, so ``"auto"`` only picks it where the hardware has it. Weights, optimiser state and losses
+stay float32 either way (autocast only lowers the networks' forward products).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_has_native_bf16() -> bool:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            flags = set(line.split(":", 1)[1].split())
+            return bool(flags & {"amx_bf16", "avx512_bf16"})
+    return False
+
+
+def resolve_precision(precision: str) -> str:
+    """``"auto"`` -> ``"bf16"`` on CPUs with native bf16, else ``"fp32"``; others pass through."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    if precision == "auto":
+        return "bf16" if cpu_has_native_bf16() else "fp32"
+    return precision
