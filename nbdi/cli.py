@@ -15,6 +15,9 @@ COMMAND_MODULES = [
     "nbdi.collect.cli",  # nbdi collect maze
     "nbdi.novelty.cli",  # nbdi novelty fit | score | label | show
     "nbdi.skills.cli",  # nbdi skills fit
+    "nbdi.rl.cli",  # nbdi rl
+    "nbdi.experiments.pipeline",  # nbdi pipeline
+    "nbdi.experiments.report",  # nbdi report
     "nbdi.analysis.maze_pictures",  # nbdi maze render | info
     "nbdi.experiments.grid_study",  # nbdi grid-study
     "nbdi.demo",  # nbdi demo

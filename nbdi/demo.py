@@ -1,49 +1,58 @@
-"""``nbdi demo``: the README's main job, on built-in data (nothing to download).
+"""``nbdi demo``: the README's main job — a small maze pipeline end to end on built-in parts.
 
-Until the later stages land it runs the most complete things that exist: the discrete grid-maze
-study (count novelties vs exact termination improvement, paper Figure 3) and the dataset layer on
-the built-in T-junction dataset (write, inspect, sample window batches into a run folder), and
-collects 50 PointMaze expert episodes and draws the 40x40 downstream maze.
+Collect expert demonstrations on random 20x20 PointMazes, fit the novelty module, label decision
+points, fit NBDI and SPiRL skill models, train NBDI, SPiRL and flat SAC agents on the unseen
+downstream maze, and print the results table and the skill-length table. Nothing is downloaded.
+The budget is small (about 10 minutes on 2 cores): the table shows that the whole pipeline runs,
+not the paper's numbers; `docs/results/` has the real experiment and its command.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
+DEMO_CONFIG = {
+    "collect": {"episodes": 300, "episodes_per_maze": 10},
+    "novelty": {"steps": 2000, "eval_every": 250, "state_novelty_steps": 500},
+    "skills": {"epochs": 4, "steps_per_epoch": 100, "val_segments": 512},
+    "envs": ["nbdi/Maze30-v0"],
+    "rl": {"steps": 24_000, "envs": 8, "learning_starts": 2_000, "log_interval": 4_000, "eval_interval": 8_000,
+           "eval_episodes": 4, "checkpoint_interval": 8_000},
+    "rl_sac": {"updates_per_choice": 0.125},  # one update per lock-step of 8 environments
+    "methods": ["nbdi", "spirl", "sac"],
+    "seeds": [0],
+    "parallel": 2,
+}
+
 
 def add_commands(sub) -> None:
-    p = sub.add_parser("demo", help="run the main job end to end on built-in data",
-                       description="Run nbdi end to end on built-in data (no downloads) and print a "
-                                   "summary. Results go to --out.")
+    p = sub.add_parser("demo", help="run a small maze pipeline end to end on built-in data",
+                       description="Run NBDI end to end on built-in parts (no downloads): collect maze "
+                                   "demonstrations, novelty, decision points, NBDI and SPiRL skills, then "
+                                   "NBDI / SPiRL / flat SAC on the unseen 30x30 maze; prints the results "
+                                   "table. About 10 minutes on 2 cores. Re-running reuses finished stages.")
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder (default runs/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the agents (data and skills use 0)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a pipeline config value, e.g. --set rl.steps=48000")
     p.set_defaults(func=cmd_demo)
 
 
 def cmd_demo(args) -> int:
-    from .cli import main as nbdi_main
-    from .data.cli import format_summary
-    from .data.native import save_dataset
-    from .data.synthetic import make_t_junction_dataset
-    from .data import load_dataset
+    from .config import apply_override, from_dict
+    from .experiments.pipeline import PipelineConfig, run_pipeline
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    data_path = out / "t_junction.h5"
-    save_dataset(make_t_junction_dataset(200, args.seed, images=True), data_path)
-    ds = load_dataset(data_path)
-    print(format_summary(ds.describe()))
-    ds.close()
-    rc = nbdi_main(["data", "sample", str(data_path), "--out", str(out / "sample_run"), "--overwrite",
-                    "--seed", str(args.seed), "--batches", "50"])
-    print()
-    rc = rc or nbdi_main(["grid-study", "--out", str(out / "grid_study"), "--overwrite",
-                          "--seed", str(args.seed)])
-    print()
-    maze_data = out / "maze_demos.h5"
-    rc = rc or nbdi_main(["collect", "maze", "--episodes", "50", "--seed", str(args.seed), "--out",
-                          str(maze_data), "--force"])
-    rc = rc or nbdi_main(["maze", "render", "--maze", "maze40", "--out", str(out / "maze40.png")])
-    print(f"demo results in {out}/ (grid study figures: {out}/grid_study/plots/)", file=sys.stderr)
-    return rc
+    cfg = from_dict(PipelineConfig, {**DEMO_CONFIG, "out": str(Path(args.out)), "seeds": [args.seed]})
+    for o in args.overrides:
+        cfg = apply_override(cfg, o)
+    summary = run_pipeline(cfg, echo=lambda m: print(m, file=sys.stderr))
+    rep = summary.get("report", {})
+    print("\nResults (success rate of the deterministic policy at the end; a demo budget):")
+    print(rep.get("results", "(no rl runs)"))
+    print("Executed skill lengths:")
+    print(rep.get("skill_lengths", ""))
+    print(f"run folders, curves and logs in {args.out}/ ({summary['seconds']:.0f} s)", file=sys.stderr)
+    print(json.dumps({"out": summary["out"], "seconds": summary["seconds"]}))
+    return 0

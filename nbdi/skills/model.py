@@ -97,6 +97,7 @@ class SkillModel(nn.Module):
         super().__init__()
         self.cfg, self.termination = cfg, bool(termination)
         self.state_dim, self.action_dim = state_dim, action_dim
+        self.image_shape = tuple(image_shape) if image_shape is not None else None
         nz = cfg.latent_dim
         self.dec_obs = ObsEncoder(state_dim, image_shape, list(cfg.conv_channels), cfg.image_features)
         self.prior_obs = ObsEncoder(state_dim, image_shape, list(cfg.conv_channels), cfg.image_features)

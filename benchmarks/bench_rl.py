@@ -1,0 +1,145 @@
+"""Downstream RL throughput, side by side in one run.
+
+  python benchmarks/bench_rl.py            # needs stable-baselines3 for (a): pip install -e .[bench]
+
+(a) SAC gradient updates per second, ours against stable-baselines3's SAC with the same networks
+    (actor and two critics 256x256 ReLU MLPs), batch 256, both on this process's torch threads,
+    replay buffers filled with the same random transitions. Two shapes: Pendulum (obs 3, action
+    1) and kitchen-sized (obs 60, action 9). Target: at least 3x.
+(b) Skill rollouts on the 40x40 maze: 8 PointMaze environments in lock-step, the skill decoder
+    (views + state, closed loop) batched across them, the policy choosing new skills at once
+    when one ends. Env steps per second; target at least 10,000.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import torch
+
+from nbdi.rl.replay import ReplayBuffer
+from nbdi.rl.sac import SAC, SACConfig
+
+
+def ours_updates_per_s(obs_dim: int, act_dim: int, seconds: float) -> float:
+    sac = SAC(SACConfig(), obs_dim, act_dim)
+    buf = ReplayBuffer(100_000, obs_dim, act_dim)
+    rng = np.random.default_rng(0)
+    n = 100_000
+    buf.add({"state": rng.standard_normal((n, obs_dim)), "next_state": rng.standard_normal((n, obs_dim)),
+             "action": rng.uniform(-1, 1, (n, act_dim)), "reward": rng.standard_normal(n), "k": np.ones(n),
+             "done": np.zeros(n)})
+    for _ in range(20):
+        sac.update(buf.sample(256, rng))
+    count, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        sac.update(buf.sample(256, rng))
+        count += 1
+    return count / (time.perf_counter() - t0)
+
+
+def sb3_updates_per_s(obs_dim: int, act_dim: int, seconds: float) -> float:
+    import gymnasium as gym
+    from stable_baselines3 import SAC as SB3SAC
+
+    class Box(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        action_space = gym.spaces.Box(-1, 1, (act_dim,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(obs_dim, np.float32), {}
+
+        def step(self, a):
+            return np.zeros(obs_dim, np.float32), 0.0, False, False, {}
+
+    model = SB3SAC("MlpPolicy", Box(), batch_size=256, buffer_size=100_000, learning_starts=0,
+                   policy_kwargs={"net_arch": [256, 256]}, device="cpu", verbose=0)
+    rng = np.random.default_rng(0)
+    n = 100_000
+    rb = model.replay_buffer
+    rb.observations[:n, 0] = rng.standard_normal((n, obs_dim))
+    rb.next_observations[:n, 0] = rng.standard_normal((n, obs_dim))
+    rb.actions[:n, 0] = rng.uniform(-1, 1, (n, act_dim))
+    rb.rewards[:n, 0] = rng.standard_normal(n)
+    rb.pos, rb.full = 0, True
+    model._setup_learn(total_timesteps=1, progress_bar=False)
+    model.train(gradient_steps=20, batch_size=256)
+    count, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        model.train(gradient_steps=50, batch_size=256)
+        count += 50
+    return count / (time.perf_counter() - t0)
+
+
+def skill_rollout_steps_per_s(seconds: float, skills_run: str | None) -> tuple[float, float]:
+    import gymnasium as gym
+
+    import nbdi.envs  # noqa: F401
+    from nbdi.novelty.data import Normaliser
+    from nbdi.rl.collector import EnvBatch, SMDPCollector
+    from nbdi.rl.networks import GaussianActor
+    from nbdi.rl.train import SkillExecutor
+    from nbdi.skills.model import SkillModel, SkillModelConfig
+
+    if skills_run:
+        from nbdi.skills.train import LoadedSkills
+
+        sk = LoadedSkills.load(skills_run)
+        model, norm, horizon = sk.model, sk.normaliser, sk.horizon
+    else:  # an untrained model of the maze shapes: the same cost per step
+        model = SkillModel(SkillModelConfig(), 4, 2, termination=True, image_shape=(32, 32, 6))
+        norm, horizon = Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), 30
+    actor = GaussianActor.from_skill_prior(model)
+    envs = EnvBatch(lambda i: gym.make("nbdi/Maze40-v0"), 8, seed=0)
+    col = SMDPCollector(envs, SkillExecutor(model), horizon=horizon, gamma=0.99 ** 0.1, choice_dim=10,
+                        preprocess=norm)
+    col.reset()
+
+    def lockstep():
+        idx = np.flatnonzero(col.need_choice)
+        if len(idx):
+            with torch.no_grad():
+                mu, ls = actor(torch.from_numpy(col.state[idx]), torch.from_numpy(col.view[idx]))
+                col.set_choices(idx, (mu + ls.exp() * torch.randn_like(mu)).numpy())
+        return col.step()
+
+    for _ in range(50):
+        lockstep()
+    n, t0 = 0, time.perf_counter()
+    col.skill_lengths.clear()
+    while time.perf_counter() - t0 < seconds:
+        lockstep()
+        n += 8
+    sps = n / (time.perf_counter() - t0)
+    # for scale: the environments alone, random actions
+    t0, m = time.perf_counter(), 0
+    while time.perf_counter() - t0 < seconds / 2:
+        envs.step(np.random.uniform(-1, 1, (8, 2)))
+        m += 8
+    return sps, m / (time.perf_counter() - t0), float(np.mean(col.skill_lengths))
+
+
+def main() -> None:
+    seconds = 5.0
+    skills_run = sys.argv[1] if len(sys.argv) > 1 else None
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256")
+    for name, (o, a) in {"Pendulum (obs 3, act 1)": (3, 1), "kitchen-sized (obs 60, act 9)": (60, 9)}.items():
+        ours = ours_updates_per_s(o, a, seconds)
+        try:
+            sb3 = sb3_updates_per_s(o, a, seconds)
+        except ImportError:
+            print(f"  {name}: ours {ours:7.0f} updates/s; stable-baselines3 not installed")
+            continue
+        print(f"  {name}: ours {ours:7.0f} updates/s, stable-baselines3 {sb3:7.0f} updates/s, "
+              f"ratio {ours / sb3:.2f}x (target 3x)")
+    sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run)
+    print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{' (' + skills_run + ')' if skills_run else ''}: "
+          f"{sps:7.0f} env steps/s (target 10,000); environments alone {env_only:7.0f} steps/s; "
+          f"mean skill length {mean_k:.1f}")
+
+
+if __name__ == "__main__":
+    main()

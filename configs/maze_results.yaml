@@ -1,0 +1,26 @@
+# The maze experiment of docs/results/maze.md: NBDI vs SPiRL vs flat SAC on the unseen 40x40 maze.
+#   nbdi pipeline configs/maze_results.yaml        (about 70 minutes on 2 cores)
+# A small budget that fits a 2-core CPU: 200 demonstration episodes (SPiRL used many more),
+# 100k env steps per agent (the paper trains for millions), 3 seeds.
+out: runs/maze_results
+collect:
+  episodes: 200
+novelty: {}                      # paper sizes (maze preset), early stopping
+label_percentile: 97.0
+skills:
+  epochs: 10
+  steps_per_epoch: 150
+envs: [nbdi/Maze40-v0]           # success within 0.45 of the goal (gymnasium-robotics)
+rl:
+  steps: 100000
+  envs: 8
+  learning_starts: 5000
+  log_interval: 5000
+  eval_interval: 20000
+  eval_episodes: 8
+  checkpoint_interval: 20000
+rl_sac:
+  updates_per_choice: 0.125      # one update per lock-step of the 8 environments
+methods: [nbdi, spirl, sac]
+seeds: [0, 1, 2]
+parallel: 2

@@ -1,0 +1,219 @@
+"""``nbdi report RUNS... --out DIR``: learning curves (mean and 95 % CI over seeds), the results
+table in the paper's form (environment x method) and the skill-length table, from rl run folders.
+
+Runs are grouped by ``(env, method)`` from their ``config.yaml``; seeds are the runs of a group.
+"Final" is the evaluation success (or return, for tasks without success) at the last logged row,
+mean +- standard deviation over seeds; "train" is the training episodes' success over the last
+10 % of env steps. The CI is ``mean +- t_{0.975, n-1} s / sqrt(n)``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..io import atomic_path, write_json_atomic, write_text_atomic
+from ..runs import read_metrics
+
+METHOD_ORDER = ["sac", "spirl", "nbdi"]
+METHOD_NAMES = {"sac": "SAC", "spirl": "SPiRL", "nbdi": "NBDI"}
+# two-sided 95 % Student t quantiles, by degrees of freedom
+T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262,
+        10: 2.228, 12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042}
+
+
+def t975(dof: int) -> float:
+    if dof <= 0:
+        return math.nan
+    keys = sorted(T975)
+    for k in keys:
+        if dof <= k:
+            return T975[k]
+    return 1.96
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def load_run(path: Path) -> dict:
+    cfg_path = path / "config.yaml"
+    if not cfg_path.exists() or not (path / "metrics.csv").exists():
+        raise ValueError(f"{path}: not an rl run folder (expected config.yaml and metrics.csv from `nbdi rl`)")
+    cfg = yaml.safe_load(cfg_path.read_text())
+    if "method" not in cfg or "env" not in cfg:
+        raise ValueError(f"{path}/config.yaml: no 'method' / 'env': not a `nbdi rl` run")
+    rows = read_metrics(path)
+    if not rows:
+        raise ValueError(f"{path}/metrics.csv: no rows yet")
+    return {"path": path, "cfg": cfg, "rows": rows}
+
+
+def _series(rows, key):
+    return np.array([_num(r.get(key)) for r in rows])
+
+
+def summarise_group(runs: list[dict]) -> dict:
+    horizon_steps = min(_num(r["rows"][-1]["env_steps"]) for r in runs)
+    has_success = any(np.isfinite(_series(r["rows"], "eval_success")).any() for r in runs)
+    metric = "eval_success" if has_success else "eval_return"
+    finals, trains = [], []
+    bins_total: dict[str, float] = {}
+    n_choices = 0.0
+    for r in runs:
+        rows = [row for row in r["rows"] if _num(row["env_steps"]) <= horizon_steps]
+        finals.append(_num(rows[-1][metric]))
+        steps = _series(rows, "env_steps")
+        late = steps > 0.9 * horizon_steps
+        tr = _series(rows, "success" if has_success else "return")[late]
+        trains.append(float(np.nanmean(tr)) if np.isfinite(tr).any() else math.nan)
+        for row in rows:
+            c = _num(row.get("choices"))
+            if not np.isfinite(c) or c == 0:
+                continue
+            n_choices += c
+            for k, v in row.items():
+                if k.startswith("skill_len_") and k != "skill_len_mean" and np.isfinite(_num(v)):
+                    bins_total[k] = bins_total.get(k, 0.0) + c * _num(v)
+            if np.isfinite(_num(row.get("skill_frac_short"))):
+                bins_total["short"] = bins_total.get("short", 0.0) + c * _num(row["skill_frac_short"])
+    f = np.array(finals)
+    return {"metric": metric, "seeds": len(runs), "env_steps": horizon_steps,
+            "final_mean": float(np.nanmean(f)), "final_std": float(np.nanstd(f)),
+            "finals": [float(x) for x in f], "train_late_mean": float(np.nanmean(trains)),
+            "skill_lengths": {k: v / n_choices for k, v in bins_total.items()} if n_choices else {},
+            "runs": [str(r["path"]) for r in runs]}
+
+
+def curves(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and 95 % CI half-width of ``key`` over seeds, on the env-step grid all runs share."""
+    grids = [_series(r["rows"], "env_steps") for r in runs]
+    common = sorted(set(grids[0]).intersection(*map(set, grids[1:])))
+    x = np.array(common)
+    ys = []
+    for r, g in zip(runs, grids):
+        y = _series(r["rows"], key)
+        lookup = dict(zip(g, y))
+        ys.append([lookup[s] for s in common])
+    y = np.array(ys, dtype=float)
+    n = np.isfinite(y).sum(0)
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (e.g. before the first eval)
+        mean = np.nanmean(y, 0) if len(y) else np.zeros(0)
+        sd = np.nanstd(y, 0, ddof=1) if len(y) > 1 else np.zeros_like(mean)
+        half = np.array([t975(int(k) - 1) for k in n]) * sd / np.sqrt(np.maximum(n, 1))
+    return x, mean, np.nan_to_num(half)
+
+
+def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for method in METHOD_ORDER:
+        runs = groups.get((env, method))
+        if not runs:
+            continue
+        x, m, h = curves(runs, key)
+        ok = np.isfinite(m)
+        if not ok.any():
+            continue
+        line, = ax.plot(x[ok], m[ok], label=f"{METHOD_NAMES[method]} ({len(runs)} seeds)")
+        ax.fill_between(x[ok], (m - h)[ok], (m + h)[ok], alpha=0.2, color=line.get_color())
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(env)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    plt.close(fig)
+
+
+def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [load_run(Path(p)) for p in run_paths]
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in runs:
+        groups.setdefault((r["cfg"]["env"], r["cfg"]["method"]), []).append(r)
+    envs = sorted({e for e, _ in groups})
+    table = {f"{e}|{m}": summarise_group(rs) for (e, m), rs in groups.items()}
+    methods = [m for m in METHOD_ORDER if any((e, m) in groups for e in envs)]
+    lines = ["| task | " + " | ".join(METHOD_NAMES[m] for m in methods) + " |",
+             "|---|" + "---|" * len(methods)]
+    for e in envs:
+        cells = []
+        for m in methods:
+            s = table.get(f"{e}|{m}")
+            cells.append("" if s is None else f"{s['final_mean']:.2f} +- {s['final_std']:.2f} "
+                         f"(train {s['train_late_mean']:.2f}; n={s['seeds']}, {s['env_steps']:.0f} steps)")
+        metric = next((table[f"{e}|{m}"]["metric"] for m in methods if f"{e}|{m}" in table), "")
+        lines.append(f"| {e}, {metric.replace('eval_', '')} | " + " | ".join(cells) + " |")
+    bins = ["skill_len_1_5", "skill_len_6_10", "skill_len_11_20", "skill_len_21_29", "skill_len_30_30", "short"]
+    names = ["1-5", "6-10", "11-20", "21-29", "30", "< H"]
+    sl = ["| task | method | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    for e in envs:
+        for m in methods:
+            s = table.get(f"{e}|{m}")
+            if s is None or m == "sac" or not s["skill_lengths"]:
+                continue
+            sl.append(f"| {e} | {METHOD_NAMES[m]} | " + " | ".join(
+                f"{100 * s['skill_lengths'].get(b, 0.0):.1f} %" for b in bins) + " |")
+    results_md = "\n".join(lines) + "\n"
+    skills_md = "\n".join(sl) + "\n"
+    write_text_atomic(out / "results.md", results_md)
+    write_text_atomic(out / "skill_lengths.md", skills_md)
+    write_json_atomic(out / "results.json", table)
+    plots = []
+    for e in envs:
+        slug = e.split("/")[-1].lower()
+        has_success = any(table[f"{e}|{m}"]["metric"] == "eval_success" for m in methods if f"{e}|{m}" in table)
+        for key, ylabel in ((("eval_success", "evaluation success rate"), ("success", "training success rate"))
+                            if has_success else (("eval_return", "evaluation return"), ("return", "training return"))):
+            p = out / f"curves_{slug}_{key}.png"
+            _plot(groups, e, key, p, ylabel)
+            plots.append(str(p))
+    return {"out": str(out), "results": results_md, "skill_lengths": skills_md, "plots": plots}
+
+
+def add_commands(sub) -> None:
+    p = sub.add_parser("report", help="learning curves, results table and skill-length table from rl runs",
+                       description="Summarise `nbdi rl` run folders: learning curves per environment (mean "
+                                   "and 95%% CI over seeds), the results table in the paper's form "
+                                   "(results.md, results.json) and the skill-length table (skill_lengths.md).")
+    p.add_argument("runs", nargs="+", metavar="RUN", help="rl run folders (or folders holding them)")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=cmd_report)
+
+
+def cmd_report(args) -> int:
+    paths = []
+    for r in args.runs:
+        p = Path(r)
+        if (p / "config.yaml").exists():
+            paths.append(p)
+        elif p.is_dir():
+            paths += sorted(c.parent for c in p.glob("*/config.yaml"))
+        else:
+            raise ValueError(f"{p}: not found")
+    if not paths:
+        raise ValueError("report: no rl run folders found in " + ", ".join(args.runs))
+    rep = write_report(paths, args.out)
+    print(rep["results"])
+    print(rep["skill_lengths"])
+    print(f"wrote {rep['out']}/ (results.md, skill_lengths.md, results.json, curves_*.png)", file=sys.stderr)
+    return 0
+
+
+

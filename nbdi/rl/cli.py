@@ -1,0 +1,41 @@
+"""``nbdi rl``: downstream RL with flat SAC or skill-space SAC on SPiRL / NBDI skills."""
+
+from __future__ import annotations
+
+import json
+
+
+def add_commands(sub) -> None:
+    from ..cli import add_config_arguments, add_run_arguments
+
+    p = sub.add_parser(
+        "rl", help="downstream RL: flat SAC, or SAC over SPiRL / NBDI skills (semi-MDP)",
+        description="Train an agent on ENV. --method sac: flat SAC on actions. --method spirl|nbdi: "
+                    "SAC over skills z of a skill model (--skills RUN from `nbdi skills fit` in that mode), "
+                    "with a KL penalty to the skill prior tuned toward a target divergence; a skill runs "
+                    "until its termination head fires (nbdi) or for H steps, and the agent decides again "
+                    "at the very next step. E environments step in lock-step with the decoder batched "
+                    "across them. Writes RUN/metrics.csv (env steps, return, success, evaluation, "
+                    "skill-length histogram, KL, omega, losses), TensorBoard scalars in RUN/tb, plots, "
+                    "and checkpoints with the replay buffer: a killed run continues with --resume.")
+    p.add_argument("--env", metavar="ENV", help="Gymnasium id (default nbdi/Maze40-v0; also nbdi/Maze30-v0, "
+                   "Pendulum-v1, any registered id with a Box action space)")
+    p.add_argument("--method", choices=["sac", "spirl", "nbdi"])
+    p.add_argument("--skills", metavar="RUN", help="skill model run folder (spirl / nbdi)")
+    p.add_argument("--out", required=True, metavar="RUN")
+    p.add_argument("--steps", type=int, help="environment steps (default 300000)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--envs", type=int, help="environments in lock-step (default 8)")
+    add_config_arguments(p)
+    add_run_arguments(p)
+    p.set_defaults(func=cmd_rl)
+
+
+def cmd_rl(args) -> int:
+    from ..cli import config_from_args
+    from .train import RLConfig, train_rl
+
+    cfg = config_from_args(RLConfig, args, {k: k for k in ("env", "method", "skills", "steps", "seed", "envs")})
+    summary = train_rl(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
+    print(json.dumps(summary))
+    return 0

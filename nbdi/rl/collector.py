@@ -1,0 +1,198 @@
+"""Environments in lock-step and the semi-MDP bookkeeping of skills (SPEC stage 5).
+
+:class:`EnvBatch` steps ``E`` Gymnasium environments together, resets finished ones at once and
+keeps the real last observation of every finished episode (for bootstrapping truncations).
+
+:class:`SMDPCollector` runs high-level choices ``u`` on the batch: an *executor* turns ``u`` and
+the current observation into an action and a termination probability (the frozen skill decoder,
+batched over all environments; or the identity with ``k = 1`` for flat SAC). A choice ends when
+the termination head fires, after ``H`` steps, or with the episode; the environment is then
+flagged to decide again **before its very next step**. Each finished choice yields one transition
+``(s, u, R = sum_{i<k} gamma^i r_i, s', k, done)`` with ``s`` the observation where ``u`` was
+chosen. ``done`` is a true terminal; a time-limit truncation has ``done = 0`` and ``s'`` the
+episode's last observation, so the critic bootstraps it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import gymnasium as gym
+import numpy as np
+
+
+def split_obs(obs, where: str = "observation") -> tuple[np.ndarray, Optional[np.ndarray]]:
+    """``(state, view)`` from a Box observation or a Dict with ``state`` (and ``view``)."""
+    if isinstance(obs, dict):
+        if "state" not in obs:
+            raise ValueError(f"{where}: a Dict observation needs a 'state' key (and optionally 'view'); "
+                             f"got keys {sorted(obs)}")
+        return np.asarray(obs["state"], np.float32), (np.asarray(obs["view"]) if "view" in obs else None)
+    return np.asarray(obs, np.float32), None
+
+
+class EnvBatch:
+    """``E`` environments stepped together, with automatic reset."""
+
+    def __init__(self, make_env: Callable[[int], gym.Env], n: int, seed: int):
+        self.envs = [make_env(i) for i in range(n)]
+        self.n = n
+        self.seed = int(seed)
+        space = self.envs[0].action_space
+        if not isinstance(space, gym.spaces.Box):
+            raise ValueError(f"SAC needs a continuous (Box) action space; the environment has {space}")
+        self.action_low, self.action_high = space.low.astype(np.float64), space.high.astype(np.float64)
+        self._episode = 0
+        self.state = self.view = None
+
+    def _stack(self, obs_list):
+        parts = [split_obs(o) for o in obs_list]
+        state = np.stack([p[0] for p in parts])
+        view = np.stack([p[1] for p in parts]) if parts[0][1] is not None else None
+        return state, view
+
+    def reset(self, episode_offset: int = 0):
+        """Reset all; episode ``j`` of the run is seeded ``seed + j`` (reproducible, resumable)."""
+        self._episode = int(episode_offset)
+        obs = []
+        for env in self.envs:
+            o, _ = env.reset(seed=self.seed + self._episode)
+            self._episode += 1
+            obs.append(o)
+        self.state, self.view = self._stack(obs)
+        return self.state, self.view
+
+    def scale_action(self, u: np.ndarray) -> np.ndarray:
+        """``[-1, 1]`` -> the action space's box."""
+        return self.action_low + (np.asarray(u, np.float64) + 1.0) * 0.5 * (self.action_high - self.action_low)
+
+    def step(self, actions: np.ndarray):
+        """Step every environment. Returns ``reward, terminated, truncated, final_state,
+        final_view, infos``; ``self.state`` / ``self.view`` become the next observations (a reset
+        one where an episode ended), ``final_*`` hold the true last observations."""
+        n = self.n
+        reward = np.zeros(n)
+        terminated = np.zeros(n, bool)
+        truncated = np.zeros(n, bool)
+        obs, infos = [], []
+        for i, env in enumerate(self.envs):
+            o, r, te, tr, info = env.step(actions[i])
+            reward[i], terminated[i], truncated[i] = r, te, tr
+            obs.append(o)
+            infos.append(info)
+        final_state, final_view = self._stack(obs)
+        self.state, self.view = final_state.copy(), (final_view.copy() if final_view is not None else None)
+        for i in np.flatnonzero(terminated | truncated):
+            o, _ = self.envs[i].reset(seed=self.seed + self._episode)
+            self._episode += 1
+            s, v = split_obs(o)
+            self.state[i] = s
+            if v is not None:
+                self.view[i] = v
+        return reward, terminated, truncated, final_state, final_view, infos
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+@dataclass
+class EpisodeStats:
+    returns: list = field(default_factory=list)
+    lengths: list = field(default_factory=list)
+    successes: list = field(default_factory=list)
+    envs: list = field(default_factory=list)  # which environment each episode ran in
+
+
+class SMDPCollector:
+    """Runs choices ``u`` on an :class:`EnvBatch`; see the module docstring.
+
+    ``executor(u, state, view) -> (actions in [-1, 1], p_terminate)`` for all environments;
+    ``preprocess(state) -> state`` (e.g. the skill model's normaliser), applied to what is stored.
+    ``horizon``: H (1 for flat SAC). ``sample_termination``: Bernoulli instead of ``p > 0.5``.
+    """
+
+    def __init__(self, envs: EnvBatch, executor, *, horizon: int, gamma: float, choice_dim: int,
+                 preprocess: Callable[[np.ndarray], np.ndarray] = lambda s: s,
+                 sample_termination: bool = False, rng: Optional[np.random.Generator] = None):
+        self.envs, self.executor, self.horizon, self.gamma = envs, executor, int(horizon), float(gamma)
+        self.preprocess = preprocess
+        self.sample_termination = sample_termination
+        self.rng = rng or np.random.default_rng(0)
+        n = envs.n
+        self.choice = np.zeros((n, choice_dim), np.float32)
+        self.need_choice = np.ones(n, bool)
+        self.k = np.zeros(n, np.int64)
+        self.ret = np.zeros(n)  # discounted return of the running choice
+        self.start_state = None
+        self.start_view = None
+        self.ep_return = np.zeros(n)
+        self.ep_length = np.zeros(n, np.int64)
+        self.stats = EpisodeStats()
+        self.skill_lengths: list[int] = []
+
+    def reset(self, episode_offset: int = 0) -> None:
+        self.envs.reset(episode_offset)
+        self.need_choice[:] = True
+        self.k[:] = 0
+        self.ret[:] = 0
+        self.ep_return[:] = 0
+        self.ep_length[:] = 0
+        s = self.preprocess(self.envs.state)
+        self.start_state = np.zeros_like(s)
+        self.start_view = np.zeros_like(self.envs.view) if self.envs.view is not None else None
+
+    @property
+    def state(self) -> np.ndarray:
+        """Preprocessed current states ``(E, d)``."""
+        return self.preprocess(self.envs.state)
+
+    @property
+    def view(self) -> Optional[np.ndarray]:
+        return self.envs.view
+
+    def set_choices(self, envs_idx: np.ndarray, u: np.ndarray) -> None:
+        """New choices for the environments ``envs_idx`` (those with ``need_choice``)."""
+        self.choice[envs_idx] = u
+        self.need_choice[envs_idx] = False
+        self.k[envs_idx] = 0
+        self.ret[envs_idx] = 0.0
+        self.start_state[envs_idx] = self.state[envs_idx]
+        if self.start_view is not None:
+            self.start_view[envs_idx] = self.envs.view[envs_idx]
+
+    def step(self) -> dict[str, np.ndarray]:
+        """One lock-step of all environments; returns the transitions of the choices that ended
+        (possibly none). Every environment must hold a choice."""
+        if self.need_choice.any():
+            raise RuntimeError("SMDPCollector.step: environments without a choice: call set_choices first")
+        state = self.state
+        actions, p_end = self.executor(self.choice, state, self.envs.view)
+        reward, terminated, truncated, final_state, final_view, infos = self.envs.step(
+            self.envs.scale_action(np.clip(actions, -1.0, 1.0)))
+        self.ret += (self.gamma ** self.k) * reward
+        self.k += 1
+        self.ep_return += reward
+        self.ep_length += 1
+        fire = self.rng.random(len(p_end)) < p_end if self.sample_termination else p_end > 0.5
+        ended_episode = terminated | truncated
+        end = fire | (self.k >= self.horizon) | ended_episode
+        idx = np.flatnonzero(end)
+        out = {"state": self.start_state[idx].copy(), "action": self.choice[idx].copy(),
+               "reward": self.ret[idx].astype(np.float32), "k": self.k[idx].astype(np.float32),
+               "done": terminated[idx].astype(np.float32), "next_state": self.preprocess(final_state[idx]),
+               "env": idx, "terminated_by_skill": (fire & ~ended_episode)[idx]}
+        if self.start_view is not None:
+            out["image"] = self.start_view[idx].copy()
+            out["next_image"] = final_view[idx]
+        self.skill_lengths.extend(self.k[idx].tolist())
+        for i in np.flatnonzero(ended_episode):
+            self.stats.returns.append(float(self.ep_return[i]))
+            self.stats.lengths.append(int(self.ep_length[i]))
+            self.stats.successes.append(float(infos[i].get("success", np.nan)))
+            self.stats.envs.append(int(i))
+            self.ep_return[i] = 0.0
+            self.ep_length[i] = 0
+        self.need_choice[idx] = True
+        return out

@@ -1,0 +1,81 @@
+"""Actor and twin-critic networks for SAC, on vector states optionally joined by image views.
+
+The twin critics are one *ensemble* MLP: each layer holds both critics' weights as a
+``(2, in, out)`` tensor and runs them in one batched matrix product, so that the two Q
+functions (and their targets) cost one pass instead of two. They share one image encoder,
+trained by the critic loss (as in DrQ); the actor has its own.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import torch
+from torch import nn
+
+from ..skills.model import ObsEncoder, mlp
+
+
+class EnsembleLinear(nn.Module):
+    def __init__(self, n: int, inp: int, out: int):
+        super().__init__()
+        bound = 1.0 / math.sqrt(inp)  # nn.Linear's default initialisation, per member
+        self.weight = nn.Parameter(torch.empty(n, inp, out).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(n, 1, out).uniform_(-bound, bound))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (n, B, in) -> (n, B, out)
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class TwinCritic(nn.Module):
+    """``Q_j(s, u)`` for j = 1, 2; ``forward`` returns ``(2, B)``."""
+
+    def __init__(self, state_dim: int, action_dim: int, image_shape: Optional[tuple[int, int, int]],
+                 hidden: int = 256, layers: int = 2, conv_channels=(8, 16, 32), image_features: int = 64,
+                 n: int = 2):
+        super().__init__()
+        self.n = n
+        self.obs = ObsEncoder(state_dim, image_shape, list(conv_channels), image_features)
+        dims = [self.obs.out_dim + action_dim] + [hidden] * layers
+        self.hidden = nn.ModuleList(EnsembleLinear(n, a, b) for a, b in zip(dims[:-1], dims[1:]))
+        self.out = EnsembleLinear(n, dims[-1], 1)
+
+    def forward(self, state, image, action) -> torch.Tensor:
+        return self.head(self.obs(state, image), action)
+
+    def head(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """The Q values from already encoded observations."""
+        x = torch.cat([features, action], dim=-1)
+        x = x.unsqueeze(0).expand(self.n, *x.shape)
+        for layer in self.hidden:
+            x = torch.relu(layer(x))
+        return self.out(x).squeeze(-1)
+
+
+class GaussianActor(nn.Module):
+    """A diagonal Gaussian ``pi(u | s)``: the skill prior's architecture (so that a skill-space
+    policy can start as a copy of the prior), or a smaller MLP for flat SAC."""
+
+    def __init__(self, state_dim: int, out_dim: int, image_shape: Optional[tuple[int, int, int]],
+                 hidden: int, layers: int, conv_channels=(8, 16, 32), image_features: int = 64):
+        super().__init__()
+        self.obs = ObsEncoder(state_dim, image_shape, list(conv_channels), image_features)
+        self.net = mlp(self.obs.out_dim, hidden, layers, 2 * out_dim)
+
+    def forward(self, state, image=None) -> tuple[torch.Tensor, torch.Tensor]:
+        mu, logstd = self.net(self.obs(state, image)).chunk(2, dim=-1)
+        return mu, logstd.clamp(-10, 2)  # the skill prior's range
+
+    @classmethod
+    def from_skill_prior(cls, skill_model) -> "GaussianActor":
+        """A copy of the skill model's prior ``p(z | s)``: the policy starts where the prior is."""
+        cfg = skill_model.cfg
+        image_shape = None
+        if skill_model.prior_obs.conv is not None:
+            image_shape = skill_model.image_shape
+        actor = cls(skill_model.state_dim, cfg.latent_dim, image_shape, cfg.prior_hidden, cfg.prior_layers,
+                    cfg.conv_channels, cfg.image_features)
+        actor.obs.load_state_dict(skill_model.prior_obs.state_dict())
+        actor.net.load_state_dict(skill_model.prior.state_dict())
+        return actor

@@ -1,0 +1,356 @@
+"""``nbdi rl``: flat SAC or skill-space SAC (SPiRL / NBDI skills) on a Gymnasium environment.
+
+The loop, top to bottom: ``E`` environments in lock-step; every environment that needs a choice
+gets one (flat SAC before ``learning_starts``: uniform random actions; skill SAC: the policy,
+which starts as a copy of the prior); one lock-step; finished choices go to the replay buffer;
+``updates_per_choice`` gradient updates per stored transition once ``learning_starts`` env steps
+are done. Every ``log_interval`` env steps a row goes to ``metrics.csv`` (and TensorBoard,
+``RUN/tb``); every ``eval_interval`` the deterministic policy is evaluated on fresh episodes;
+every ``checkpoint_interval`` the learner, the replay buffer and all RNG states are saved, so a
+run killed at any moment and restarted with ``--resume`` continues from the last checkpoint and
+ends at the same env-step count (episodes in flight at the checkpoint are restarted).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+import torch
+
+from .collector import EnvBatch, SMDPCollector, split_obs
+from .replay import ReplayBuffer
+from .sac import SAC, SACConfig
+
+METHODS = ("sac", "spirl", "nbdi")
+LENGTH_BINS = ((1, 5), (6, 10), (11, 20), (21, 29), (30, 30))  # the paper's skill-length table
+
+
+@dataclass
+class RLConfig:
+    env: str = "nbdi/Maze40-v0"
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    method: str = "nbdi"  # sac (flat) | spirl | nbdi (skill SAC on a skill model of that mode)
+    skills: str = ""  # skill run folder from `nbdi skills fit` (spirl / nbdi)
+    steps: int = 300_000  # env steps
+    envs: int = 8
+    seed: int = 0
+    sac: SACConfig = field(default_factory=SACConfig)
+    learning_starts: int = 5_000  # env steps before the first update
+    updates_per_choice: float = 1.0  # gradient updates per stored transition (choice)
+    buffer_size: int = 1_000_000
+    sample_termination: bool = False  # Bernoulli termination instead of p > 0.5
+    log_interval: int = 10_000
+    eval_interval: int = 50_000
+    eval_episodes: int = 8
+    checkpoint_interval: int = 50_000
+    threads: int = 0
+
+
+class SkillExecutor:
+    """The frozen decoder as an executor: actions and termination probabilities, batched."""
+
+    def __init__(self, model):
+        self.model = model.eval()
+
+    @torch.no_grad()
+    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]):
+        img = torch.from_numpy(view) if (view is not None and self.model.dec_obs.conv is not None) else None
+        a, logit = self.model.decode(torch.from_numpy(z), torch.from_numpy(state), img)
+        p = torch.sigmoid(logit).numpy() if logit is not None else np.zeros(len(z), np.float32)
+        return a.numpy(), p
+
+
+def flat_executor(u: np.ndarray, state, view):
+    return u, np.ones(len(u), np.float32)
+
+
+def make_env_fn(cfg: RLConfig):
+    import gymnasium as gym
+
+    import nbdi.envs  # noqa: F401  (registers nbdi/...)
+
+    def make(i: int):
+        try:
+            return gym.make(cfg.env, **cfg.env_kwargs)
+        except gym.error.Error as exc:
+            raise ValueError(f"environment '{cfg.env}': {exc}") from None
+    return make
+
+
+class Learner:
+    """Everything of one run that a checkpoint holds; built from an :class:`RLConfig`."""
+
+    def __init__(self, cfg: RLConfig):
+        from ..seeding import derive_seed
+
+        if cfg.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{cfg.method}'")
+        self.cfg = cfg
+        make = make_env_fn(cfg)
+        self.envs = EnvBatch(make, cfg.envs, derive_seed(cfg.seed, "train-env"))
+        self.eval_envs = EnvBatch(make, cfg.eval_episodes, derive_seed(cfg.seed, "eval-env"))
+        probe, _ = self.envs.envs[0].reset(seed=0)
+        state0, view0 = split_obs(probe, cfg.env)
+        action_dim = self.envs.action_low.shape[0]
+        self.skills = None
+        if cfg.method == "sac":
+            image_shape = view0.shape if view0 is not None else None
+            self.sac = SAC(cfg.sac, state0.shape[-1], action_dim, image_shape)
+            self.horizon, self.executor, self.preprocess = 1, flat_executor, (lambda s: np.asarray(s, np.float32))
+            choice_dim, prior_dim = action_dim, 0
+        else:
+            from ..skills.train import LoadedSkills
+
+            if not cfg.skills:
+                raise ValueError(f"method {cfg.method} needs --skills RUN (a run of `nbdi skills fit "
+                                 f"--mode {cfg.method}`)")
+            self.skills = LoadedSkills.load(cfg.skills)
+            mode = self.skills.meta.get("mode")
+            if mode != cfg.method:
+                raise ValueError(f"{cfg.skills}: a skill model of mode '{mode}'; method {cfg.method} needs "
+                                 f"one trained with --mode {cfg.method}")
+            self._check_skills_fit_env(state0, view0, action_dim)
+            image_shape = tuple(self.skills.meta["image_shape"]) if self.skills.uses_images else None
+            self.sac = SAC(cfg.sac, state0.shape[-1], self.skills.latent_dim, image_shape,
+                           skill_model=self.skills.model)
+            self.horizon, self.executor = self.skills.horizon, SkillExecutor(self.skills.model)
+            self.preprocess = self.skills.normaliser
+            choice_dim, prior_dim = self.skills.latent_dim, self.skills.latent_dim
+        self.uses_images = image_shape is not None
+        self.rng = np.random.default_rng(derive_seed(cfg.seed, "learner"))
+        self.collector = SMDPCollector(self.envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
+                                       choice_dim=choice_dim, preprocess=self.preprocess,
+                                       sample_termination=cfg.sample_termination, rng=self.rng)
+        # capacity: a choice per env step at most; no more than the run can fill
+        self.replay = ReplayBuffer(min(cfg.buffer_size, cfg.steps + cfg.envs), state0.shape[-1], choice_dim,
+                                   image_shape, prior_dim)
+        self.env_steps = 0
+        self.choices = 0  # transitions stored
+        self.update_credit = 0.0
+        self.episode_offset = 0
+
+    def _check_skills_fit_env(self, state0, view0, action_dim):
+        meta = self.skills.meta
+        where = f"{self.cfg.skills} on {self.cfg.env}"
+        if meta["state_dim"] != state0.shape[-1]:
+            raise ValueError(f"{where}: the skill model reads states of size {meta['state_dim']}, "
+                             f"the environment gives {state0.shape[-1]}")
+        if meta["action_dim"] != action_dim:
+            raise ValueError(f"{where}: the skill model outputs {meta['action_dim']}-d actions, "
+                             f"the environment takes {action_dim}-d")
+        if self.skills.uses_images:
+            if view0 is None:
+                raise ValueError(f"{where}: the skill model reads views; the environment has no 'view'")
+            if tuple(view0.shape) != tuple(meta["image_shape"]):
+                raise ValueError(f"{where}: views of shape {tuple(meta['image_shape'])} expected, "
+                                 f"the environment gives {tuple(view0.shape)}")
+
+    # ------------------------------------------------------------------ acting
+    def _tensors(self, state, view):
+        s = torch.from_numpy(np.ascontiguousarray(state, np.float32))
+        v = torch.from_numpy(view) if (self.uses_images and view is not None) else None
+        return s, v
+
+    def choose(self, idx: np.ndarray, state, view, *, deterministic=False, random_actions=False) -> np.ndarray:
+        if random_actions:
+            return self.rng.uniform(-1, 1, (len(idx), self.collector.choice.shape[1])).astype(np.float32)
+        s, v = self._tensors(state[idx], view[idx] if view is not None else None)
+        with torch.no_grad():
+            return self.sac.sample(s, v, deterministic=deterministic)[0].numpy()
+
+    @torch.no_grad()
+    def _prior_outputs(self, state, view):
+        s, v = self._tensors(state, view)
+        mu, ls = self.sac.prior_dist(s, v)
+        return mu.numpy(), ls.numpy()
+
+    def store(self, tr: dict) -> int:
+        n = len(tr["reward"])
+        if n == 0:
+            return 0
+        if self.skills is not None:
+            tr["prior_mu"], tr["prior_logstd"] = self._prior_outputs(tr["state"], tr.get("image"))
+            tr["next_prior_mu"], tr["next_prior_logstd"] = self._prior_outputs(tr["next_state"], tr.get("next_image"))
+        self.replay.add(tr)
+        self.choices += n
+        return n
+
+    # ------------------------------------------------------------------ evaluation
+    def evaluate(self) -> dict[str, float]:
+        """One deterministic episode per evaluation environment (fresh seeds each time)."""
+        col = SMDPCollector(self.eval_envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
+                            choice_dim=self.collector.choice.shape[1], preprocess=self.preprocess)
+        col.reset(episode_offset=self.env_steps)  # a new set of episodes for every evaluation
+        n = self.eval_envs.n
+        done = np.zeros(n, bool)
+        returns, successes = np.zeros(n), np.full(n, np.nan)
+        while not done.all():
+            idx = np.flatnonzero(col.need_choice)
+            if len(idx):
+                col.set_choices(idx, self.choose(idx, col.state, col.view, deterministic=True))
+            before = len(col.stats.returns)
+            col.step()
+            for j in range(before, len(col.stats.returns)):
+                i = col.stats.envs[j]
+                if not done[i]:
+                    done[i] = True
+                    returns[i], successes[i] = col.stats.returns[j], col.stats.successes[j]
+        return {"eval_return": float(returns.mean()), "eval_success": float(np.nanmean(successes))
+                if np.isfinite(successes).any() else math.nan}
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, ckpt_dir: Path) -> None:
+        from ..io import atomic_path
+
+        replay_name = f"replay_{self.env_steps}.npz"
+        self.replay.save(ckpt_dir / replay_name)
+        obj = {"sac": self.sac.state_dict(), "env_steps": self.env_steps, "choices": self.choices,
+               "update_credit": self.update_credit, "episode_offset": self.envs._episode,
+               "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "replay": replay_name}
+        with atomic_path(ckpt_dir / "last.pt", suffix=".pt") as tmp:
+            torch.save(obj, tmp)
+        for old in ckpt_dir.glob("replay_*.npz"):  # the checkpoint now points at the new one
+            if old.name != replay_name:
+                old.unlink(missing_ok=True)
+
+    def load(self, ckpt_dir: Path) -> None:
+        ck = torch.load(ckpt_dir / "last.pt", map_location="cpu", weights_only=False)
+        self.sac.load_state_dict(ck["sac"])
+        self.replay.load(ckpt_dir / ck["replay"])
+        self.env_steps, self.choices = int(ck["env_steps"]), int(ck["choices"])
+        self.update_credit = float(ck["update_credit"])
+        self.episode_offset = int(ck["episode_offset"])
+        self.rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+
+
+def _length_histogram(lengths: list[int], horizon: int) -> dict[str, float]:
+    arr = np.asarray(lengths)
+    out = {}
+    for lo, hi in LENGTH_BINS:
+        out[f"skill_len_{lo}_{hi}"] = float(((arr >= lo) & (arr <= hi)).mean()) if len(arr) else math.nan
+    out["skill_len_mean"] = float(arr.mean()) if len(arr) else math.nan
+    out["skill_frac_short"] = float((arr < horizon).mean()) if len(arr) else math.nan
+    return out
+
+
+def _truncate_metrics(run, env_steps: int) -> None:
+    """Drop metric rows logged after the checkpoint we resume from (they will be redone)."""
+    import csv
+
+    from ..io import atomic_path
+
+    path = run.metrics_path
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    header, body = rows[0], rows[1:]
+    col = header.index("env_steps")
+    keep = [r for r in body if int(float(r[col])) <= env_steps]
+    with atomic_path(path, suffix=".csv") as tmp:
+        with open(tmp, "w", newline="") as f:
+            csv.writer(f).writerows([header, *keep])
+
+
+def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
+             progress: bool = True) -> dict:
+    from ..plots import plot_curves
+    from ..progress import progress_bar
+    from ..runs import Run, read_metrics
+    from ..seeding import seed_everything
+    from ..tensorboard import ScalarWriter
+
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    if cfg.steps % cfg.envs:
+        raise ValueError(f"steps ({cfg.steps}) must be a multiple of envs ({cfg.envs}): the environments "
+                         f"step in lock-step")
+    seed_everything(cfg.seed, deterministic_torch=False)
+    learner = Learner(cfg)
+    saved = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
+                                                             target_divergence=learner.sac.delta))
+    run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
+    ckpt_dir = run.path / "checkpoints"
+    if resume and (ckpt_dir / "last.pt").exists():
+        learner.load(ckpt_dir)
+        _truncate_metrics(run, learner.env_steps)
+        run.log(f"resumed at {learner.env_steps} env steps")
+    elif resume:
+        _truncate_metrics(run, -1)
+    tb = ScalarWriter(run.path / "tb")
+    col = learner.collector
+    col.reset(episode_offset=learner.episode_offset)
+    flat = cfg.method == "sac"
+    E = cfg.envs
+    losses: dict[str, list[float]] = {}
+    t0, steps0, upd0 = time.perf_counter(), learner.env_steps, learner.sac.updates
+    last_log, ep_seen = learner.env_steps, 0
+    last_eval = {"eval_return": math.nan, "eval_success": math.nan}
+    bar = progress_bar(total=cfg.steps, desc=f"rl {cfg.method}", unit="step", disable=not progress,
+                       initial=learner.env_steps)
+    while learner.env_steps < cfg.steps:
+        idx = np.flatnonzero(col.need_choice)
+        if len(idx):
+            warmup = flat and learner.env_steps < cfg.learning_starts
+            col.set_choices(idx, learner.choose(idx, col.state, col.view, random_actions=warmup))
+        new = learner.store(col.step())
+        learner.env_steps += E
+        bar.update(E)
+        if learner.env_steps >= cfg.learning_starts and len(learner.replay) >= cfg.sac.batch_size:
+            learner.update_credit += cfg.updates_per_choice * new
+            while learner.update_credit >= 1.0:
+                learner.update_credit -= 1.0
+                for k, v in learner.sac.update(learner.replay.sample(cfg.sac.batch_size, learner.rng)).items():
+                    losses.setdefault(k, []).append(v)
+        s = learner.env_steps
+        if s % cfg.eval_interval == 0 or s >= cfg.steps:
+            last_eval = learner.evaluate()
+            run.log(f"eval at {s}: {last_eval}")
+        if s - last_log >= cfg.log_interval or s >= cfg.steps:
+            st = col.stats
+            rets, succ = st.returns[ep_seen:], st.successes[ep_seen:]
+            dt = time.perf_counter() - t0
+            row = {"env_steps": s, "episodes": len(st.returns), "updates": learner.sac.updates,
+                   "return": float(np.mean(rets)) if rets else math.nan,
+                   "success": float(np.nanmean(succ)) if rets and np.isfinite(succ).any() else math.nan,
+                   **last_eval, "choices": len(col.skill_lengths),
+                   **_length_histogram(col.skill_lengths, learner.horizon),
+                   **{k: float(np.mean(losses[k])) if losses.get(k) else math.nan
+                      for k in ("critic_loss", "actor_loss", "divergence", "omega", "q")},
+                   "env_steps_per_s": (s - steps0) / dt, "updates_per_s": (learner.sac.updates - upd0) / dt}
+            run.log_metrics(row)
+            tb.add_scalars(s, row)
+            ep_seen, last_log = len(st.returns), s
+            col.skill_lengths.clear()
+            losses.clear()
+        if s % cfg.checkpoint_interval == 0 or s >= cfg.steps:
+            learner.save(ckpt_dir)
+    bar.close()
+    tb.close()
+    torch.save({"actor": learner.sac.actor.state_dict(), "config": dataclasses.asdict(saved)},
+               ckpt_dir / "policy.pt")
+    rows = read_metrics(run.path)
+    x = [float(r["env_steps"]) for r in rows]
+    series = lambda k: [float(r[k]) if r[k] not in ("", "nan") else math.nan for r in rows]  # noqa: E731
+    plot_curves(run.path / "plots" / "return.png", x, {"train": series("return"), "eval": series("eval_return")},
+                xlabel="env steps", ylabel="episode return", title=f"{cfg.method} on {cfg.env}")
+    plot_curves(run.path / "plots" / "success.png", x, {"train": series("success"), "eval": series("eval_success")},
+                xlabel="env steps", ylabel="success rate", title=f"{cfg.method} on {cfg.env}")
+    final = rows[-1]
+    summary = {"method": cfg.method, "env": cfg.env, "seed": cfg.seed, "env_steps": learner.env_steps,
+               "episodes": int(final["episodes"]), "updates": learner.sac.updates,
+               "final_eval_return": float(final["eval_return"]), "final_eval_success": float(final["eval_success"])
+               if final["eval_success"] not in ("", "nan") else math.nan,
+               "run_folder": str(run.path)}
+    run.log(f"done: {summary}")
+    run.close()
+    learner.envs.close()
+    learner.eval_envs.close()
+    return summary

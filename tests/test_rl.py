@@ -1,0 +1,237 @@
+"""Downstream RL: the SMDP bookkeeping, the critic target by hand, divergences, flat SAC on
+Pendulum, skill SAC end to end on the maze, and resume after SIGKILL."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from nbdi.rl.collector import EnvBatch, SMDPCollector
+from nbdi.rl.replay import ReplayBuffer
+from nbdi.rl.sac import SAC, SACConfig, critic_target, squashed_log_prob
+from nbdi.runs import read_metrics
+from nbdi.tensorboard import read_scalars
+
+
+class CounterEnv(gym.Env):
+    """State = the step counter t; reward t + 1 at each step; terminal at t = ``terminal_at``;
+    truncated at ``limit`` steps."""
+
+    def __init__(self, limit=7, terminal_at=None):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.limit, self.terminal_at, self.t = limit, terminal_at, 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.array([0.0], np.float32), {}
+
+    def step(self, action):
+        r = float(self.t + 1)
+        self.t += 1
+        term = self.terminal_at is not None and self.t == self.terminal_at
+        return np.array([self.t], np.float32), r, term, (not term) and self.t >= self.limit, {"success": term}
+
+
+def scripted_executor(end_states):
+    """A decoder stand-in whose termination fires on the step taken *at* states in ``end_states``."""
+    def run(z, state, view):
+        return np.zeros((len(z), 1), np.float32), np.isin(state[:, 0], end_states).astype(np.float32)
+    return run
+
+
+def test_smdp_transitions_record_choice_state_and_redecide_at_once():
+    g = 0.9
+    envs = EnvBatch(lambda i: CounterEnv(limit=7), 1, seed=0)
+    col = SMDPCollector(envs, scripted_executor([2.0, 5.0]), horizon=30, gamma=g, choice_dim=1)
+    col.reset()
+    transitions, choice_states = [], []
+    for _ in range(9):
+        if col.need_choice.any():
+            choice_states.append(float(col.state[0, 0]))
+            col.set_choices(np.array([0]), np.array([[len(choice_states)]], np.float32))
+        tr = col.step()
+        if len(tr["reward"]):
+            transitions.append({k: v[0] for k, v in tr.items()})
+    # skills: chosen at 0 (ends after acting at 2), at 3 at once (ends at 5), at 6 (truncated at 7),
+    # then a new episode at 0
+    assert choice_states == [0.0, 3.0, 6.0, 0.0]
+    t0, t1, t2 = transitions[:3]
+    assert t0["state"][0] == 0 and t0["k"] == 3 and t0["next_state"][0] == 3 and t0["done"] == 0
+    assert t0["reward"] == pytest.approx(1 + 2 * g + 3 * g * g)
+    assert t0["action"][0] == 1 and t1["action"][0] == 2  # the z chosen there
+    assert t1["state"][0] == 3 and t1["k"] == 3 and t1["reward"] == pytest.approx(4 + 5 * g + 6 * g * g)
+    # the time limit cuts the third skill after one step: not a terminal, s' is the last observation
+    assert t2["state"][0] == 6 and t2["k"] == 1 and t2["done"] == 0 and t2["next_state"][0] == 7
+    assert col.stats.returns == [sum(range(1, 8))] and col.stats.lengths == [7]
+
+
+def test_horizon_and_true_terminals():
+    envs = EnvBatch(lambda i: CounterEnv(limit=50, terminal_at=5 + i), 2, seed=0)
+    col = SMDPCollector(envs, scripted_executor([]), horizon=3, gamma=1.0, choice_dim=1)
+    col.reset()
+    out = []
+    for _ in range(6):
+        idx = np.flatnonzero(col.need_choice)
+        col.set_choices(idx, np.zeros((len(idx), 1), np.float32))
+        tr = col.step()
+        out += [(int(e), float(s[0]), float(k), float(d)) for e, s, k, d in
+                zip(tr["env"], tr["state"], tr["k"], tr["done"])]
+    # env 0: skills of H = 3 from 0, then from 3 until the terminal at 5 (k = 2, done = 1)
+    assert (0, 0.0, 3.0, 0.0) in out and (0, 3.0, 2.0, 1.0) in out
+    assert (1, 3.0, 3.0, 1.0) in out  # env 1 terminates at 6 exactly at the horizon: done wins
+    assert col.stats.successes == [1.0, 1.0]
+
+
+def test_critic_target_by_hand():
+    gamma = 0.99 ** 0.1
+    reward = torch.tensor([1.0, 0.5, 0.0])
+    k = torch.tensor([3.0, 10.0, 1.0])
+    done = torch.tensor([0.0, 0.0, 1.0])  # row 1: a truncation (bootstrapped); row 2: a terminal
+    q_min = torch.tensor([2.0, -1.0, 5.0])
+    div = torch.tensor([0.5, 2.0, 1.0])
+    omega = torch.tensor(0.1)
+    y = critic_target(reward, k, done, gamma, q_min, div, omega)
+    expect = [1.0 + gamma ** 3 * (2.0 - 0.05), 0.5 + gamma ** 10 * (-1.0 - 0.2), 0.0]
+    assert y.tolist() == pytest.approx(expect, rel=1e-6)
+
+
+def test_update_uses_that_target():
+    """One update's critic loss equals the loss against the hand-made target."""
+    torch.manual_seed(0)
+    sac = SAC(SACConfig(batch_size=4, gamma=0.9), 3, 2)
+    b = {"state": torch.randn(4, 3), "action": torch.rand(4, 2) * 2 - 1, "reward": torch.tensor([0., 1., 0., 2.]),
+         "k": torch.ones(4), "done": torch.tensor([0., 0., 1., 0.]), "next_state": torch.randn(4, 3)}
+    torch.manual_seed(1)
+    with torch.no_grad():
+        u, mu, ls, x = sac.sample(b["next_state"])
+        d = squashed_log_prob(mu, ls, x)
+        qn = sac.critic_target(b["next_state"], None, u).min(0).values
+        y = b["reward"] + 0.9 * (1 - b["done"]) * (qn - 0.1 * d)
+        q = sac.critic(b["state"], None, b["action"])
+        expect = 0.5 * ((q - y) ** 2).mean(-1).sum()
+    torch.manual_seed(1)
+    assert sac.update(b)["critic_loss"] == pytest.approx(float(expect), rel=1e-5)
+
+
+def test_divergences_against_monte_carlo():
+    torch.manual_seed(0)
+    mu_q, ls_q = torch.randn(5), torch.randn(5) * 0.3
+    mu_p, ls_p = torch.randn(5), torch.randn(5) * 0.3
+    from nbdi.skills.model import gaussian_kl
+
+    q = torch.distributions.Normal(mu_q, ls_q.exp())
+    p = torch.distributions.Normal(mu_p, ls_p.exp())
+    x = q.sample((400_000,))
+    mc = (q.log_prob(x) - p.log_prob(x)).sum(-1).mean()
+    assert float(gaussian_kl(mu_q, ls_q, mu_p, ls_p)) == pytest.approx(float(mc), abs=0.02)
+    # the squashed log-density against torch's transformed distribution
+    tanh = torch.distributions.TransformedDistribution(q, [torch.distributions.TanhTransform()])
+    pre = q.sample((7,)).clamp(-3, 3)
+    expect = tanh.log_prob(torch.tanh(pre)).sum(-1)
+    assert squashed_log_prob(mu_q, ls_q, pre).tolist() == pytest.approx(expect.tolist(), abs=1e-3)
+
+
+def test_replay_save_load_keeps_order(tmp_path):
+    buf = ReplayBuffer(5, 2, 1)
+    for i in range(7):  # wraps around
+        buf.add({"state": np.full((1, 2), i), "next_state": np.zeros((1, 2)), "action": np.zeros((1, 1)),
+                 "reward": np.array([i]), "k": np.ones(1), "done": np.zeros(1)})
+    buf.save(tmp_path / "r.npz")
+    other = ReplayBuffer(5, 2, 1)
+    other.load(tmp_path / "r.npz")
+    assert len(other) == 5 and other.data["reward"].tolist() == [2, 3, 4, 5, 6]
+    with pytest.raises(KeyError, match="missing"):
+        buf.add({"state": np.zeros((1, 2))})
+
+
+def test_flat_sac_learns_pendulum(tmp_path):
+    from nbdi.rl.train import RLConfig, train_rl
+
+    cfg = RLConfig(env="Pendulum-v1", method="sac", steps=10_000, envs=1, seed=0, learning_starts=1000,
+                   log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000,
+                   sac=SACConfig(omega_init=1.0))
+    s = train_rl(cfg, tmp_path / "pend", progress=False)
+    assert s["env_steps"] == 10_000 and s["final_eval_return"] > -300
+    rows = read_metrics(tmp_path / "pend")
+    assert float(rows[0]["return"]) < -600  # it starts bad: the test measures learning
+    tb = read_scalars(next((tmp_path / "pend" / "tb").glob("events.out.tfevents.*")))
+    assert {"return", "omega", "critic_loss"} <= {tag for _, tag, _ in tb}
+    assert (tmp_path / "pend" / "plots" / "return.png").exists()
+
+
+def test_resume_after_sigkill(tmp_path):
+    run = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "nbdi", "rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(run),
+           "--steps", "3000", "--envs", "2", "--set", "learning_starts=200", "--set", "log_interval=500",
+           "--set", "eval_interval=1000", "--set", "eval_episodes=1", "--set", "checkpoint_interval=1000",
+           "--set", "threads=1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    steps = [int(r["env_steps"]) for r in read_metrics(run)]
+    assert steps == sorted(set(steps)) and steps[-1] == 3000  # no duplicate rows, same end
+    assert "resumed at" in (run / "log.txt").read_text()
+    assert len(list((run / "checkpoints").glob("replay_*.npz"))) == 1
+
+
+def test_bad_method_and_skills(tmp_path, capsys):
+    from nbdi.cli import main
+
+    assert main(["rl", "--env", "Pendulum-v1", "--method", "nbdi", "--out", str(tmp_path / "x")]) == 2
+    assert "needs --skills RUN" in capsys.readouterr().err
+    assert main(["rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(tmp_path / "y"),
+                 "--steps", "1001", "--envs", "2"]) == 2
+    assert "multiple of envs" in capsys.readouterr().err
+
+
+def _tiny_pipeline(out, methods=("nbdi", "spirl", "sac"), seeds=(0,)):
+    from nbdi.experiments.pipeline import PipelineConfig
+
+    return PipelineConfig(
+        out=str(out), collect={"episodes": 12, "episodes_per_maze": 6, "max_episode_steps": 200},
+        novelty={"steps": 100, "eval_every": 50, "val_transitions": 256, "state_novelty_steps": 0},
+        skills={"epochs": 1, "steps_per_epoch": 15, "val_segments": 64},
+        envs=["nbdi/MazeRandom-v0"],
+        rl={"steps": 1200, "envs": 4, "sac": {"batch_size": 32}, "learning_starts": 400, "log_interval": 400, "eval_interval": 1200,
+            "eval_episodes": 2, "checkpoint_interval": 1200, "env_kwargs": {"max_episode_steps": 150,
+                                                                             "max_goal_distance": 4}},
+        rl_sac={"updates_per_choice": 0.25}, methods=list(methods), seeds=list(seeds), parallel=2)
+
+
+def test_pipeline_end_to_end_then_reuse(tmp_path):
+    """collect -> novelty -> label -> skills (both modes) -> rl (3 methods) -> report on a tiny
+    maze problem; a second call reuses every stage."""
+    from nbdi.experiments.pipeline import run_pipeline
+
+    cfg = _tiny_pipeline(tmp_path / "p")
+    s = run_pipeline(cfg, echo=lambda m: None)
+    assert set(s["ran"]) == {"collect", "novelty", "label", "skills_nbdi", "skills_spirl",
+                             "rl_nbdi_mazerandom_v0_s0", "rl_spirl_mazerandom_v0_s0", "rl_sac_mazerandom_v0_s0"}
+    results = (tmp_path / "p" / "report" / "results.md").read_text()
+    assert "| SAC | SPiRL | NBDI |" in results and "nbdi/MazeRandom-v0, success" in results
+    rows = {m: read_metrics(tmp_path / "p" / "rl" / f"{m}_mazerandom_v0_s0") for m in ("nbdi", "spirl", "sac")}
+    for m, r in rows.items():
+        assert int(r[-1]["env_steps"]) == 1200, m
+    # SPiRL skills run H = 10 steps unless the episode ends; flat SAC choices are single steps
+    spirl_k = [float(r["skill_len_mean"]) for r in rows["spirl"] if r["skill_len_mean"] not in ("", "nan")]
+    assert all(5 < k <= 10 for k in spirl_k)
+    assert all(float(r["skill_len_mean"]) == 1 for r in rows["sac"])
+    assert all(float(r["skill_len_mean"]) <= 30 for r in rows["nbdi"])
+    assert np.isfinite(float(rows["nbdi"][-1]["divergence"]))  # the KL to the prior was optimised
+    again = run_pipeline(cfg, echo=lambda m: None)
+    assert again["ran"] == {} and len(again["reused"]) == 8
