@@ -24,10 +24,12 @@ test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest
 
 bench: $(STAMP)
+	$(PY) -m pip install --quiet -e ".[bench]"
 	$(PY) benchmarks/bench_sampling.py
 	$(PY) benchmarks/bench_maze.py
 	$(PY) benchmarks/bench_novelty.py
 	$(PY) benchmarks/bench_skills.py
+	$(PY) benchmarks/bench_rl.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "nbdi.rl.cli",  # nbdi rl
     "nbdi.experiments.pipeline",  # nbdi pipeline
     "nbdi.experiments.report",  # nbdi report
+    "nbdi.analysis.agent_pictures",  # nbdi behaviour
     "nbdi.analysis.maze_pictures",  # nbdi maze render | info
     "nbdi.experiments.grid_study",  # nbdi grid-study
     "nbdi.demo",  # nbdi demo

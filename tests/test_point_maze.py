@@ -163,3 +163,31 @@ def test_collect_cli_json_and_render(tmp_path, capsys):
     assert (tmp_path / "t.png").stat().st_size > 1000 and (tmp_path / "t_views.png").exists()
     assert main(["maze", "render", "--maze", "train:12345", "--data", str(out), "--out", str(tmp_path / "x.png")]) == 2
     assert main(["maze", "render", "--maze", "nonsense", "--out", str(tmp_path / "y.png")]) == 2
+
+
+def test_batched_maze_stepping_matches_the_environments():
+    """EnvBatch's batched PointMaze path gives exactly what stepping each environment gives,
+    through successes, time limits and resets."""
+    import gymnasium as gym
+
+    from nbdi.rl.collector import EnvBatch
+
+    def make(i):
+        return gym.make("nbdi/MazeRandom-v0", max_episode_steps=40, max_goal_distance=2)
+
+    fast, slow = EnvBatch(make, 3, seed=7), EnvBatch(make, 3, seed=7, batched=False)
+    assert fast.stepper is not None and slow.stepper is None
+    for b in (fast, slow):
+        b.reset()
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(150):
+        a = rng.uniform(-1, 1, (3, 2))
+        out_f, out_s = fast.step(a), slow.step(a)
+        for x, y in zip(out_f[:5], out_s[:5]):
+            np.testing.assert_array_equal(x, y)
+        assert [i["success"] for i in out_f[5]] == [i["success"] for i in out_s[5]]
+        np.testing.assert_array_equal(fast.state, slow.state)
+        np.testing.assert_array_equal(fast.view, slow.view)
+        ends += int((out_f[1] | out_f[2]).sum())
+    assert ends >= 6  # resets were exercised

@@ -235,3 +235,43 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     assert np.isfinite(float(rows["nbdi"][-1]["divergence"]))  # the KL to the prior was optimised
     again = run_pipeline(cfg, echo=lambda m: None)
     assert again["ran"] == {} and len(again["reused"]) == 8
+    # Figure 5 pictures: every counted step is one visit; skill ends happen inside the maze
+    from nbdi.analysis.agent_pictures import sample_behaviour
+
+    res = sample_behaviour(tmp_path / "p" / "rl" / "nbdi_mazerandom_v0_s0", episodes=4, envs=2)
+    assert res["episodes"] == 4 and res["visits"].sum() >= 4
+    walls = np.array([list(r) for r in res["layout"]]) == "#"
+    assert res["visits"][walls].sum() == 0 and res["terminations"][walls].sum() == 0
+    assert res["terminations"].sum() > 0
+
+
+def test_report_mean_and_confidence_interval(tmp_path):
+    """Three seeds with known success curves: the table's mean and std, the curve's 95 % CI."""
+    import csv
+
+    import yaml
+
+    from nbdi.experiments.report import curves, load_run, write_report
+
+    finals = {0: 0.2, 1: 0.4, 2: 0.9}
+    paths = []
+    for seed, final in finals.items():
+        run = tmp_path / f"nbdi_s{seed}"
+        run.mkdir()
+        (run / "config.yaml").write_text(yaml.safe_dump({"env": "nbdi/Maze40-v0", "method": "nbdi", "seed": seed}))
+        with open(run / "metrics.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["env_steps", "success", "eval_success", "choices", "skill_len_1_5", "skill_len_30_30",
+                        "skill_frac_short"])
+            w.writerow([1000, 0.0, 0.0, 10, 0.5, 0.5, 0.5])
+            w.writerow([2000, final, final, 30, 0.0, 1.0, 0.0])
+        paths.append(run)
+    rep = write_report(paths, tmp_path / "rep")
+    row = [ln for ln in rep["results"].splitlines() if ln.startswith("| nbdi/Maze40-v0")][0]
+    f = np.array(list(finals.values()))
+    assert f"{f.mean():.2f} +- {f.std():.2f}" in row
+    x, mean, half = curves([load_run(p) for p in paths], "eval_success")
+    assert x.tolist() == [1000, 2000] and mean[1] == pytest.approx(f.mean())
+    assert half[1] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
+    # skill lengths weighted by choices: (10 * 0.5 + 30 * 0) / 40 of the skills were 1-5 steps
+    assert "12.5 %" in rep["skill_lengths"]

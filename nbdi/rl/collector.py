@@ -35,9 +35,13 @@ def split_obs(obs, where: str = "observation") -> tuple[np.ndarray, Optional[np.
 class EnvBatch:
     """``E`` environments stepped together, with automatic reset."""
 
-    def __init__(self, make_env: Callable[[int], gym.Env], n: int, seed: int):
+    def __init__(self, make_env: Callable[[int], gym.Env], n: int, seed: int, *, batched: bool = True):
         self.envs = [make_env(i) for i in range(n)]
         self.n = n
+        # PointMazes of one maze: one batched view rasterisation per step instead of E
+        from ..envs.point_maze_batch import PointMazeStepper, batchable
+
+        self.stepper = PointMazeStepper(self.envs) if batched and batchable(self.envs) else None
         self.seed = int(seed)
         space = self.envs[0].action_space
         if not isinstance(space, gym.spaces.Box):
@@ -56,10 +60,12 @@ class EnvBatch:
         """Reset all; episode ``j`` of the run is seeded ``seed + j`` (reproducible, resumable)."""
         self._episode = int(episode_offset)
         obs = []
-        for env in self.envs:
+        for i, env in enumerate(self.envs):
             o, _ = env.reset(seed=self.seed + self._episode)
             self._episode += 1
             obs.append(o)
+            if self.stepper is not None:
+                self.stepper.sync(i, o["view"])
         self.state, self.view = self._stack(obs)
         return self.state, self.view
 
@@ -72,16 +78,19 @@ class EnvBatch:
         final_view, infos``; ``self.state`` / ``self.view`` become the next observations (a reset
         one where an episode ended), ``final_*`` hold the true last observations."""
         n = self.n
-        reward = np.zeros(n)
-        terminated = np.zeros(n, bool)
-        truncated = np.zeros(n, bool)
-        obs, infos = [], []
-        for i, env in enumerate(self.envs):
-            o, r, te, tr, info = env.step(actions[i])
-            reward[i], terminated[i], truncated[i] = r, te, tr
-            obs.append(o)
-            infos.append(info)
-        final_state, final_view = self._stack(obs)
+        if self.stepper is not None:
+            final_state, final_view, reward, terminated, truncated, infos = self.stepper.step(actions)
+        else:
+            reward = np.zeros(n)
+            terminated = np.zeros(n, bool)
+            truncated = np.zeros(n, bool)
+            obs, infos = [], []
+            for i, env in enumerate(self.envs):
+                o, r, te, tr, info = env.step(actions[i])
+                reward[i], terminated[i], truncated[i] = r, te, tr
+                obs.append(o)
+                infos.append(info)
+            final_state, final_view = self._stack(obs)
         self.state, self.view = final_state.copy(), (final_view.copy() if final_view is not None else None)
         for i in np.flatnonzero(terminated | truncated):
             o, _ = self.envs[i].reset(seed=self.seed + self._episode)
@@ -90,6 +99,8 @@ class EnvBatch:
             self.state[i] = s
             if v is not None:
                 self.view[i] = v
+                if self.stepper is not None:
+                    self.stepper.sync(i, v)
         return reward, terminated, truncated, final_state, final_view, infos
 
     def close(self) -> None:

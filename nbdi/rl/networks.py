@@ -37,17 +37,19 @@ class TwinCritic(nn.Module):
         super().__init__()
         self.n = n
         self.obs = ObsEncoder(state_dim, image_shape, list(conv_channels), image_features)
-        dims = [self.obs.out_dim + action_dim] + [hidden] * layers
-        self.hidden = nn.ModuleList(EnsembleLinear(n, a, b) for a, b in zip(dims[:-1], dims[1:]))
-        self.out = EnsembleLinear(n, dims[-1], 1)
+        # the first layer of both critics is one (in, n * hidden) product: no copies of the input
+        self.first = nn.Linear(self.obs.out_dim + action_dim, n * hidden)
+        self.hidden_size = hidden
+        self.hidden = nn.ModuleList(EnsembleLinear(n, hidden, hidden) for _ in range(layers - 1))
+        self.out = EnsembleLinear(n, hidden, 1)
 
     def forward(self, state, image, action) -> torch.Tensor:
         return self.head(self.obs(state, image), action)
 
     def head(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The Q values from already encoded observations."""
-        x = torch.cat([features, action], dim=-1)
-        x = x.unsqueeze(0).expand(self.n, *x.shape)
+        x = torch.relu(self.first(torch.cat([features, action], dim=-1)))
+        x = x.view(x.shape[0], self.n, self.hidden_size).transpose(0, 1)  # (n, B, hidden)
         for layer in self.hidden:
             x = torch.relu(layer(x))
         return self.out(x).squeeze(-1)

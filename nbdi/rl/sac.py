@@ -88,7 +88,7 @@ class SAC:
         self.log_omega = torch.tensor(math.log(cfg.omega_init), requires_grad=True)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
-        self.omega_opt = torch.optim.Adam([self.log_omega], lr=cfg.lr)
+        self.omega_opt = torch.optim.Adam([self.log_omega], lr=cfg.lr, fused=True)
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         self.updates = 0

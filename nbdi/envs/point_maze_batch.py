@@ -1,0 +1,93 @@
+"""Many :class:`~nbdi.envs.point_maze.PointMazeNavEnv` of one maze stepped together, with the
+views of all of them rasterised in one batched call.
+
+Stepping E environments one by one spends most of its time outside the physics: one view
+rasterisation, frame stacking, distance checks and info dicts per environment and step. Here
+the MuJoCo point masses still step one by one (each ~40 us), but views, stacking, success and
+time limits are computed once for the whole batch. Results are identical to stepping the
+environments themselves (tested); resets go through each environment's own ``reset``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .maze_view import xy_to_uv
+from .point_maze import PointMazeNavEnv
+
+
+# wrappers that gym.make adds and whose effect the batched step reproduces
+_ALLOWED_WRAPPERS = ("OrderEnforcing", "PassiveEnvChecker", "TimeLimit")
+
+
+def _time_limit(env) -> float:
+    """The tightest TimeLimit in ``env``'s wrapper chain (inf without), or None if some other
+    wrapper is present (its effect would be skipped)."""
+    import gymnasium as gym
+
+    limit = np.inf
+    while isinstance(env, gym.Wrapper):
+        name = type(env).__name__
+        if name not in _ALLOWED_WRAPPERS:
+            return None
+        if name == "TimeLimit":
+            limit = min(limit, env._max_episode_steps)
+        env = env.env
+    return limit
+
+
+def batchable(envs) -> bool:
+    """All raster-view PointMazeNavEnv on the same layout (one renderer serves them all), with
+    no wrappers but those of ``gym.make``."""
+    if any(_time_limit(e) is None for e in envs):
+        return False
+    raw = [getattr(e, "unwrapped", e) for e in envs]
+    if not all(isinstance(r, PointMazeNavEnv) and r.view_kind == "raster" for r in raw):
+        return False
+    first = raw[0]
+    return all(r.layout.rows == first.layout.rows and r.frame_stack == first.frame_stack
+               and r.renderer.size == first.renderer.size and r.renderer.fov == first.renderer.fov for r in raw)
+
+
+class PointMazeStepper:
+    """The batched step of E maze environments (``envs``: the Gymnasium objects)."""
+
+    def __init__(self, envs):
+        self.raw: list[PointMazeNavEnv] = [e.unwrapped for e in envs]
+        first = self.raw[0]
+        self.layout, self.renderer, self.k = first.layout, first.renderer, first.frame_stack
+        n, s = len(self.raw), first.renderer.size
+        self.frames = np.zeros((n, self.k, s, s, 3), np.uint8)  # oldest first
+        # a TimeLimit wrapper (gym.make(..., max_episode_steps=N)) truncates like the env's own limit
+        self.limits = np.array([min(env.max_episode_steps, _time_limit(e)) for env, e in zip(self.raw, envs)])
+
+    def sync(self, i: int, view: np.ndarray) -> None:
+        """Take environment ``i``'s stacked view after its own ``reset``."""
+        self.frames[i] = view.reshape(*view.shape[:2], self.k, 3).transpose(2, 0, 1, 3)
+
+    def stacked(self) -> np.ndarray:
+        n, k, s = self.frames.shape[:3]
+        return np.ascontiguousarray(self.frames.transpose(0, 2, 3, 1, 4)).reshape(n, s, s, 3 * k)
+
+    def step(self, actions: np.ndarray):
+        actions = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
+        n = len(self.raw)
+        state = np.empty((n, 4), np.float32)
+        goals = np.empty((n, 2))
+        for i, env in enumerate(self.raw):
+            raw, _, _, _, _ = env._pm.step(actions[i])
+            env._t += 1
+            state[i] = raw["observation"]
+            goals[i] = env.goal_xy
+        t = np.array([env._t for env in self.raw])
+        radius = np.array([env.success_distance for env in self.raw])
+        # the same float64 distance as PointMazeNavEnv.step (from the float32 state)
+        success = np.linalg.norm(state[:, :2].astype(np.float64) - goals, axis=1) <= radius
+        # the env's own limit truncates only unsuccessful steps; a TimeLimit wrapper truncates
+        # regardless (gymnasium sets both flags then)
+        own = np.array([env.max_episode_steps for env in self.raw])
+        truncated = (~success & (t >= own)) | (t >= self.limits)
+        self.frames[:, :-1] = self.frames[:, 1:]
+        self.frames[:, -1] = self.renderer.render(xy_to_uv(state[:, :2].astype(np.float64), self.layout))
+        infos = [{"success": bool(s)} for s in success]
+        return state, self.stacked(), success.astype(np.float64), success, truncated, infos
