@@ -15,6 +15,8 @@ ENV_IDS = {
     "nbdi/Maze40-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "maze40"}),
     # a 20x20 training maze (pass maze="train:SEED"), random start and goal
     "nbdi/MazeRandom-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "train:0"}),
+    # Franka kitchen: microwave -> kettle -> bottom burner -> light switch, ordered, 280 steps
+    "nbdi/KitchenMKBL-v0": ("nbdi.envs.kitchen:KitchenTaskEnv", {}),
 }
 
 

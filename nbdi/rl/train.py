@@ -58,7 +58,7 @@ class SkillExecutor:
     def __init__(self, model):
         self.model = model.eval()
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]):
         img = torch.from_numpy(view) if (view is not None and self.model.dec_obs.conv is not None) else None
         a, logit = self.model.decode(torch.from_numpy(z), torch.from_numpy(state), img)
@@ -240,6 +240,11 @@ def _length_histogram(lengths: list[int], horizon: int) -> dict[str, float]:
     return out
 
 
+def _crossed(steps: int, stride: int, interval: int) -> bool:
+    """Did the last lock-step (``stride`` env steps) reach a multiple of ``interval``?"""
+    return interval > 0 and steps // interval > (steps - stride) // interval
+
+
 def _truncate_metrics(run, env_steps: int) -> None:
     """Drop metric rows logged after the checkpoint we resume from (they will be redone)."""
     import csv
@@ -310,7 +315,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
                 for k, v in learner.sac.update(learner.replay.sample(cfg.sac.batch_size, learner.rng)).items():
                     losses.setdefault(k, []).append(v)
         s = learner.env_steps
-        if s % cfg.eval_interval == 0 or s >= cfg.steps:
+        if _crossed(s, E, cfg.eval_interval) or s >= cfg.steps:
             last_eval = learner.evaluate()
             run.log(f"eval at {s}: {last_eval}")
         if s - last_log >= cfg.log_interval or s >= cfg.steps:
@@ -330,7 +335,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
             ep_seen, last_log = len(st.returns), s
             col.skill_lengths.clear()
             losses.clear()
-        if s % cfg.checkpoint_interval == 0 or s >= cfg.steps:
+        if _crossed(s, E, cfg.checkpoint_interval) or s >= cfg.steps:
             learner.save(ckpt_dir)
     bar.close()
     tb.close()
