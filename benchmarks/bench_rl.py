@@ -5,7 +5,8 @@
 (a) SAC gradient updates per second, ours against stable-baselines3's SAC with the same networks
     (actor and two critics 256x256 ReLU MLPs), batch 256, both on this process's torch threads,
     replay buffers filled with the same random transitions. Two shapes: Pendulum (obs 3, action
-    1) and kitchen-sized (obs 60, action 9). Target: at least 3x.
+    1) and kitchen-sized (obs 60, action 9). Ours eagerly and with ``sac.compile`` (torch.compile
+    of the losses, timed after its compile). Target: at least 3x.
 (b) Skill rollouts on the 40x40 maze: 8 PointMaze environments in lock-step, the skill decoder
     (views + state, closed loop) batched across them, the policy choosing new skills at once
     when one ends. Env steps per second; target at least 10,000.
@@ -23,15 +24,15 @@ from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig
 
 
-def ours_updates_per_s(obs_dim: int, act_dim: int, seconds: float) -> float:
-    sac = SAC(SACConfig(), obs_dim, act_dim)
+def ours_updates_per_s(obs_dim: int, act_dim: int, seconds: float, compile: bool = False) -> float:
+    sac = SAC(SACConfig(compile=compile), obs_dim, act_dim)
     buf = ReplayBuffer(100_000, obs_dim, act_dim)
     rng = np.random.default_rng(0)
     n = 100_000
     buf.add({"state": rng.standard_normal((n, obs_dim)), "next_state": rng.standard_normal((n, obs_dim)),
              "action": rng.uniform(-1, 1, (n, act_dim)), "reward": rng.standard_normal(n), "k": np.ones(n),
              "done": np.zeros(n)})
-    for _ in range(20):
+    for _ in range(20):  # warm-up (and the compile, with compile=True)
         sac.update(buf.sample(256, rng))
     count, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
@@ -128,13 +129,14 @@ def main() -> None:
     print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256")
     for name, (o, a) in {"Pendulum (obs 3, act 1)": (3, 1), "kitchen-sized (obs 60, act 9)": (60, 9)}.items():
         ours = ours_updates_per_s(o, a, seconds)
+        compiled = ours_updates_per_s(o, a, seconds, compile=True)  # after its compile (warm-up)
         try:
             sb3 = sb3_updates_per_s(o, a, seconds)
         except ImportError:
-            print(f"  {name}: ours {ours:7.0f} updates/s; stable-baselines3 not installed")
+            print(f"  {name}: ours {ours:7.0f} updates/s (compiled {compiled:7.0f}); stable-baselines3 not installed")
             continue
-        print(f"  {name}: ours {ours:7.0f} updates/s, stable-baselines3 {sb3:7.0f} updates/s, "
-              f"ratio {ours / sb3:.2f}x (target 3x)")
+        print(f"  {name}: stable-baselines3 {sb3:7.0f} updates/s; ours {ours:7.0f} ({ours / sb3:.2f}x), "
+              f"ours with sac.compile {compiled:7.0f} ({compiled / sb3:.2f}x)  (target 3x)")
     sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run)
     print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{' (' + skills_run + ')' if skills_run else ''}: "
           f"{sps:7.0f} env steps/s (target 10,000); environments alone {env_only:7.0f} steps/s; "

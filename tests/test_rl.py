@@ -235,6 +235,10 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     assert np.isfinite(float(rows["nbdi"][-1]["divergence"]))  # the KL to the prior was optimised
     again = run_pipeline(cfg, echo=lambda m: None)
     assert again["ran"] == {} and len(again["reused"]) == 8
+    # a changed stage config re-plans that stage only
+    cfg.rl_sac = {"updates_per_choice": 0.5}
+    plan = run_pipeline(cfg, dry_run=True, echo=lambda m: None)
+    assert plan["to_run"] == ["rl_sac_mazerandom_v0_s0"]
     # Figure 5 pictures: every counted step is one visit; skill ends happen inside the maze
     from nbdi.analysis.agent_pictures import sample_behaviour
 

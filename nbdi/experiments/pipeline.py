@@ -4,9 +4,10 @@ seeds, reusing every stage whose outputs exist and are valid.
 Each stage is one ``nbdi`` command run as a subprocess, with its config in
 ``OUT/configs/STAGE.yaml`` and its log in ``OUT/logs/STAGE.log``. When a stage finishes, its
 JSON summary and the exact command go to ``OUT/stages/STAGE.json``. A stage is *reused* when that
-record exists, its command and config are unchanged and its outputs exist. A stage that was
-interrupted (outputs exist, no record) is continued with ``--resume`` where the command supports
-it (novelty, skills, rl), otherwise redone. Stages whose inputs are ready run in parallel, up to
+record exists, its command and config are unchanged, its outputs exist and every stage it reads
+from is reused too. A stage that was interrupted (outputs exist, no record) is continued with
+``--resume`` where the command supports it (novelty, skills, rl); one that finished before but
+must run again is redone from scratch. Stages whose inputs are ready run in parallel, up to
 ``parallel`` at a time; concurrent torch stages get one thread each (two torch processes that
 each use every core slow each other down many times over).
 
@@ -149,7 +150,10 @@ def _command(out: Path, st: Stage, threads_one: bool) -> list[str]:
         argv += ["--config", str(path)]
     started = any(p.exists() for p in st.outputs) or any(
         (Path(a) / "config.yaml").exists() for a in _out_args(st))
-    if st.resumable and started:
+    # a stage that runs although it finished before (its command, config or an input changed)
+    # is redone from scratch; one that never finished continues
+    finished_before = _record_path(out, st).exists()
+    if st.resumable and started and not finished_before:
         argv.append("--resume")
     elif st.name == "collect":
         argv.append("--force")
@@ -165,6 +169,7 @@ def _out_args(st: Stage) -> list[str]:
 def _run_stage(out: Path, st: Stage, argv: list[str]) -> dict:
     log = out / "logs" / f"{st.name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
+    _record_path(out, st).unlink(missing_ok=True)  # until it finishes, the stage counts as interrupted
     t0 = time.time()
     with open(log, "w") as err:
         proc = subprocess.run([sys.executable, "-m", "nbdi", *argv], stdout=subprocess.PIPE, stderr=err, text=True)
@@ -189,7 +194,12 @@ def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo=print) -> d
     stages = plan(cfg)
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "pipeline.yaml", yaml.safe_dump(_asdict(cfg), sort_keys=False))
-    done = {st.name for st in stages if is_done(out, st)}
+    # reused: finished with the same command and config, and every input stage reused too (a
+    # stage downstream of one that runs again runs again); plan order lists inputs first
+    done: set[str] = set()
+    for st in stages:
+        if is_done(out, st) and all(d in done for d in st.deps):
+            done.add(st.name)
     for name in sorted(done):
         echo(f"reuse  {name}")
     pending = [st for st in stages if st.name not in done]

@@ -45,6 +45,7 @@ class SACConfig:
     target_divergence: Optional[float] = None  # delta; unset: action dim (flat), 1 (skills, maze)
     omega_init: float = 0.1
     tune_omega: bool = True
+    compile: bool = False  # torch.compile the losses (faster updates after a ~30 s compile)
 
 
 def critic_target(reward: torch.Tensor, k: torch.Tensor, done: torch.Tensor, gamma: float,
@@ -92,6 +93,7 @@ class SAC:
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         self.updates = 0
+        self._loss_fns = None
 
     # ------------------------------------------------------------------ policy
     def prior_dist(self, state, image=None):
@@ -129,11 +131,7 @@ class SAC:
         return float(self.log_omega.exp())
 
     # ------------------------------------------------------------------ update
-    def update(self, b: dict) -> dict[str, float]:
-        """One gradient step on a batch (tensors): ``state, image?, action, reward, k, done,
-        next_state, next_image?`` and for skill SAC ``prior_mu, prior_logstd, next_prior_mu,
-        next_prior_logstd`` (the frozen prior's outputs, cached in the replay buffer)."""
-        omega = self.log_omega.exp().detach()
+    def _critic_loss(self, b: dict, omega: torch.Tensor):
         with torch.no_grad():
             u_next, d_next = self._policy_and_divergence(b["next_state"], b.get("next_image"),
                                                          b.get("next_prior_mu"), b.get("next_prior_logstd"))
@@ -141,25 +139,40 @@ class SAC:
             y = critic_target(b["reward"], b["k"], b["done"], self.gamma, q_next, d_next, omega)
         features = self.critic.obs(b["state"], b.get("image"))
         q = self.critic.head(features, b["action"])
-        critic_loss = 0.5 * ((q - y) ** 2).mean(-1).sum()
+        return 0.5 * ((q - y) ** 2).mean(-1).sum(), features.detach(), q.detach().mean()
+
+    def _actor_loss(self, b: dict, features: torch.Tensor, omega: torch.Tensor):
+        u, d = self._policy_and_divergence(b["state"], b.get("image"), b.get("prior_mu"), b.get("prior_logstd"))
+        q_pi = self.critic.head(features, u).min(0).values
+        return (omega * d - q_pi).mean(), d.detach().mean()
+
+    def update(self, b: dict) -> dict[str, float]:
+        """One gradient step on a batch (tensors): ``state, image?, action, reward, k, done,
+        next_state, next_image?`` and for skill SAC ``prior_mu, prior_logstd, next_prior_mu,
+        next_prior_logstd`` (the frozen prior's outputs, cached in the replay buffer)."""
+        if self._loss_fns is None:
+            fns = (self._critic_loss, self._actor_loss)
+            # torch.compile fuses the many small ops of the losses (needs a C++ compiler; the
+            # first update compiles for about half a minute)
+            self._loss_fns = tuple(torch.compile(f, dynamic=False) for f in fns) if self.cfg.compile else fns
+        critic_fn, actor_fn = self._loss_fns
+        omega = self.log_omega.exp().detach()
+        critic_loss, features, q_mean = critic_fn(b, omega)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
 
-        u, d = self._policy_and_divergence(b["state"], b.get("image"), b.get("prior_mu"), b.get("prior_logstd"))
         # the actor's gradient flows through the critic into u only: freeze the critic's weights
         # (no weight gradients to compute) and reuse its encoded observations
         for p in self._critic_params:
             p.requires_grad_(False)
-        q_pi = self.critic.head(features.detach(), u).min(0).values
-        for p in self._critic_params:
-            p.requires_grad_(True)
-        actor_loss = (omega * d - q_pi).mean()
+        actor_loss, d_mean = actor_fn(b, features, omega)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()
+        for p in self._critic_params:
+            p.requires_grad_(True)
 
-        d_mean = d.detach().mean()
         if self.cfg.tune_omega:
             omega_loss = -self.log_omega * (d_mean - self.delta)
             self.omega_opt.zero_grad(set_to_none=True)
@@ -169,8 +182,7 @@ class SAC:
             torch._foreach_lerp_(self._target_params, self._critic_params, self.cfg.tau)
         self.updates += 1
         return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
-                "divergence": float(d_mean),
-                "omega": float(omega), "q": float(q.detach().mean())}
+                "divergence": float(d_mean), "omega": float(omega), "q": float(q_mean)}
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
