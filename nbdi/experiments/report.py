@@ -4,7 +4,8 @@ table in the paper's form (environment x method) and the skill-length table, fro
 Runs are grouped by ``(env, method)`` from their ``config.yaml``; seeds are the runs of a group.
 "Final" is the evaluation success (or return, for tasks without success) at the last logged row,
 mean +- standard deviation over seeds; "train" is the training episodes' success over the last
-10 % of env steps. The CI is ``mean +- t_{0.975, n-1} s / sqrt(n)``.
+10 % of env steps (or the last episodes before, when none ended there). The CI is
+``mean +- t_{0.975, n-1} s / sqrt(n)``.
 """
 
 from __future__ import annotations
@@ -73,8 +74,11 @@ def summarise_group(runs: list[dict]) -> dict:
         finals.append(_num(rows[-1][metric]))
         steps = _series(rows, "env_steps")
         late = steps > 0.9 * horizon_steps
-        tr = _series(rows, "success" if has_success else "return")[late]
-        trains.append(float(np.nanmean(tr)) if np.isfinite(tr).any() else math.nan)
+        series = _series(rows, "success" if has_success else "return")
+        tr = series[late]
+        if not np.isfinite(tr).any():  # no episode ended in the last 10 %: the last one that did
+            tr = series[np.isfinite(series)][-1:]
+        trains.append(float(np.nanmean(tr)) if len(tr) else math.nan)
         for row in rows:
             c = _num(row.get("choices"))
             if not np.isfinite(c) or c == 0:
