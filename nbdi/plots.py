@@ -15,8 +15,6 @@ def plot_curves(path: str | Path, x: Sequence[float], curves: Mapping[str, Seque
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import atomic_path
-
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for name, y in curves.items():
         y = np.asarray(y, dtype=float)
@@ -29,7 +27,16 @@ def plot_curves(path: str | Path, x: Sequence[float], curves: Mapping[str, Seque
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    return save_figure(fig, path, dpi=110)
+
+
+def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` as a PNG atomically (temporary file, then rename) and close it."""
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
     with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format="png")
     plt.close(fig)
     return Path(path)

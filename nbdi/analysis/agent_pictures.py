@@ -83,7 +83,7 @@ def draw_behaviour(results: list[dict], path: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..io import atomic_path
+    from ..plots import save_figure
 
     n = len(results)
     fig, axes = plt.subplots(n, 2, figsize=(8, 4 * n), squeeze=False)
@@ -105,10 +105,7 @@ def draw_behaviour(results: list[dict], path: str | Path) -> Path:
             ax.set_yticks([])
             ax.set_title(f"{res['method'].upper()} {key} (log count), {res['episodes']} episodes, "
                          f"success {res['success']:.2f}", fontsize=8)
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def add_commands(sub) -> None:

@@ -16,11 +16,12 @@ their goal now, in any order.
 
 from __future__ import annotations
 
-import warnings
 from typing import Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
+
+from .robotics import import_robotics
 
 ALL_TASKS = ("microwave", "kettle", "light switch", "slide cabinet", "hinge cabinet", "bottom burner",
              "top burner")
@@ -38,13 +39,7 @@ def state30(observation59: np.ndarray) -> np.ndarray:
 
 
 def _kitchen_module():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import logging
-
-        logging.getLogger("gymnasium_robotics").setLevel(logging.ERROR)
-        from gymnasium_robotics.envs.franka_kitchen import kitchen_env
-    return kitchen_env
+    return import_robotics("gymnasium_robotics.envs.franka_kitchen.kitchen_env")
 
 
 class KitchenTaskEnv(gym.Env):

@@ -23,7 +23,6 @@ overrides both. As in gymnasium-robotics, both positions get uniform noise of +-
 
 from __future__ import annotations
 
-import warnings
 from typing import Optional
 
 import gymnasium as gym
@@ -32,16 +31,11 @@ import numpy as np
 from .grid_maze import Layout
 from .maze_layouts import DownstreamMaze, resolve_maze
 from .maze_view import MazeViewRenderer, xy_to_uv
+from .robotics import import_robotics
 
 
 def _point_maze_class():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        import logging
-
-        logging.getLogger("gymnasium_robotics").setLevel(logging.ERROR)
-        from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
-    return PointMazeEnv
+    return import_robotics("gymnasium_robotics.envs.maze.point_maze").PointMazeEnv
 
 
 class PointMazeNavEnv(gym.Env):

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..io import atomic_path, write_json_atomic, write_text_atomic
+from ..io import write_json_atomic, write_text_atomic
+from ..plots import save_figure
 from ..runs import read_metrics
 
 METHOD_ORDER = ["sac", "spirl", "nbdi"]
@@ -139,9 +140,7 @@ def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str) -> None:
     ax.set_title(env)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
