@@ -57,11 +57,11 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
         np.add.at(visits, (r[active], c[active]), 1)
         n_before = len(col.stats.returns)
         tr = col.step()
-        for j in range(n_before, len(col.stats.returns)):
-            finished[col.stats.envs[j]] += 1
+        just_ended = col.stats.envs[n_before:]
+        np.add.at(finished, just_ended, 1)
         # skills that ended while the episode went on (an env whose episode just ended was reset,
         # so its batch.state is a new start): the state after the skill's last action
-        ended_episode = np.isin(tr["env"], [col.stats.envs[j] for j in range(n_before, len(col.stats.returns))])
+        ended_episode = np.isin(tr["env"], just_ended)
         keep = ~ended_episode & np.isin(tr["env"], np.flatnonzero(active))
         if keep.any():
             raw = batch.state[tr["env"][keep], :2]

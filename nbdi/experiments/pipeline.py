@@ -30,6 +30,7 @@ from typing import Any, Optional
 
 import yaml
 
+from ..config import to_dict
 from ..io import write_json_atomic, write_text_atomic
 
 
@@ -193,7 +194,7 @@ def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo=print) -> d
     out = Path(cfg.out)
     stages = plan(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out / "pipeline.yaml", yaml.safe_dump(_asdict(cfg), sort_keys=False))
+    write_text_atomic(out / "pipeline.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
     # reused: finished with the same command and config, and every input stage reused too (a
     # stage downstream of one that runs again runs again); plan order lists inputs first
     done: set[str] = set()
@@ -241,12 +242,6 @@ def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo=print) -> d
             summary["report"] = write_report(rl_runs, out / "report")
     write_json_atomic(out / "pipeline_summary.json", summary)
     return summary
-
-
-def _asdict(cfg) -> dict:
-    import dataclasses
-
-    return dataclasses.asdict(cfg)
 
 
 def add_commands(sub) -> None:

@@ -169,7 +169,7 @@ class SMDPCollector:
         self.need_choice[envs_idx] = False
         self.k[envs_idx] = 0
         self.ret[envs_idx] = 0.0
-        self.start_state[envs_idx] = self.state[envs_idx]
+        self.start_state[envs_idx] = self.preprocess(self.envs.state[envs_idx])  # only those chosen
         if self.start_view is not None:
             self.start_view[envs_idx] = self.envs.view[envs_idx]
 
