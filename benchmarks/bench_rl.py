@@ -5,8 +5,10 @@
 (a) SAC gradient updates per second, ours against stable-baselines3's SAC with the same networks
     (actor and two critics 256x256 ReLU MLPs), batch 256, both on this process's torch threads,
     replay buffers filled with the same random transitions. Two shapes: Pendulum (obs 3, action
-    1) and kitchen-sized (obs 60, action 9). Ours eagerly and with ``sac.compile`` (torch.compile
-    of the losses, timed after its compile). Target: at least 3x.
+    1) and kitchen-sized (obs 60, action 9). Ours with the hand-derived update (the default for
+    vector observations, nbdi/rl/fused.py), with autograd, and with
+    autograd and ``sac.compile`` (torch.compile of the losses, timed after its compile).
+    Target: at least 3x.
 (b) Skill rollouts on the 40x40 maze: 8 PointMaze environments in lock-step, the skill decoder
     (views + state, closed loop) batched across them, the policy choosing new skills at once
     when one ends. Env steps per second; target at least 10,000.
@@ -24,24 +26,30 @@ from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig
 
 
-def ours_updates_per_s(obs_dim: int, act_dim: int, seconds: float, compile: bool = False) -> float:
-    sac = SAC(SACConfig(compile=compile), obs_dim, act_dim)
-    buf = ReplayBuffer(100_000, obs_dim, act_dim)
+def _random_transitions(n: int, obs_dim: int, act_dim: int) -> dict:
     rng = np.random.default_rng(0)
-    n = 100_000
-    buf.add({"state": rng.standard_normal((n, obs_dim)), "next_state": rng.standard_normal((n, obs_dim)),
-             "action": rng.uniform(-1, 1, (n, act_dim)), "reward": rng.standard_normal(n), "k": np.ones(n),
-             "done": np.zeros(n)})
-    for _ in range(20):  # warm-up (and the compile, with compile=True)
-        sac.update(buf.sample(256, rng))
-    count, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        sac.update(buf.sample(256, rng))
-        count += 1
-    return count / (time.perf_counter() - t0)
+    return {"state": rng.standard_normal((n, obs_dim)), "next_state": rng.standard_normal((n, obs_dim)),
+            "action": rng.uniform(-1, 1, (n, act_dim)), "reward": rng.standard_normal(n), "k": np.ones(n),
+            "done": np.zeros(n)}
 
 
-def sb3_updates_per_s(obs_dim: int, act_dim: int, seconds: float) -> float:
+def ours(obs_dim: int, act_dim: int, *, fused: bool, compile: bool = False):
+    """A function ``run(n)`` doing ``n`` of our updates, warmed up (and compiled, with compile)."""
+    sac = SAC(SACConfig(fused=fused, compile=compile), obs_dim, act_dim)
+    buf = ReplayBuffer(100_000, obs_dim, act_dim)
+    buf.add(_random_transitions(100_000, obs_dim, act_dim))
+    rng = np.random.default_rng(0)
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            sac.update(buf.sample(256, rng))
+
+    run(20)
+    return run
+
+
+def sb3(obs_dim: int, act_dim: int):
+    """The same for stable-baselines3's SAC (its ``train`` samples its own replay buffer)."""
     import gymnasium as gym
     from stable_baselines3 import SAC as SB3SAC
 
@@ -57,21 +65,30 @@ def sb3_updates_per_s(obs_dim: int, act_dim: int, seconds: float) -> float:
 
     model = SB3SAC("MlpPolicy", Box(), batch_size=256, buffer_size=100_000, learning_starts=0,
                    policy_kwargs={"net_arch": [256, 256]}, device="cpu", verbose=0)
-    rng = np.random.default_rng(0)
     n = 100_000
+    data = _random_transitions(n, obs_dim, act_dim)
     rb = model.replay_buffer
-    rb.observations[:n, 0] = rng.standard_normal((n, obs_dim))
-    rb.next_observations[:n, 0] = rng.standard_normal((n, obs_dim))
-    rb.actions[:n, 0] = rng.uniform(-1, 1, (n, act_dim))
-    rb.rewards[:n, 0] = rng.standard_normal(n)
+    rb.observations[:n, 0] = data["state"]
+    rb.next_observations[:n, 0] = data["next_state"]
+    rb.actions[:n, 0] = data["action"]
+    rb.rewards[:n, 0] = data["reward"]
     rb.pos, rb.full = 0, True
     model._setup_learn(total_timesteps=1, progress_bar=False)
     model.train(gradient_steps=20, batch_size=256)
-    count, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        model.train(gradient_steps=50, batch_size=256)
-        count += 50
-    return count / (time.perf_counter() - t0)
+    return lambda k: model.train(gradient_steps=k, batch_size=256)
+
+
+def updates_per_s(variants: dict, seconds: float, rounds: int = 3) -> dict[str, float]:
+    """Interleaved rounds (this VM's speed drifts), the median rate of each variant."""
+    rates = {name: [] for name in variants}
+    for _ in range(rounds):
+        for name, run in variants.items():
+            count, t0 = 0, time.perf_counter()
+            while time.perf_counter() - t0 < seconds:
+                run(25)
+                count += 25
+            rates[name].append(count / (time.perf_counter() - t0))
+    return {name: float(np.median(r)) for name, r in rates.items()}
 
 
 def skill_rollout_steps_per_s(seconds: float, skills_run: str | None) -> tuple[float, float]:
@@ -126,17 +143,22 @@ def main() -> None:
     seconds = 5.0
     skills_run = sys.argv[1] if len(sys.argv) > 1 else None
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256")
+    print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256 (median of 3 interleaved rounds)")
     for name, (o, a) in {"Pendulum (obs 3, act 1)": (3, 1), "kitchen-sized (obs 60, act 9)": (60, 9)}.items():
-        ours = ours_updates_per_s(o, a, seconds)
-        compiled = ours_updates_per_s(o, a, seconds, compile=True)  # after its compile (warm-up)
+        variants = {"hand-derived (default)": ours(o, a, fused=True),
+                    "autograd": ours(o, a, fused=False),
+                    "autograd + torch.compile": ours(o, a, fused=False, compile=True)}
         try:
-            sb3 = sb3_updates_per_s(o, a, seconds)
+            variants["stable-baselines3"] = sb3(o, a)
         except ImportError:
-            print(f"  {name}: ours {ours:7.0f} updates/s (compiled {compiled:7.0f}); stable-baselines3 not installed")
-            continue
-        print(f"  {name}: stable-baselines3 {sb3:7.0f} updates/s; ours {ours:7.0f} ({ours / sb3:.2f}x), "
-              f"ours with sac.compile {compiled:7.0f} ({compiled / sb3:.2f}x)  (target 3x)")
+            print("  stable-baselines3 is not installed (pip install -e .[bench]): no ratios")
+        rates = updates_per_s(variants, seconds / 2)
+        base = rates.get("stable-baselines3")
+        print(f"  {name}:")
+        for v, r in rates.items():
+            ratio = f"  {r / base:.2f}x stable-baselines3" if base and v != "stable-baselines3" else ""
+            print(f"    {v:26s} {r:7.0f} updates/s{ratio}")
+    print("  (target: 3x stable-baselines3)")
     sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run)
     print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{' (' + skills_run + ')' if skills_run else ''}: "
           f"{sps:7.0f} env steps/s (target 10,000); environments alone {env_only:7.0f} steps/s; "

@@ -279,3 +279,52 @@ def test_report_mean_and_confidence_interval(tmp_path):
     assert half[1] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
     # skill lengths weighted by choices: (10 * 0.5 + 30 * 0) / 40 of the skills were 1-5 steps
     assert "12.5 %" in rep["skill_lengths"]
+
+
+def _random_batch(n, obs_dim, act_dim, skills):
+    g = torch.Generator().manual_seed(3)
+    b = {"state": torch.randn(n, obs_dim, generator=g), "next_state": torch.randn(n, obs_dim, generator=g),
+         "action": torch.rand(n, act_dim, generator=g) * 2 - 1, "reward": torch.randn(n, generator=g),
+         "k": torch.randint(1, 11, (n,), generator=g).float(), "done": (torch.rand(n, generator=g) < 0.2).float()}
+    if skills:
+        for key in ("prior_mu", "next_prior_mu"):
+            b[key] = torch.randn(n, act_dim, generator=g)
+        for key in ("prior_logstd", "next_prior_logstd"):
+            b[key] = torch.randn(n, act_dim, generator=g) * 0.3
+    return b
+
+
+@pytest.mark.parametrize("skills", [False, True])
+def test_fused_update_equals_autograd(skills):
+    """The hand-derived update (sac.fused) gives autograd's losses and parameters, over several
+    updates with the same random draws, for flat SAC and skill SAC."""
+    import copy
+
+    torch.manual_seed(0)
+    obs_dim, act_dim = 6, 3
+    if skills:
+        from nbdi.skills.model import SkillModel, SkillModelConfig
+
+        sm = SkillModel(SkillModelConfig(latent_dim=act_dim, prior_hidden=32, prior_layers=3), obs_dim, 2)
+        make = lambda fused: SAC(SACConfig(fused=fused, critic_hidden=32, critic_layers=3), obs_dim, act_dim,
+                                 skill_model=sm)
+    else:
+        make = lambda fused: SAC(SACConfig(fused=fused, critic_hidden=32, actor_hidden=32), obs_dim, act_dim)
+    ref = make(False)
+    fast = make(True)
+    fast.actor.load_state_dict(ref.actor.state_dict())
+    fast.critic.load_state_dict(ref.critic.state_dict())
+    fast.critic_target.load_state_dict(copy.deepcopy(ref.critic_target.state_dict()))
+    b = _random_batch(16, obs_dim, act_dim, skills)
+    for step in range(4):
+        torch.manual_seed(10 + step)
+        m_ref = ref.update(b)
+        torch.manual_seed(10 + step)
+        m_fast = fast.update(b)
+        assert fast._fused and not ref._fused
+        for key in m_ref:
+            assert m_fast[key] == pytest.approx(m_ref[key], rel=1e-4, abs=1e-6), key
+    for name in ("actor", "critic", "critic_target"):
+        for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(fast, name).parameters()):
+            torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-6, msg=f"{name}.{pn}")
+    assert fast.omega == pytest.approx(ref.omega, rel=1e-6)

@@ -46,6 +46,9 @@ class SACConfig:
     omega_init: float = 0.1
     tune_omega: bool = True
     compile: bool = False  # torch.compile the losses (faster updates after a ~30 s compile)
+    # vector observations: the update with hand-derived backward passes (nbdi/rl/fused.py), the
+    # same result as autograd's, faster; false: autograd
+    fused: bool = True
 
 
 def critic_target(reward: torch.Tensor, k: torch.Tensor, done: torch.Tensor, gamma: float,
@@ -94,6 +97,7 @@ class SAC:
         self._target_params = list(self.critic_target.parameters())
         self.updates = 0
         self._loss_fns = None
+        self._fused = None
 
     # ------------------------------------------------------------------ policy
     def prior_dist(self, state, image=None):
@@ -128,7 +132,7 @@ class SAC:
 
     @property
     def omega(self) -> float:
-        return float(self.log_omega.exp())
+        return float(self.log_omega.detach().exp())
 
     # ------------------------------------------------------------------ update
     def _critic_loss(self, b: dict, omega: torch.Tensor):
@@ -150,6 +154,12 @@ class SAC:
         """One gradient step on a batch (tensors): ``state, image?, action, reward, k, done,
         next_state, next_image?`` and for skill SAC ``prior_mu, prior_logstd, next_prior_mu,
         next_prior_logstd`` (the frozen prior's outputs, cached in the replay buffer)."""
+        if self._fused is None:
+            from . import fused
+            use = self.cfg.fused and not self.cfg.compile and fused.supported(self)
+            self._fused = fused.FusedSACUpdate(self) if use else False
+        if self._fused:
+            return self._fused(b)
         if self._loss_fns is None:
             fns = (self._critic_loss, self._actor_loss)
             # torch.compile fuses the many small ops of the losses (needs a C++ compiler; the
