@@ -21,6 +21,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..images import image_to_nchw
+
 
 @dataclass
 class ICMConfig:
@@ -66,8 +68,7 @@ class ImageEncoder(nn.Module):
         self.out_dim = n + (state_embed if state_dim else 0)
 
     def forward(self, state: Optional[torch.Tensor], image: torch.Tensor) -> torch.Tensor:
-        x = image.permute(0, 3, 1, 2).float().div_(255.0).sub_(0.5)
-        feats = self.conv(x).flatten(1)
+        feats = self.conv(image_to_nchw(image)).flatten(1)
         if self.state is not None:
             feats = torch.cat([feats, self.state(state)], dim=1)
         return feats

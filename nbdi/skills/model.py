@@ -23,6 +23,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..images import image_to_nchw
 from ..precision import resolve_precision
 
 
@@ -80,7 +81,7 @@ class ObsEncoder(nn.Module):
         if self.conv is None:
             return state
         lead = state.shape[:-1]
-        img = image.reshape(-1, *image.shape[-3:]).permute(0, 3, 1, 2).float().div(255.0).sub(0.5)
+        img = image_to_nchw(image.reshape(-1, *image.shape[-3:]))
         feats = self.proj(self.conv(img)).reshape(*lead, -1)
         return torch.cat([state, feats], dim=-1)
 
