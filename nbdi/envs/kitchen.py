@@ -66,6 +66,11 @@ class KitchenTaskEnv(gym.Env):
         self._t = 0
 
     @property
+    def controller_bounds(self) -> np.ndarray:
+        """(9, 2) joint position limits that FrankaKitchen clips its servo targets to."""
+        return np.asarray(self._env.robot_env.robot_pos_bound[:9], float).copy()
+
+    @property
     def sim(self):
         """The MuJoCo ``(model, data)`` of the kitchen (read them; write nothing while acting)."""
         return self._env.model, self._env.data

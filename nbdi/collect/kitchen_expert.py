@@ -1,0 +1,488 @@
+"""A scripted expert for the seven FrankaKitchen-v1 subtasks, driving only ``env.step``.
+
+The expert reads the simulator (joint positions, site poses, gravity torques) and writes
+nothing to it: every effect on the world goes through the standard 9-d action. It works on a
+private scratch ``MjData`` for kinematics (forward kinematics, Jacobians, inverse kinematics),
+so that planning never touches the episode's state. The facts it relies on are in
+``../shared/docs/kitchen-expert-notes.md``:
+
+* **Servo inversion.** The env turns ``a`` into a position target ``q_obs + 2 a dt`` for servos
+  with heavy joint damping, which reach about half of a commanded step. To move a joint by
+  ``dq`` in one step the expert commands ``q + dq (1 + damping / (kp dt)) + qfrc_bias / kp``
+  (the bias term holds the arm against gravity).
+* **Damped least squares** on the Jacobian of a tool point 2.5 cm along the gripper's approach
+  axis, with capped steps, an optional free rotation about one axis, joints at their limits
+  frozen, and a weak pull toward the task's home posture in the null space.
+* **Per-task home postures** (solved by full IK at construction) reached by joint-space moves:
+  the start pose sits on joint 2's lower limit, from which IK cannot reach several handles.
+* **Object-following grasps.** A door, drawer or knob is moved by commanding the tool to where
+  the grasped handle will be when the object's joint is a little further along: the handle's
+  pose at that joint value comes from the scratch model, so the hand follows the true arc.
+
+A subtask is a list of *phases* (joint move, Cartesian move, gripper, follow a joint, carry the
+kettle); :class:`KitchenExpert` runs them and reports when the subtask is done.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import mujoco
+import numpy as np
+
+ARM = slice(0, 7)
+TOOL_OFFSET = 0.025  # m along the end-effector site's z (approach) axis
+DT = 0.08  # s per env step (0.002 x frame_skip 40)
+ACTION_SCALE = 2.0  # rad/s per unit action
+FINGER_OPEN, FINGER_CLOSE = 1.0, -1.0
+
+
+def rotvec(R: np.ndarray) -> np.ndarray:
+    """The rotation vector (axis * angle) of a rotation matrix."""
+    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-6:
+        return 0.5 * v
+    if np.pi - angle < 1e-4:  # near pi: from the symmetric part
+        axis = np.sqrt(np.maximum((np.diag(R) + 1.0) / 2.0, 0.0))
+        i = int(np.argmax(axis))
+        axis = (R[:, i] + R[i, :]) / 2.0
+        axis[i] = axis[i] if axis[i] > 0 else -axis[i]
+        return angle * axis / np.linalg.norm(axis)
+    return angle * v / (2.0 * np.sin(angle))
+
+
+def rot_about(axis: Sequence[float], angle: float) -> np.ndarray:
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def frame(approach: Sequence[float], opening: Sequence[float]) -> np.ndarray:
+    """A gripper orientation: its z axis along ``approach``, its y axis (finger opening) along the
+    part of ``opening`` orthogonal to it."""
+    z = np.asarray(approach, float)
+    z = z / np.linalg.norm(z)
+    y = np.asarray(opening, float) - np.dot(opening, z) * z
+    y = y / np.linalg.norm(y)
+    return np.stack([np.cross(y, z), y, z], axis=1)
+
+
+class Kinematics:
+    """Forward kinematics, Jacobians and IK of the arm's tool point on a scratch ``MjData``."""
+
+    def __init__(self, model: mujoco.MjModel, bounds: Optional[np.ndarray] = None):
+        """``bounds``: (7, 2) position limits of the env's controller (FrankaKitchen clips its
+        targets to these; joint 6's lower one is 0, tighter than the model's)."""
+        self.m = model
+        self.d = mujoco.MjData(model)
+        self.ee = model.site("end_effector").id
+        self.body = model.site_bodyid[self.ee]
+        self.lo = model.jnt_range[:7, 0].copy()
+        self.hi = model.jnt_range[:7, 1].copy()
+        if bounds is not None:
+            self.lo = np.maximum(self.lo, bounds[:, 0])
+            self.hi = np.minimum(self.hi, bounds[:, 1])
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+
+    def set(self, qpos: np.ndarray, arm: Optional[np.ndarray] = None) -> None:
+        self.d.qpos[:] = qpos
+        if arm is not None:
+            self.d.qpos[ARM] = arm
+        mujoco.mj_kinematics(self.m, self.d)
+        mujoco.mj_comPos(self.m, self.d)
+
+    def tool(self) -> tuple[np.ndarray, np.ndarray]:
+        R = self.d.site_xmat[self.ee].reshape(3, 3).copy()
+        return self.d.site_xpos[self.ee] + TOOL_OFFSET * R[:, 2], R
+
+    def site(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        i = self.m.site(name).id
+        return self.d.site_xpos[i].copy(), self.d.site_xmat[i].reshape(3, 3).copy()
+
+    def jacobian(self) -> np.ndarray:
+        p, _ = self.tool()
+        mujoco.mj_jac(self.m, self.d, self._jacp, self._jacr, p, self.body)
+        return np.vstack([self._jacp[:, ARM], self._jacr[:, ARM]])
+
+    def error(self, target_p, target_R, free_axis=None) -> np.ndarray:
+        p, R = self.tool()
+        e_rot = rotvec(target_R @ R.T) if target_R is not None else np.zeros(3)
+        if free_axis is not None:
+            a = np.asarray(free_axis, float)
+            e_rot = e_rot - np.dot(e_rot, a) * a
+        return np.concatenate([target_p - p, e_rot])
+
+    def dls_step(self, q: np.ndarray, err: np.ndarray, *, rot_weight: float = 1.0, lam: float = 0.05,
+                 home: Optional[np.ndarray] = None, home_gain: float = 0.02, free_axis=None) -> np.ndarray:
+        """One damped-least-squares joint step toward ``err`` (the Jacobian at the scratch state).
+        Joints at a limit that the step would push further are frozen and the step re-solved."""
+        J = self.jacobian()
+        W = np.array([1, 1, 1, rot_weight, rot_weight, rot_weight], float)
+        if free_axis is not None:  # drop the rotation rows' component along the free axis
+            a = np.asarray(free_axis, float)
+            P = np.eye(3) - np.outer(a, a)
+            J = np.vstack([J[:3], P @ J[3:]])
+        Jw, ew = J * W[:, None], err * W
+        active = np.ones(7, bool)
+        for _ in range(3):
+            Ja = Jw[:, active]
+            JJ = Ja @ Ja.T + lam ** 2 * np.eye(6)
+            dq_a = Ja.T @ np.linalg.solve(JJ, ew)
+            dq = np.zeros(7)
+            dq[active] = dq_a
+            if home is not None:  # null-space pull toward the home posture
+                pinv = Ja.T @ np.linalg.solve(JJ, np.eye(6))
+                null = np.eye(int(active.sum())) - pinv @ Ja
+                dq[active] += null @ (home_gain * (home - q)[active])
+            blocked = ((q + dq < self.lo + 1e-3) & (dq < 0)) | ((q + dq > self.hi - 1e-3) & (dq > 0))
+            if not (blocked & active).any():
+                break
+            active &= ~blocked
+        return np.clip(q + dq, self.lo + 1e-4, self.hi - 1e-4) - q
+
+    def solve(self, qpos: np.ndarray, seed: np.ndarray, target_p, target_R, *, free_axis=None, iters: int = 300,
+              home: Optional[np.ndarray] = None, tol: float = 2e-3) -> tuple[np.ndarray, float]:
+        """Full IK from ``seed`` (the world's other joints from ``qpos``): (arm q, final error norm)."""
+        q = np.array(seed, float)
+        for _ in range(iters):
+            self.set(qpos, q)
+            err = self.error(target_p, target_R, free_axis)
+            if np.linalg.norm(err[:3]) < tol and np.linalg.norm(err[3:]) < 10 * tol:
+                break
+            step = err.copy()
+            n = np.linalg.norm(step[:3])
+            if n > 0.05:
+                step[:3] *= 0.05 / n
+            q = q + self.dls_step(q, step, home=home, free_axis=free_axis, lam=0.1)
+        self.set(qpos, q)
+        err = self.error(target_p, target_R, free_axis)
+        return q, float(np.linalg.norm(err[:3]) + 0.1 * np.linalg.norm(err[3:]))
+
+
+@dataclass
+class Servo:
+    """The arm's actuation, read from the model: position gains and joint damping."""
+
+    kp: np.ndarray
+    damping: np.ndarray
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> "Servo":
+        return cls(model.actuator_gainprm[:9, 0].copy(), model.dof_damping[:9].copy())
+
+    def action(self, q_obs: np.ndarray, q: np.ndarray, bias: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The arm's 7 actions that move it by ``dq`` (7,) in one env step, scaled down together
+        (keeping the direction) where a joint would need more than the action range."""
+        kp, damp = self.kp[ARM], self.damping[ARM]
+        lead = dq * (1.0 + damp / (kp * DT))
+        a = (q + lead + bias / kp - q_obs) / (ACTION_SCALE * DT)
+        # the part of a that moves the arm (lead) is what gets scaled; hold + correction stays
+        hold = (q + bias / kp - q_obs) / (ACTION_SCALE * DT)
+        move = a - hold
+        room = np.where(move > 0, 1.0 - hold, -1.0 - hold) / np.where(np.abs(move) > 1e-9, move, 1e-9)
+        scale = min(1.0, float(np.min(np.where(np.abs(move) > 1e-9, np.maximum(room, 0.0), np.inf))))
+        return np.clip(hold + scale * move, -1.0, 1.0)
+
+
+@dataclass
+class Style:
+    """How one episode is driven (the dataset's variety): speed scales the Cartesian and joint
+    step caps, jitter (m) offsets the approach waypoints, warm-up is a few random actions first."""
+
+    speed: float = 1.0
+    jitter: float = 0.0
+    warmup_steps: int = 0
+
+
+class Controller:
+    """Primitive motions as generators of actions; the driver steps the env with each yielded
+    action and stores the new observation in ``self.obs`` before resuming the generator."""
+
+    def __init__(self, env, style: Style, rng: np.random.Generator):
+        self.env = env
+        self.model, self.data = env.sim
+        self.kin = Kinematics(self.model, env.controller_bounds[ARM])
+        self.servo = Servo.of(self.model)
+        self.style, self.rng = style, rng
+        self.obs: Optional[np.ndarray] = None  # the 30-d state; [:9] = the noisy observed robot qpos
+        self.fingers = FINGER_OPEN
+
+    # ---------------------------------------------------------------- reading the world
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[ARM].copy()
+
+    def site(self, name: str, **joints: float) -> tuple[np.ndarray, np.ndarray]:
+        """A site's pose now, or with some joints set to other values (on the scratch model)."""
+        qpos = self.data.qpos.copy()
+        for joint, value in joints.items():
+            qpos[self.model.jnt_qposadr[self.model.joint(joint).id]] = value
+        self.kin.set(qpos)
+        return self.kin.site(name)
+
+    def joint(self, name: str) -> float:
+        return float(self.data.qpos[self.model.jnt_qposadr[self.model.joint(name).id]])
+
+    def tool(self) -> tuple[np.ndarray, np.ndarray]:
+        self.kin.set(self.data.qpos)
+        return self.kin.tool()
+
+    def jitter(self, scale: float = 1.0) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, 3) * self.style.jitter * scale
+
+    # ---------------------------------------------------------------- acting
+    def action(self, dq: np.ndarray, fingers: Optional[float] = None) -> np.ndarray:
+        if fingers is not None:
+            self.fingers = fingers
+        a = np.empty(9)
+        a[ARM] = self.servo.action(self.obs[ARM], self.q, self.data.qfrc_bias[ARM].copy(), dq)
+        a[7:] = self.fingers
+        return a
+
+    def hold(self, steps: int, fingers: Optional[float] = None):
+        q_hold = self.q
+        for _ in range(steps):
+            yield self.action(0.5 * (q_hold - self.q), fingers)
+
+    def warmup(self, steps: int):
+        """Random smooth joint motions (the dataset's warm-up): small, so nothing is touched."""
+        dq = np.zeros(7)
+        for _ in range(steps):
+            dq = 0.7 * dq + 0.3 * self.rng.normal(0.0, 0.03, 7)
+            yield self.action(dq, FINGER_OPEN)
+
+    def joint_move(self, q_goal: np.ndarray, *, fingers: Optional[float] = None, max_step: float = 0.06,
+                   tol: float = 0.03, max_steps: int = 120):
+        q_goal = np.asarray(q_goal, float)
+        for _ in range(max_steps):
+            diff = q_goal - self.q
+            n = np.abs(diff).max()
+            if n < tol:
+                return
+            yield self.action(diff * min(1.0, max_step * self.style.speed / n), fingers)
+
+    def move(self, p, R, *, fingers: Optional[float] = None, max_lin: float = 0.03, max_ang: float = 0.12,
+             tol: float = 0.006, rot_tol: float = 0.06, free_axis=None, max_steps: int = 100,
+             home: Optional[np.ndarray] = None):
+        """Cartesian move of the tool point to ``(p, R)`` by capped DLS steps."""
+        p = np.asarray(p, float)
+        for _ in range(max_steps):
+            self.kin.set(self.data.qpos)
+            err = self.kin.error(p, R, free_axis)
+            if np.linalg.norm(err[:3]) < tol and np.linalg.norm(err[3:]) < rot_tol:
+                return
+            yield self.action(self._dls(err, max_lin, max_ang, free_axis, home), fingers)
+
+    def _dls(self, err, max_lin, max_ang, free_axis=None, home=None) -> np.ndarray:
+        err = err.copy()
+        lin, ang = max_lin * self.style.speed, max_ang * self.style.speed
+        n = np.linalg.norm(err[:3])
+        if n > lin:
+            err[:3] *= lin / n
+        n = np.linalg.norm(err[3:])
+        if n > ang:
+            err[3:] *= ang / n
+        return self.kin.dls_step(self.q, err, home=home, free_axis=free_axis)
+
+    def retreat(self, distance: float, max_steps: int = 15):
+        """Back the tool out along its approach axis, keeping its orientation."""
+        tp, tR = self.tool()
+        yield from self.move(tp - distance * tR[:, 2], tR, max_steps=max_steps)
+
+    def grip(self, fingers: float, steps: int = 8):
+        yield from self.hold(steps, fingers)
+
+    def follow_joint(self, joint: str, site: str, goal: float, *, until, lead: float, max_lin: float = 0.02,
+                     max_steps: int = 120, free_axis=None):
+        """Move a grasped (or pushed) handle: the tool keeps its pose relative to ``site`` as at the
+        start, aimed at where the site will be when ``joint`` is ``lead`` further toward ``goal``.
+        Stops when ``until()`` holds."""
+        p0, R0 = self.site(site)
+        tp, tR = self.tool()
+        off_p, off_R = R0.T @ (tp - p0), R0.T @ tR
+        sign = np.sign(goal - self.joint(joint))
+        for _ in range(max_steps):
+            if until():
+                return
+            now = self.joint(joint)
+            cmd = now + sign * lead
+            cmd = min(cmd, goal) if sign > 0 else max(cmd, goal)
+            sp, sR = self.site(site, **{joint: cmd})
+            self.kin.set(self.data.qpos)
+            err = self.kin.error(sp + sR @ off_p, sR @ off_R, free_axis)
+            yield self.action(self._dls(err, max_lin, 0.12, free_axis), None)
+
+
+# ---------------------------------------------------------------------------- postures
+NEUTRAL = np.array([0.148, -1.55, 1.844, -2.477, 0.26, 0.713, 1.595])  # the start pose, off joint 2's limit
+_HOMES: dict[str, np.ndarray] = {}
+
+
+def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], *, near: np.ndarray,
+                 free_axis=None, tries: int = 40, margin: float = 0.1, seed: int = 0) -> np.ndarray:
+    """The posture for the first of ``waypoints`` (tool poses ``(p, R)``) from which IK can follow
+    all of them: chains solved from random seeds (each waypoint from the previous solution);
+    among the chains that reach every waypoint staying ``margin`` inside the joint limits, the
+    one starting closest to ``near``."""
+    rng = np.random.default_rng(seed)
+    best, best_key = None, None
+    seeds = [near] + [rng.uniform(kin.lo + 0.1 * (kin.hi - kin.lo), kin.hi - 0.1 * (kin.hi - kin.lo))
+                      for _ in range(tries)]
+    for s in seeds:
+        q, worst_err, room, first = np.array(s, float), 0.0, np.inf, None
+        for p, R in waypoints:
+            q, err = kin.solve(qpos, q, p, R, free_axis=free_axis, iters=200)
+            first = q if first is None else first
+            worst_err = max(worst_err, err)
+            room = min(room, float(np.min(np.minimum(q - kin.lo, kin.hi - q))))
+        key = (worst_err > 0.005, room < margin, float(np.linalg.norm(first - near)))
+        if best_key is None or key < best_key:
+            best, best_key = first, key
+    return best
+
+
+def home(ctrl: Controller, task: str, waypoints: Sequence[tuple], free_axis=None) -> np.ndarray:
+    """The task's home posture (IK for its first waypoint, from which the rest can be followed),
+    solved once per process: the initial state is fixed, so the posture is too."""
+    if task not in _HOMES:
+        _HOMES[task] = find_posture(ctrl.kin, ctrl.data.qpos.copy(), waypoints, near=NEUTRAL,
+                                    free_axis=free_axis)
+    return _HOMES[task]
+
+
+# ---------------------------------------------------------------------------- subtasks
+# Gripper orientations (world): approach +y (into the kitchen), fingers opening along x: closes
+# around a vertical bar.
+FACE_VERTICAL_BAR = frame([0, 1, 0], [1, 0, 0])
+UP = np.array([0.0, 0.0, 1.0])
+
+
+def grasp_and_drag(c: Controller, task: str, site: str, joint: str, goal: float, *, stop: float, R: np.ndarray,
+                   arc: Sequence[float], offset=(0.0, 0.0, 0.0), free_axis=None, lead: float = 0.08,
+                   max_lin: float = 0.015, pre: float = 0.08, push: bool = False):
+    """Move an articulated object by its handle: to the task's home posture, approach the handle
+    along the gripper's axis, close on it (or, ``push``, come with the fingers closed and push),
+    follow the object's joint toward ``goal`` until it passes ``stop``, let go, back out.
+    ``arc``: joint values at which the tool's pose is checked reachable for the home posture."""
+    h, hR = c.site(site)
+    grasp = h + np.asarray(offset, float)
+    rel_p, rel_R = hR.T @ (grasp - h), hR.T @ R  # the tool in the handle's frame
+    path = [(grasp - pre * R[:, 2], R), (grasp, R)]
+    for value in arc:
+        p, r = c.site(site, **{joint: value})
+        path.append((p + r @ rel_p, r @ rel_R))
+    fingers = FINGER_CLOSE if push else FINGER_OPEN
+    yield from c.joint_move(home(c, task, path, free_axis=free_axis), fingers=fingers)
+    yield from c.move(path[0][0] + c.jitter(), R, fingers=fingers)
+    yield from c.move(grasp, R, max_lin=0.015, tol=0.004, fingers=fingers)
+    if not push:
+        yield from c.grip(FINGER_CLOSE)
+    past = (lambda: c.joint(joint) > stop) if goal > stop else (lambda: c.joint(joint) < stop)
+    yield from c.follow_joint(joint, site, goal, until=past, lead=lead, max_lin=max_lin, free_axis=free_axis)
+    if not push:
+        yield from c.grip(FINGER_OPEN, 6)
+    yield from c.retreat(0.1)
+
+
+def microwave(c: Controller):
+    # pull slowly (a friction grasp slips under a fast sideways pull); free rotation about the
+    # vertical bar, so that the wrist need not turn with the door
+    yield from grasp_and_drag(c, "microwave", "microhandle_site", "microwave", -0.75, stop=-0.6,
+                              R=FACE_VERTICAL_BAR, arc=(-0.2, -0.4, -0.6, -0.7), free_axis=UP)
+
+
+def slide_cabinet(c: Controller):
+    yield from grasp_and_drag(c, "slide cabinet", "slide_site", "slide_cabinet", 0.37, stop=0.25,
+                              R=FACE_VERTICAL_BAR, arc=(0.1, 0.2, 0.3), lead=0.05, max_lin=0.02)
+
+
+def hinge_cabinet(c: Controller):
+    yield from grasp_and_drag(c, "hinge cabinet", "hinge_site2", "right_hinge_cabinet", 1.45, stop=1.3,
+                              R=FACE_VERTICAL_BAR, arc=(0.3, 0.6, 0.9, 1.2, 1.4), free_axis=UP)
+
+
+def _burner(c: Controller, task: str, knob: str, site: str):
+    # the knob's grip is a vertical bar: grasp it and turn the wrist about the knob's axis; the
+    # goal band is about -1.18 to -0.58, so the command leads the knob by little
+    yield from grasp_and_drag(c, task, site, knob, -0.95, stop=-0.8, R=FACE_VERTICAL_BAR,
+                              arc=(-0.3, -0.6, -0.9), lead=0.1, pre=0.07)
+
+
+def bottom_burner(c: Controller):
+    yield from _burner(c, "bottom burner", "knob_Joint_2", "knob2_site")
+
+
+def top_burner(c: Controller):
+    yield from _burner(c, "top burner", "knob_Joint_4", "knob4_site")
+
+
+def light_switch(c: Controller):
+    # push the lever toward -x from its +x side, the fingers closed
+    yield from grasp_and_drag(c, "light switch", "light_site", "light_switch", -0.7, stop=-0.6,
+                              R=FACE_VERTICAL_BAR, arc=(-0.2, -0.4, -0.6), offset=(0.04, -0.01, 0.0),
+                              lead=0.1, push=True)
+
+
+def kettle(c: Controller):
+    """Grasp the handle bar (fingers above and below it), lift, carry onto the top-left burner
+    (the goal), put it down, let go."""
+    h, _ = c.site("kettle_site")
+    R = frame([0, 1, 0], [0, 0, 1])
+    goal = np.array([-0.23, 0.75, 1.62])
+    base = c.data.qpos[23:26].copy()
+    shift = goal - base
+    lift = np.array([0.0, 0.0, 0.06])
+    pre = h - 0.08 * R[:, 2]
+    path = [(pre, R), (h, R), (h + lift, R), (h + lift + shift * [1, 0.5, 0], R), (h + lift + shift * [1, 1, 0], R),
+            (h + shift + [0, 0, 0.01], R)]
+    yield from c.joint_move(home(c, "kettle", path), fingers=FINGER_OPEN)
+    yield from c.move(pre + c.jitter(), R)
+    yield from c.move(h, R, max_lin=0.015, tol=0.004)
+    yield from c.grip(FINGER_CLOSE, 10)
+    for p, r in path[2:]:
+        yield from c.move(p, r, max_lin=0.02, tol=0.01)
+    yield from c.grip(FINGER_OPEN, 6)
+    yield from c.retreat(0.1)
+
+
+TASK_SCRIPTS = {"microwave": microwave, "kettle": kettle, "light switch": light_switch,
+                "slide cabinet": slide_cabinet, "hinge cabinet": hinge_cabinet, "bottom burner": bottom_burner,
+                "top burner": top_burner}
+
+
+class KitchenExpert:
+    """Runs subtask scripts in order on a :class:`~nbdi.envs.kitchen.KitchenTaskEnv`.
+
+    ``act(obs)`` gives the next action for the latest observation (the 30-d state) or ``None``
+    once the last subtask's script has finished.
+    """
+
+    def __init__(self, env, tasks: Sequence[str], style: Style = Style(), rng: Optional[np.random.Generator] = None):
+        unknown = [t for t in tasks if t not in TASK_SCRIPTS]
+        if unknown:
+            raise ValueError(f"kitchen expert: no script for {unknown}; known: {sorted(TASK_SCRIPTS)}")
+        self.ctrl = Controller(env, style, rng if rng is not None else np.random.default_rng())
+        self.tasks = list(tasks)
+        self._script = self._run()
+        self.current: Optional[str] = None
+
+    def _run(self):
+        c = self.ctrl
+        if c.style.warmup_steps:
+            yield from c.warmup(c.style.warmup_steps)
+        for task in self.tasks:
+            self.current = task
+            yield from TASK_SCRIPTS[task](c)
+            yield from c.joint_move(NEUTRAL, fingers=FINGER_OPEN)
+        self.current = None
+
+    def act(self, obs: np.ndarray) -> Optional[np.ndarray]:
+        self.ctrl.obs = np.asarray(obs, float)
+        try:
+            return next(self._script)
+        except StopIteration:
+            return None
