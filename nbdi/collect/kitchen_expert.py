@@ -60,6 +60,15 @@ def rot_about(axis: Sequence[float], angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
+def partial_turn(R: np.ndarray, fraction: float) -> np.ndarray:
+    """The rotation ``R`` scaled to ``fraction`` of its angle (same axis)."""
+    if fraction == 1.0:
+        return R
+    v = rotvec(R) * fraction
+    angle = np.linalg.norm(v)
+    return np.eye(3) if angle < 1e-12 else rot_about(v / angle, angle)
+
+
 def frame(approach: Sequence[float], opening: Sequence[float]) -> np.ndarray:
     """A gripper orientation: its z axis along ``approach``, its y axis (finger opening) along the
     part of ``opening`` orthogonal to it."""
@@ -268,12 +277,18 @@ class Controller:
     def move(self, p, R, *, fingers: Optional[float] = None, max_lin: float = 0.03, max_ang: float = 0.12,
              tol: float = 0.006, rot_tol: float = 0.06, free_axis=None, max_steps: int = 100,
              home: Optional[np.ndarray] = None):
-        """Cartesian move of the tool point to ``(p, R)`` by capped DLS steps."""
+        """Cartesian move of the tool point to ``(p, R)`` by capped DLS steps. Gives up when the
+        error has not shrunk by a millimetre in 10 steps (blocked by contact)."""
         p = np.asarray(p, float)
+        history = []
         for _ in range(max_steps):
             self.kin.set(self.data.qpos)
             err = self.kin.error(p, R, free_axis)
-            if np.linalg.norm(err[:3]) < tol and np.linalg.norm(err[3:]) < rot_tol:
+            dist = float(np.linalg.norm(err[:3]))
+            if dist < tol and np.linalg.norm(err[3:]) < rot_tol:
+                return
+            history.append(dist)
+            if len(history) > 10 and history[-11] - dist < 1e-3:
                 return
             yield self.action(self._dls(err, max_lin, max_ang, free_axis, home), fingers)
 
@@ -296,24 +311,35 @@ class Controller:
     def grip(self, fingers: float, steps: int = 8):
         yield from self.hold(steps, fingers)
 
-    def follow_joint(self, joint: str, site: str, goal: float, *, until, lead: float, max_lin: float = 0.02,
-                     max_steps: int = 120, free_axis=None):
+    def follow_joint(self, joint: str, site: str, goal: float, *, until, lead: float, rate: Optional[float] = None,
+                     max_lin: float = 0.02, max_steps: int = 120, free_axis=None, turn: float = 1.0):
         """Move a grasped (or pushed) handle: the tool keeps its pose relative to ``site`` as at the
-        start, aimed at where the site will be when ``joint`` is ``lead`` further toward ``goal``.
+        start, aimed at where the site is when ``joint`` has the commanded value. The command
+        advances toward ``goal`` by ``rate`` per step (default ``lead / 2``) but stays within ``lead``
+        of the joint's actual value (a compliant grasp lags; a slipping one must not run away).
+        ``turn`` < 1 turns the tool by that fraction of the handle's rotation only (a hinge door's
+        handle swings further than the wrist can follow; the rest is taken up by the grasp).
         Stops when ``until()`` holds."""
         p0, R0 = self.site(site)
         tp, tR = self.tool()
         off_p, off_R = R0.T @ (tp - p0), R0.T @ tR
-        sign = np.sign(goal - self.joint(joint))
+        cmd = self.joint(joint)
+        sign = np.sign(goal - cmd)
+        rate = lead / 2 if rate is None else rate
+        history = []
         for _ in range(max_steps):
             if until():
                 return
             now = self.joint(joint)
-            cmd = now + sign * lead
+            history.append(now)
+            if len(history) > 12 and abs(now - history[-13]) < 0.01:  # stuck: let the script go on
+                return
+            cmd = float(np.clip(cmd + sign * rate * self.style.speed, now - lead, now + lead))
             cmd = min(cmd, goal) if sign > 0 else max(cmd, goal)
             sp, sR = self.site(site, **{joint: cmd})
             self.kin.set(self.data.qpos)
-            err = self.kin.error(sp + sR @ off_p, sR @ off_R, free_axis)
+            target_R = partial_turn(sR @ R0.T, turn) @ tR
+            err = self.kin.error(sp + sR @ off_p, target_R, free_axis)
             yield self.action(self._dls(err, max_lin, 0.12, free_axis), None)
 
 
@@ -328,6 +354,10 @@ def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], 
     all of them: chains solved from random seeds (each waypoint from the previous solution);
     among the chains that reach every waypoint staying ``margin`` inside the joint limits, the
     one starting closest to ``near``."""
+    return _find_posture(kin, qpos, waypoints, near, free_axis, tries, margin, seed)[0]
+
+
+def _find_posture(kin, qpos, waypoints, near, free_axis, tries, margin, seed):
     rng = np.random.default_rng(seed)
     best, best_key = None, None
     seeds = [near] + [rng.uniform(kin.lo + 0.1 * (kin.hi - kin.lo), kin.hi - 0.1 * (kin.hi - kin.lo))
@@ -342,15 +372,23 @@ def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], 
         key = (worst_err > 0.005, room < margin, float(np.linalg.norm(first - near)))
         if best_key is None or key < best_key:
             best, best_key = first, key
-    return best
+    return best, best_key
 
 
-def home(ctrl: Controller, task: str, waypoints: Sequence[tuple], free_axis=None) -> np.ndarray:
-    """The task's home posture (IK for its first waypoint, from which the rest can be followed),
-    solved once per process: the initial state is fixed, so the posture is too."""
+FLIP = np.diag([-1.0, -1.0, 1.0])  # half a turn about the approach axis: the same parallel-jaw grasp
+
+
+def home(ctrl: Controller, task: str, waypoints: Sequence[tuple], free_axis=None) -> tuple[np.ndarray, bool]:
+    """The task's home posture (IK for its first waypoint, from which the rest can be followed)
+    and whether the grasp is taken flipped (fingers swapped: a half turn about the approach axis,
+    which can keep the wrist away from its limits). Solved once per process: the initial state
+    is fixed, so the posture is too."""
     if task not in _HOMES:
-        _HOMES[task] = find_posture(ctrl.kin, ctrl.data.qpos.copy(), waypoints, near=NEUTRAL,
-                                    free_axis=free_axis)
+        qpos = ctrl.data.qpos.copy()
+        plain = _find_posture(ctrl.kin, qpos, waypoints, NEUTRAL, free_axis, 40, 0.1, 0)
+        flipped = _find_posture(ctrl.kin, qpos, [(p, R @ FLIP) for p, R in waypoints], NEUTRAL, free_axis, 40,
+                                0.1, 0)
+        _HOMES[task] = (flipped[0], True) if flipped[1] < plain[1] else (plain[0], False)
     return _HOMES[task]
 
 
@@ -363,7 +401,8 @@ UP = np.array([0.0, 0.0, 1.0])
 
 def grasp_and_drag(c: Controller, task: str, site: str, joint: str, goal: float, *, stop: float, R: np.ndarray,
                    arc: Sequence[float], offset=(0.0, 0.0, 0.0), free_axis=None, lead: float = 0.08,
-                   max_lin: float = 0.015, pre: float = 0.08, push: bool = False):
+                   rate: Optional[float] = None, max_lin: float = 0.015, pre: float = 0.08, push: bool = False,
+                   turn: float = 1.0):
     """Move an articulated object by its handle: to the task's home posture, approach the handle
     along the gripper's axis, close on it (or, ``push``, come with the fingers closed and push),
     follow the object's joint toward ``goal`` until it passes ``stop``, let go, back out.
@@ -374,15 +413,20 @@ def grasp_and_drag(c: Controller, task: str, site: str, joint: str, goal: float,
     path = [(grasp - pre * R[:, 2], R), (grasp, R)]
     for value in arc:
         p, r = c.site(site, **{joint: value})
-        path.append((p + r @ rel_p, r @ rel_R))
+        path.append((p + r @ rel_p, partial_turn(r @ hR.T, turn) @ R))
     fingers = FINGER_CLOSE if push else FINGER_OPEN
-    yield from c.joint_move(home(c, task, path, free_axis=free_axis), fingers=fingers)
+    q_home, flip = home(c, task, path, free_axis=free_axis)
+    if flip:
+        R = R @ FLIP
+        path = [(p, r @ FLIP) for p, r in path]
+    yield from c.joint_move(q_home, fingers=fingers)
     yield from c.move(path[0][0] + c.jitter(), R, fingers=fingers)
     yield from c.move(grasp, R, max_lin=0.015, tol=0.004, fingers=fingers)
     if not push:
         yield from c.grip(FINGER_CLOSE)
     past = (lambda: c.joint(joint) > stop) if goal > stop else (lambda: c.joint(joint) < stop)
-    yield from c.follow_joint(joint, site, goal, until=past, lead=lead, max_lin=max_lin, free_axis=free_axis)
+    yield from c.follow_joint(joint, site, goal, until=past, lead=lead, rate=rate, max_lin=max_lin,
+                              free_axis=free_axis, turn=turn)
     if not push:
         yield from c.grip(FINGER_OPEN, 6)
     yield from c.retreat(0.1)
@@ -401,15 +445,17 @@ def slide_cabinet(c: Controller):
 
 
 def hinge_cabinet(c: Controller):
-    yield from grasp_and_drag(c, "hinge cabinet", "hinge_site2", "right_hinge_cabinet", 1.45, stop=1.3,
-                              R=FACE_VERTICAL_BAR, arc=(0.3, 0.6, 0.9, 1.2, 1.4), free_axis=UP)
+    R = FACE_VERTICAL_BAR
+    yield from grasp_and_drag(c, "hinge cabinet", "hinge_site2", "right_hinge_cabinet", 1.45, stop=1.35,
+                              R=R, arc=(0.3, 0.6, 0.9, 1.2, 1.4), turn=0.3)
 
 
 def _burner(c: Controller, task: str, knob: str, site: str):
     # the knob's grip is a vertical bar: grasp it and turn the wrist about the knob's axis; the
     # goal band is about -1.18 to -0.58, so the command leads the knob by little
-    yield from grasp_and_drag(c, task, site, knob, -0.95, stop=-0.8, R=FACE_VERTICAL_BAR,
-                              arc=(-0.3, -0.6, -0.9), lead=0.1, pre=0.07)
+    yield from grasp_and_drag(c, task, site, knob, -0.95, stop=-0.75, R=FACE_VERTICAL_BAR,
+                              arc=(-0.3, -0.6, -0.9), offset=(0.0, -0.01, 0.03), lead=0.3, rate=0.06,
+                              pre=0.07)
 
 
 def bottom_burner(c: Controller):
@@ -439,7 +485,12 @@ def kettle(c: Controller):
     pre = h - 0.08 * R[:, 2]
     path = [(pre, R), (h, R), (h + lift, R), (h + lift + shift * [1, 0.5, 0], R), (h + lift + shift * [1, 1, 0], R),
             (h + shift + [0, 0, 0.01], R)]
-    yield from c.joint_move(home(c, "kettle", path), fingers=FINGER_OPEN)
+    q_home, flip = home(c, "kettle", path)
+    if flip:
+        R = R @ FLIP
+        path = [(p, r @ FLIP) for p, r in path]
+        pre = path[0][0]
+    yield from c.joint_move(q_home, fingers=FINGER_OPEN)
     yield from c.move(pre + c.jitter(), R)
     yield from c.move(h, R, max_lin=0.015, tol=0.004)
     yield from c.grip(FINGER_CLOSE, 10)
