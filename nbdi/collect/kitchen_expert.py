@@ -423,12 +423,12 @@ def grasp_and_drag(c: Controller, task: str, site: str, joint: str, goal: float,
     yield from c.move(path[0][0] + c.jitter(), R, fingers=fingers)
     yield from c.move(grasp, R, max_lin=0.015, tol=0.004, fingers=fingers)
     if not push:
-        yield from c.grip(FINGER_CLOSE)
+        yield from c.grip(FINGER_CLOSE, 6)
     past = (lambda: c.joint(joint) > stop) if goal > stop else (lambda: c.joint(joint) < stop)
     yield from c.follow_joint(joint, site, goal, until=past, lead=lead, rate=rate, max_lin=max_lin,
                               free_axis=free_axis, turn=turn)
     if not push:
-        yield from c.grip(FINGER_OPEN, 6)
+        yield from c.grip(FINGER_OPEN, 4)
     yield from c.retreat(0.1)
 
 
@@ -447,14 +447,14 @@ def slide_cabinet(c: Controller):
 def hinge_cabinet(c: Controller):
     R = FACE_VERTICAL_BAR
     yield from grasp_and_drag(c, "hinge cabinet", "hinge_site2", "right_hinge_cabinet", 1.45, stop=1.35,
-                              R=R, arc=(0.3, 0.6, 0.9, 1.2, 1.4), turn=0.3)
+                              R=R, arc=(0.3, 0.6, 0.9, 1.2, 1.4), turn=0.3, lead=0.15, rate=0.07, max_lin=0.025)
 
 
 def _burner(c: Controller, task: str, knob: str, site: str):
     # the knob's grip is a vertical bar: grasp it and turn the wrist about the knob's axis; the
     # goal band is about -1.18 to -0.58, so the command leads the knob by little
     yield from grasp_and_drag(c, task, site, knob, -0.95, stop=-0.75, R=FACE_VERTICAL_BAR,
-                              arc=(-0.3, -0.6, -0.9), offset=(0.0, -0.01, 0.03), lead=0.3, rate=0.06,
+                              arc=(-0.3, -0.6, -0.9), offset=(0.0, -0.01, -0.03), lead=0.3, rate=0.1,
                               pre=0.07)
 
 
@@ -525,10 +525,13 @@ class KitchenExpert:
         c = self.ctrl
         if c.style.warmup_steps:
             yield from c.warmup(c.style.warmup_steps)
-        for task in self.tasks:
+        for i, task in enumerate(self.tasks):
             self.current = task
             yield from TASK_SCRIPTS[task](c)
-            yield from c.joint_move(NEUTRAL, fingers=FINGER_OPEN)
+            # between subtasks, back through the start pose (near the robot, clear of every
+            # object), cutting the corner: the next home move starts 0.3 rad before it
+            last = i == len(self.tasks) - 1
+            yield from c.joint_move(NEUTRAL, fingers=FINGER_OPEN, tol=0.03 if last else 0.3)
         self.current = None
 
     def act(self, obs: np.ndarray) -> Optional[np.ndarray]:
