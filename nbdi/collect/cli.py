@@ -29,6 +29,24 @@ def add_commands(sub) -> None:
     add_config_arguments(p)
     p.set_defaults(func=cmd_collect_maze)
 
+    p = gsub.add_parser(
+        "kitchen", help="Franka kitchen demonstrations of 3-4 subtasks in varied orders (scripted expert)",
+        description="Run the scripted Franka kitchen expert (inverse kinematics on the simulator, driving "
+                    "only env.step) on FrankaKitchen-v1 through 3 or 4 of the 7 subtasks per episode, in "
+                    "random orders that never form the downstream sequence (microwave, kettle, bottom "
+                    "burner, light switch), with random speed, waypoint jitter and warm-up. Writes the 30-d "
+                    "state, the 59-d observation, actions, rewards and per-step subtask flags to a native "
+                    "dataset; failed episodes are kept and flagged. A run folder PATH.collect/ holds the "
+                    "config, per-episode metrics and the log. About 1 s per episode per worker.")
+    p.add_argument("--episodes", type=int, help="number of episodes (default 600)")
+    p.add_argument("--out", required=True, metavar="PATH", help="output dataset (.h5)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--workers", type=int, help="parallel processes (default 1)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    p.add_argument("--force", action="store_true", help="replace PATH (and its run folder) if they exist")
+    add_config_arguments(p)
+    p.set_defaults(func=cmd_collect_kitchen)
+
 
 def cmd_collect_maze(args) -> int:
     from pathlib import Path
@@ -46,5 +64,26 @@ def cmd_collect_maze(args) -> int:
     else:
         print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
               f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures), "
+              f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
+    return 0
+
+
+def cmd_collect_kitchen(args) -> int:
+    from pathlib import Path
+
+    from ..cli import config_from_args
+    from ..data.errors import DatasetError
+    from .kitchen import KitchenCollectConfig, collect_kitchen
+
+    cfg = config_from_args(KitchenCollectConfig, args, {k: k for k in ("episodes", "seed", "workers")})
+    if Path(args.out).exists() and not args.force:
+        raise DatasetError("output exists; pass --force to replace it", path=args.out)
+    summary = collect_kitchen(cfg, args.out, overwrite=args.force)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        per = ", ".join(f"{t} {v:.2f}" for t, v in summary["subtask_success"].items() if v is not None)
+        print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
+              f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures); per subtask: {per}; "
               f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
     return 0

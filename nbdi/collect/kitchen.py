@@ -1,0 +1,200 @@
+"""``nbdi collect kitchen``: task-agnostic Franka kitchen demonstrations from the scripted expert.
+
+Each episode runs the expert (:mod:`nbdi.collect.kitchen_expert`) through 3 or 4 subtasks in a
+random order, in the style of D4RL's "mixed" data: the downstream sequence (microwave, kettle,
+bottom burner, light switch, in that order) is never demonstrated. Orders where the hinge door,
+once open, blocks the slide cabinet's handle (slide after hinge) are not drawn. Variety comes
+from the expert: speed, waypoint jitter and random warm-up motions (the env itself starts every
+episode in the same state with tiny observation noise).
+
+Per step the dataset holds ``observations`` (the paper's 30-d state), ``observations59`` (the
+full FrankaKitchen observation), ``actions``, ``rewards`` (+1 per subtask of the episode's own
+list completed in its order), ``terminals``/``truncations``, ``tasks_done`` (per subtask in
+``ALL_TASKS`` order, whether its elements are at the goal after the step) and
+``completed_tasks`` (whether it has counted, in the episode's order, by then). Metadata per
+episode: the task list, the style, success, length. Episodes run in parallel processes and are
+written in order, so the dataset does not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+
+@dataclass
+class KitchenCollectConfig:
+    episodes: int = 600
+    min_tasks: int = 3
+    max_tasks: int = 4
+    max_episode_steps: int = 500  # the expert's chains of 4 take ~370 steps (median)
+    speed: tuple[float, float] = (0.8, 1.2)  # the expert's step caps, scaled (uniform range)
+    jitter: tuple[float, float] = (0.0, 0.015)  # m, offsets of the approach waypoints
+    warmup_steps: tuple[int, int] = (0, 10)  # random smooth motions before the first subtask
+    seed: int = 0
+    workers: int = 1
+    chunk: int = 10  # episodes per worker task
+
+
+def valid_order(tasks: Sequence[str]) -> bool:
+    """Orders the dataset draws: not the downstream sequence itself, and not the slide cabinet
+    after the hinge cabinet (the open door stands in front of the slide's handle)."""
+    from ..envs.kitchen import DOWNSTREAM_TASKS
+
+    tasks = list(tasks)
+    if tasks == list(DOWNSTREAM_TASKS):
+        return False
+    if "hinge cabinet" in tasks and "slide cabinet" in tasks:
+        return tasks.index("slide cabinet") < tasks.index("hinge cabinet")
+    return True
+
+
+def sample_tasks(rng: np.random.Generator, min_tasks: int = 3, max_tasks: int = 4) -> list[str]:
+    from ..envs.kitchen import ALL_TASKS
+
+    while True:
+        n = int(rng.integers(min_tasks, max_tasks + 1))
+        tasks = [str(t) for t in rng.choice(ALL_TASKS, n, replace=False)]
+        if valid_order(tasks):
+            return tasks
+
+
+def run_episode(env, tasks: Sequence[str], style, rng: np.random.Generator, *, seed: Optional[int] = None,
+                max_steps: int = 500) -> tuple[dict, dict, dict]:
+    """One expert episode on ``env`` (a :class:`~nbdi.envs.kitchen.KitchenTaskEnv` whose task list
+    is ``tasks``): ``(steps, metadata, final)``. It ends when the expert's script does (or at
+    ``max_steps``); success = every subtask counted in order and still done at the end."""
+    from ..envs.kitchen import ALL_TASKS
+    from .kitchen_expert import KitchenExpert
+
+    if list(env.tasks) != list(tasks):
+        raise ValueError(f"the env's tasks {list(env.tasks)} differ from the episode's {list(tasks)}")
+    obs, info = env.reset(seed=seed)
+    expert = KitchenExpert(env, tasks, style, rng)
+    states, full, actions, rewards, terms, truncs, done, counted = [obs], [info["observation59"]], [], [], [], [], [], []
+    term = False
+    for _ in range(max_steps):
+        a = expert.act(obs)
+        if a is None:
+            break
+        obs, r, term, trunc, info = env.step(a)
+        actions.append(a.astype(np.float32))
+        rewards.append(r)
+        terms.append(term)
+        truncs.append(False)
+        done.append([t in info["tasks_done"] for t in ALL_TASKS])
+        counted.append([t in info["completed_tasks"] for t in ALL_TASKS])
+        states.append(obs)
+        full.append(info["observation59"])
+        if term:  # the last subtask counted: the episode ends there (the env terminates)
+            break
+    if actions and not term:
+        truncs[-1] = True
+    success = bool(term) and all(t in info["tasks_done"] for t in tasks)
+    steps = {"observations": np.asarray(states[:-1], np.float32), "observations59": np.asarray(full[:-1], np.float32),
+             "actions": np.asarray(actions, np.float32), "rewards": np.asarray(rewards, np.float32),
+             "terminals": np.asarray(terms, bool), "truncations": np.asarray(truncs, bool),
+             "tasks_done": np.asarray(done, bool).reshape(-1, len(ALL_TASKS)),
+             "completed_tasks": np.asarray(counted, bool).reshape(-1, len(ALL_TASKS))}
+    meta = {"tasks": list(tasks), "completed": list(info["completed_tasks"]), "success": success,
+            "length": len(actions), "style": asdict(style), "seed": seed}
+    final = {"observations": np.asarray(states[-1], np.float32), "observations59": np.asarray(full[-1], np.float32)}
+    return steps, meta, final
+
+
+def _collect_chunk(args) -> list[tuple[dict, dict, dict]]:
+    cfg_dict, start, n = args
+    cfg = KitchenCollectConfig(**cfg_dict)
+    from ..envs.kitchen import KitchenTaskEnv
+    from ..seeding import derive_seed
+    from .kitchen_expert import Style
+
+    out = []
+    envs: dict[tuple, KitchenTaskEnv] = {}
+    for i in range(start, start + n):
+        rng = np.random.default_rng(derive_seed(cfg.seed, "kitchen-episode", i))
+        tasks = sample_tasks(rng, cfg.min_tasks, cfg.max_tasks)
+        style = Style(speed=float(rng.uniform(*cfg.speed)), jitter=float(rng.uniform(*cfg.jitter)),
+                      warmup_steps=int(rng.integers(cfg.warmup_steps[0], cfg.warmup_steps[1] + 1)))
+        key = tuple(tasks)
+        if key not in envs:
+            envs[key] = KitchenTaskEnv(tasks=tasks, max_episode_steps=cfg.max_episode_steps)
+        out.append(run_episode(envs[key], tasks, style, rng, seed=derive_seed(cfg.seed, "kitchen-reset", i),
+                               max_steps=cfg.max_episode_steps))
+    for env in envs.values():
+        env.close()
+    return out
+
+
+def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progress: bool = True,
+                    run_dir: str | os.PathLike | None = None, overwrite: bool = False) -> dict:
+    from ..data.native import NativeWriter
+    from ..envs.kitchen import ALL_TASKS
+    from ..io import write_json_atomic
+    from ..progress import progress_bar
+    from ..runs import Run
+
+    if cfg.episodes < 1:
+        raise ValueError("episodes must be >= 1")
+    if not 1 <= cfg.min_tasks <= cfg.max_tasks <= len(ALL_TASKS):
+        raise ValueError(f"need 1 <= min_tasks <= max_tasks <= {len(ALL_TASKS)}, got {cfg.min_tasks}, {cfg.max_tasks}")
+    chunks = [(asdict(cfg), s, min(cfg.chunk, cfg.episodes - s)) for s in range(0, cfg.episodes, cfg.chunk)]
+    path = Path(path)
+    run_dir = Path(run_dir) if run_dir is not None else path.with_suffix(".collect")
+    attrs = {"env": "nbdi/KitchenMKBL-v0", "generator": "nbdi collect kitchen", "config": asdict(cfg),
+             "state": "30-d: robot joint positions (9) + object positions (21), from FrankaKitchen-v1",
+             "observations59": "FrankaKitchen-v1 observation: robot qpos 9, robot qvel 9, object qpos 21, object qvel 20",
+             "tasks": list(ALL_TASKS)}
+    t0 = time.perf_counter()
+    n_success = n_transitions = n_episodes = 0
+    lengths, per_task = [], {t: [0, 0] for t in ALL_TASKS}
+    with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
+        run.log(f"collecting {cfg.episodes} kitchen episodes with {cfg.workers} worker(s) -> {path}")
+        pool = None
+        if cfg.workers > 1:
+            import multiprocessing as mp
+
+            pool = mp.get_context("spawn").Pool(cfg.workers)
+            results = pool.imap(_collect_chunk, chunks)
+        else:
+            results = map(_collect_chunk, chunks)
+        try:
+            with NativeWriter(path, attrs=attrs) as writer:
+                bar = progress_bar(total=cfg.episodes, desc="collecting kitchen", unit="ep", disable=not progress)
+                for episodes in results:
+                    for steps, meta, final in episodes:
+                        writer.append(steps, meta, final)
+                        n_episodes += 1
+                        n_success += meta["success"]
+                        n_transitions += meta["length"]
+                        lengths.append(meta["length"])
+                        for t in meta["tasks"]:
+                            per_task[t][1] += 1
+                            per_task[t][0] += t in meta["completed"]
+                        run.log_metrics({"episode": n_episodes - 1, "tasks": "|".join(meta["tasks"]),
+                                         "completed": len(meta["completed"]), "success": int(meta["success"]),
+                                         "length": meta["length"], "elapsed_s": time.perf_counter() - t0})
+                    bar.update(len(episodes))
+                    bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
+                bar.close()
+        finally:
+            if pool is not None:
+                pool.close()
+                pool.join()
+        seconds = time.perf_counter() - t0
+        summary = {"path": str(path), "episodes": n_episodes, "transitions": n_transitions,
+                   "success_rate": n_success / max(1, n_episodes), "failures": n_episodes - n_success,
+                   "subtask_success": {t: (c / n if n else None) for t, (c, n) in per_task.items()},
+                   "episode_length": {"min": int(min(lengths)), "mean": float(np.mean(lengths)),
+                                      "max": int(max(lengths))},
+                   "seconds": seconds, "transitions_per_second": n_transitions / seconds,
+                   "bytes": path.stat().st_size, "run_folder": str(run_dir)}
+        run.log(f"done: {json.dumps(summary)}")
+        write_json_atomic(run_dir / "summary.json", summary)
+    return summary
