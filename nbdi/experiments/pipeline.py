@@ -34,11 +34,15 @@ from ..config import to_dict
 from ..io import write_json_atomic, write_text_atomic
 
 
+COLLECTORS = ("maze", "kitchen")
+
+
 @dataclass
 class PipelineConfig:
     out: str = "runs/pipeline"
     data: str = ""  # an existing dataset (any supported format) instead of collecting one
-    collect: dict[str, Any] = field(default_factory=dict)  # `nbdi collect maze` config values
+    collector: str = "maze"  # `nbdi collect COLLECTOR`: maze | kitchen
+    collect: dict[str, Any] = field(default_factory=dict)  # its config values
     novelty: dict[str, Any] = field(default_factory=dict)  # `nbdi novelty fit` config values
     label_percentile: float = 97.0
     skills: dict[str, Any] = field(default_factory=dict)  # `nbdi skills fit`, both modes
@@ -92,7 +96,9 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         data_dep: list[str] = []
     else:
         data = out / "data.h5"
-        stages.append(Stage("collect", ["collect", "maze", "--out", str(data), "--json"], cfg.collect, [data],
+        if cfg.collector not in COLLECTORS:
+            raise ValueError(f"pipeline: unknown collector '{cfg.collector}'; known: {', '.join(COLLECTORS)}")
+        stages.append(Stage("collect", ["collect", cfg.collector, "--out", str(data), "--json"], cfg.collect, [data],
                             [], False, False))
         data_dep = ["collect"]
     if "nbdi" in skill_methods:
