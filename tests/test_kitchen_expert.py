@@ -84,3 +84,95 @@ def test_collected_dataset(tmp_path):
         assert counted[-1, idx].all() and ep["tasks_done"][-1, idx].all()
         assert ep["terminals"][-1] and not ep["terminals"][:-1].any()
     assert (tmp_path / "k.collect" / "summary.json").exists()
+
+
+# ---------------------------------------------------------------- users' kitchen data
+def _expert_episode(seed=0):
+    env = KitchenTaskEnv(tasks=["microwave"], max_episode_steps=120)
+    steps, meta, final = run_episode(env, ["microwave"], Style(), np.random.default_rng(seed), seed=seed,
+                                     max_steps=120)
+    env.close()
+    return steps, final
+
+
+def test_d4rl_kitchen_file_maps_to_state30(tmp_path):
+    """A D4RL-layout kitchen file (60-d: robot qpos, object qpos, goal; terminals/timeouts) converts
+    to the 30-d state, the same as our own slicing of the simulator's observation."""
+    import h5py
+
+    from nbdi.data.formats import convert
+
+    steps, _ = _expert_episode()
+    goal = np.tile(np.linspace(-1, 1, 30, dtype=np.float32), (len(steps["actions"]), 1))
+    obs60 = np.concatenate([steps["observations"], goal], axis=1)
+    with h5py.File(tmp_path / "kitchen_mixed.hdf5", "w") as f:
+        f["observations"] = obs60
+        f["actions"] = steps["actions"]
+        f["rewards"] = steps["rewards"]
+        f["terminals"] = np.zeros(len(obs60), bool)
+        timeouts = np.zeros(len(obs60), bool)
+        timeouts[-1] = True
+        f["timeouts"] = timeouts
+    ds = convert(tmp_path / "kitchen_mixed.hdf5", tmp_path / "k.h5", state="kitchen30")
+    ep = ds.episode(0)
+    np.testing.assert_array_equal(ep["observations"], steps["observations"])
+    assert ep["observations_original"].shape == (len(obs60), 60)
+
+
+def test_minari_kitchen_dataset_maps_to_state30(tmp_path, monkeypatch):
+    """A Minari dataset recorded on FrankaKitchen-v1 itself (dict observations whose
+    ``observation`` is 59-d, as Minari's D4RL/kitchen datasets) converts to the 30-d state."""
+    import gymnasium as gym
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    from nbdi.data.formats import convert
+    from nbdi.envs.robotics import import_robotics
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    import_robotics("gymnasium_robotics")
+    env = gym.make("FrankaKitchen-v1", tasks_to_complete=["microwave"], max_episode_steps=12)
+    def copy(o):  # the env reuses its observation buffers between steps
+        return {k: copy(v) for k, v in o.items()} if isinstance(o, dict) else np.array(o, copy=True)
+
+    obs, _ = env.reset(seed=0)
+    env.action_space.seed(0)
+    o_list, a_list, r_list, te, tr = [copy(obs)], [], [], [], []
+    for _ in range(12):
+        a = env.action_space.sample()
+        obs, r, term, trunc, _ = env.step(a)
+        o_list.append(copy(obs))
+        a_list.append(a)
+        r_list.append(r)
+        te.append(term)
+        tr.append(trunc)
+        if term or trunc:
+            break
+
+    def stack(items):
+        if isinstance(items[0], dict):
+            return {k: stack([o[k] for o in items]) for k in items[0]}
+        return np.stack([np.array(o, copy=True) for o in items])
+
+    buf = EpisodeBuffer(id=0, observations=stack(o_list), actions=np.stack(a_list), rewards=np.array(r_list),
+                        terminations=np.array(te), truncations=np.array(tr), infos={})
+    minari.create_dataset_from_buffers("test/kitchen-v0", [buf], env=env, algorithm_name="random")
+    env.close()
+    ds = convert("minari:test/kitchen-v0", tmp_path / "k.h5", state="kitchen30")
+    ep = ds.episode(0)
+    obs59 = np.stack([o["observation"] for o in o_list[:-1]])
+    assert ep["observations"].shape == (len(a_list), 30)
+    assert np.abs(np.diff(obs59[:, :9], axis=0)).max() > 1e-3  # the arm moved: distinct observations
+    np.testing.assert_allclose(ep["observations"], state30(obs59), rtol=0, atol=1e-6)
+
+
+def test_kitchen_state_map_rejects_other_shapes(tmp_path):
+    from nbdi.data.errors import DatasetError
+    from nbdi.data.formats import convert
+    from nbdi.data.native import save_dataset
+    from nbdi.data.synthetic import make_t_junction_dataset
+
+    save_dataset(make_t_junction_dataset(2, 0), tmp_path / "t.h5")
+    with pytest.raises(DatasetError, match="expected 30, 59 .* or 60"):
+        convert(tmp_path / "t.h5", tmp_path / "k.h5", state="kitchen30")
+    assert not (tmp_path / "k.h5").exists()  # nothing half-written

@@ -48,6 +48,10 @@ def add_commands(sub) -> None:
     p.add_argument("--format", help=FORMAT_HELP)
     p.add_argument("--compression", default="lzf", choices=["lzf", "gzip", "none"],
                    help="compression of image arrays (default lzf: fast to decode)")
+    p.add_argument("--state", choices=["kitchen30"],
+                   help="map the observations on the way: kitchen30 = the paper's 30-d kitchen state (robot "
+                        "and object joint positions) from D4RL kitchen files (60-d) or FrankaKitchen-v1 / "
+                        "Minari D4RL/kitchen data (59-d); the originals stay as observations_original")
     p.add_argument("--force", action="store_true", help="replace DST if it exists")
     p.set_defaults(func=cmd_convert)
 
@@ -117,7 +121,8 @@ def cmd_convert(args) -> int:
     if Path(args.dst).exists() and not args.force:
         raise DatasetError("output exists; pass --force to replace it", path=args.dst)
     ds = convert(args.src, args.dst, args.format,
-                 compression=None if args.compression == "none" else args.compression, progress=True)
+                 compression=None if args.compression == "none" else args.compression, progress=True,
+                 state=args.state)
     info = ds.describe()
     ds.close()
     print(f"wrote {args.dst}: {info['episodes']} episodes, {info['transitions']} transitions")

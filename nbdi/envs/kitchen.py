@@ -38,6 +38,27 @@ def state30(observation59: np.ndarray) -> np.ndarray:
     return np.concatenate([obs[..., ROBOT_QPOS], obs[..., OBJECT_QPOS]], axis=-1).astype(np.float32)
 
 
+def kitchen_state30(observations: np.ndarray) -> np.ndarray:
+    """The 30-d state from a kitchen observation in any of the layouts users have:
+
+    * 30 values: already the state;
+    * 59 values: gymnasium-robotics FrankaKitchen-v1 / Minari ``D4RL/kitchen/*`` (the dict
+      observation's ``observation`` entry): robot qpos 9, robot qvel 9, object qpos 21, object qvel 20;
+    * 60 values: D4RL's kitchen HDF5 files (relay-policy-learning's ``kitchen_multitask_v0``):
+      robot qpos 9, object qpos 21, then the 30-d goal.
+    """
+    obs = np.asarray(observations)
+    d = obs.shape[-1] if obs.ndim else 0
+    if d == 30:
+        return obs.astype(np.float32)
+    if d == 59:
+        return state30(obs)
+    if d == 60:
+        return obs[..., :30].astype(np.float32)
+    raise ValueError(f"kitchen observation: expected 30, 59 (FrankaKitchen-v1 / Minari) or 60 (D4RL) values "
+                     f"in the last dimension, found {d} (shape {obs.shape})")
+
+
 def _kitchen_module():
     return import_robotics("gymnasium_robotics.envs.franka_kitchen.kitchen_env")
 

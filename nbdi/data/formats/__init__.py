@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
 
+import numpy as np
+
 from ..dataset import TrajectoryDataset
 from ..errors import DatasetError
 
@@ -106,10 +108,31 @@ def load_dataset(path: str | os.PathLike, format: str | None = None, *, lazy: bo
     return _validate(ds) if validate else ds
 
 
+STATE_MAPS = ("kitchen30",)
+
+
+def _map_state(state: str, ep: dict, final: dict, where: str) -> tuple[dict, dict]:
+    """``kitchen30``: ``observations`` become the paper's 30-d kitchen state (see
+    :func:`nbdi.envs.kitchen.kitchen_state30`); the originals are kept as ``observations_original``."""
+    from ...envs.kitchen import kitchen_state30
+
+    ep, final = dict(ep), dict(final or {})
+    for d in (ep, final):
+        if "observations" in d:
+            try:
+                mapped = kitchen_state30(d["observations"])
+            except ValueError as exc:
+                raise DatasetError(str(exc), path=where, key="observations") from None
+            d["observations_original"] = np.asarray(d["observations"])
+            d["observations"] = mapped
+    return ep, final
+
+
 def convert(src_path, dst_path, format: str | None = None, *, compression: str | None = "lzf",
-            progress: bool = False, **kwargs) -> TrajectoryDataset:
+            progress: bool = False, state: str | None = None, **kwargs) -> TrajectoryDataset:
     """Stream any supported format into a native file at ``dst_path`` (atomic), validate the
-    result and return it (opened lazily)."""
+    result and return it (opened lazily). ``state="kitchen30"`` maps kitchen observations (D4RL's
+    60-d, FrankaKitchen-v1 / Minari's 59-d) to the 30-d state on the way."""
     from ...progress import progress_bar
     from ..native import NativeWriter, read_native
     from ..validation import validate as _validate
@@ -120,9 +143,15 @@ def convert(src_path, dst_path, format: str | None = None, *, compression: str |
     attrs.pop("format", None)
     attrs.setdefault("converted_from", fmt.name)
     attrs["converted_from_path"] = os.path.abspath(p) if not p.startswith("minari:") else p
+    if state is not None:
+        if state not in STATE_MAPS:
+            raise ValueError(f"unknown state map '{state}'; known: {', '.join(STATE_MAPS)}")
+        attrs["state"] = state
     with NativeWriter(dst_path, attrs=attrs, compression=compression) as w:
         for ep, meta, final in progress_bar(src.episodes, desc="converting", unit="ep",
                                             total=src.num_episodes, disable=not progress):
+            if state is not None:
+                ep, final = _map_state(state, ep, final, str(p))
             w.append(ep, meta, final)
     return _validate(read_native(dst_path, lazy=True))
 
