@@ -12,13 +12,14 @@ import sys
 
 COMMAND_MODULES = [
     "nbdi.data.cli",  # nbdi data inspect | convert | sample | synthetic
-    "nbdi.collect.cli",  # nbdi collect maze
+    "nbdi.collect.cli",  # nbdi collect maze | kitchen
     "nbdi.novelty.cli",  # nbdi novelty fit | score | label | show
     "nbdi.skills.cli",  # nbdi skills fit
     "nbdi.rl.cli",  # nbdi rl
     "nbdi.experiments.pipeline",  # nbdi pipeline
     "nbdi.experiments.report",  # nbdi report
     "nbdi.analysis.agent_pictures",  # nbdi behaviour
+    "nbdi.analysis.kitchen_pictures",  # nbdi kitchen filmstrip | timeline
     "nbdi.analysis.maze_pictures",  # nbdi maze render | info
     "nbdi.experiments.grid_study",  # nbdi grid-study
     "nbdi.demo",  # nbdi demo

@@ -176,3 +176,31 @@ def test_kitchen_state_map_rejects_other_shapes(tmp_path):
     with pytest.raises(DatasetError, match="expected 30, 59 .* or 60"):
         convert(tmp_path / "t.h5", tmp_path / "k.h5", state="kitchen30")
     assert not (tmp_path / "k.h5").exists()  # nothing half-written
+
+
+# ---------------------------------------------------------------- pictures
+def test_filmstrip_renders_the_expert(tmp_path):
+    from nbdi.analysis.kitchen_pictures import filmstrip
+
+    r = filmstrip(tmp_path / "film.png", ["light switch"], frames=3)
+    assert (tmp_path / "film.png").stat().st_size > 10_000
+    assert list(r["events"].values()) == [["light switch"]]
+    assert r["frames"][0] == 0 and max(r["events"]) in r["frames"]
+
+
+def test_decision_points_near_subtask_ends_counts_by_hand():
+    from types import SimpleNamespace
+
+    from nbdi.analysis.kitchen_pictures import completion_steps, decision_points_near_subtask_ends
+
+    completed = np.zeros((40, 7), bool)
+    completed[10:, 0] = True  # subtask 0 counts at step 10
+    completed[30:, 3] = True  # subtask 3 at step 30
+    assert completion_steps(completed) == {0: 10, 3: 30}
+    dp = np.zeros(40, bool)
+    dp[[12, 20]] = True  # one within 5 steps of step 10, none near step 30
+    ds = SimpleNamespace(num_episodes=1, episode=lambda e: {"completed_tasks": completed})
+    labels = SimpleNamespace(starts=np.array([0]), lengths=np.array([40]), decision_point=dp)
+    r = decision_points_near_subtask_ends(ds, labels, window=5)
+    assert r["subtask_ends"] == 2 and r["fraction"] == 0.5
+    assert r["chance"] == pytest.approx(1 - (1 - 2 / 40) ** 11)

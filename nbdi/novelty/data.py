@@ -24,7 +24,13 @@ class Normaliser:
 
     @classmethod
     def fit(cls, x: np.ndarray) -> "Normaliser":
-        return cls(x.mean(0).astype(np.float32), np.maximum(x.std(0), 1e-6).astype(np.float32))
+        """Per-dimension mean and std. The std has a floor of 1 % of the median dimension's: a
+        dimension (nearly) constant in the training data (a kitchen joint no demonstration
+        moves) would otherwise turn a contact's 1e-5 jiggle into a huge input and a false
+        novelty peak."""
+        std = x.std(0)
+        floor = max(1e-6, 1e-2 * float(np.median(std))) if std.size else 1e-6
+        return cls(x.mean(0).astype(np.float32), np.maximum(std, floor).astype(np.float32))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         return ((x - self.mean) / self.std).astype(np.float32)
