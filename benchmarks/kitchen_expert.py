@@ -20,7 +20,8 @@ from nbdi.collect.kitchen_expert import Style
 from nbdi.envs.kitchen import ALL_TASKS, KitchenTaskEnv
 
 
-def style(rng, cfg=KitchenCollectConfig()) -> Style:
+def style(rng) -> Style:
+    cfg = KitchenCollectConfig()
     return Style(speed=float(rng.uniform(*cfg.speed)), jitter=float(rng.uniform(*cfg.jitter)),
                  warmup_steps=int(rng.integers(cfg.warmup_steps[0], cfg.warmup_steps[1] + 1)))
 

@@ -4,7 +4,13 @@ the task-order sampler and the collected dataset."""
 import numpy as np
 import pytest
 
-from nbdi.collect.kitchen import KitchenCollectConfig, collect_kitchen, run_episode, sample_tasks, valid_order
+from nbdi.collect.kitchen import (
+    KitchenCollectConfig,
+    collect_kitchen,
+    run_episode,
+    sample_tasks,
+    valid_order,
+)
 from nbdi.collect.kitchen_expert import KitchenExpert, Style
 from nbdi.envs.kitchen import ALL_TASKS, DOWNSTREAM_TASKS, KitchenTaskEnv, state30
 
@@ -13,8 +19,8 @@ from nbdi.envs.kitchen import ALL_TASKS, DOWNSTREAM_TASKS, KitchenTaskEnv, state
 def test_expert_completes_each_subtask(task):
     env = KitchenTaskEnv(tasks=[task], max_episode_steps=250)
     rng = np.random.default_rng(1)
-    steps, meta, final = run_episode(env, [task], Style(speed=0.9, jitter=0.01, warmup_steps=5), rng, seed=3,
-                                     max_steps=250)
+    steps, meta, _ = run_episode(env, [task], Style(speed=0.9, jitter=0.01, warmup_steps=5), rng, seed=3,
+                                 max_steps=250)
     assert meta["success"], meta
     assert steps["rewards"].sum() == 1 and steps["terminals"][-1]
     assert meta["length"] < 200  # one subtask takes 60-110 steps
@@ -89,8 +95,8 @@ def test_collected_dataset(tmp_path):
 # ---------------------------------------------------------------- users' kitchen data
 def _expert_episode(seed=0):
     env = KitchenTaskEnv(tasks=["microwave"], max_episode_steps=120)
-    steps, meta, final = run_episode(env, ["microwave"], Style(), np.random.default_rng(seed), seed=seed,
-                                     max_steps=120)
+    steps, _, final = run_episode(env, ["microwave"], Style(), np.random.default_rng(seed), seed=seed,
+                                  max_steps=120)
     env.close()
     return steps, final
 
@@ -191,7 +197,10 @@ def test_filmstrip_renders_the_expert(tmp_path):
 def test_decision_points_near_subtask_ends_counts_by_hand():
     from types import SimpleNamespace
 
-    from nbdi.analysis.kitchen_pictures import completion_steps, decision_points_near_subtask_ends
+    from nbdi.analysis.kitchen_pictures import (
+        completion_steps,
+        decision_points_near_subtask_ends,
+    )
 
     completed = np.zeros((40, 7), bool)
     completed[10:, 0] = True  # subtask 0 counts at step 10

@@ -87,15 +87,15 @@ def run_episode(env, tasks: Sequence[str], style, rng: np.random.Generator, *, s
         actions.append(a.astype(np.float32))
         rewards.append(r)
         terms.append(term)
-        truncs.append(False)
+        truncs.append(bool(trunc and not term))
         done.append([t in info["tasks_done"] for t in ALL_TASKS])
         counted.append([t in info["completed_tasks"] for t in ALL_TASKS])
         states.append(obs)
         full.append(info["observation59"])
-        if term:  # the last subtask counted: the episode ends there (the env terminates)
+        if term or trunc:  # the last subtask counted (the env terminates), or the env's time limit
             break
     if actions and not term:
-        truncs[-1] = True
+        truncs[-1] = True  # the script ran out of steps (or ended) before the last subtask counted
     success = bool(term) and all(t in info["tasks_done"] for t in tasks)
     steps = {"observations": np.asarray(states[:-1], np.float32), "observations59": np.asarray(full[:-1], np.float32),
              "actions": np.asarray(actions, np.float32), "rewards": np.asarray(rewards, np.float32),

@@ -322,7 +322,7 @@ class Controller:
         Stops when ``until()`` holds."""
         p0, R0 = self.site(site)
         tp, tR = self.tool()
-        off_p, off_R = R0.T @ (tp - p0), R0.T @ tR
+        off_p = R0.T @ (tp - p0)  # the tool's position in the handle's frame
         cmd = self.joint(joint)
         sign = np.sign(goal - cmd)
         rate = lead / 2 if rate is None else rate
@@ -409,7 +409,7 @@ def grasp_and_drag(c: Controller, task: str, site: str, joint: str, goal: float,
     ``arc``: joint values at which the tool's pose is checked reachable for the home posture."""
     h, hR = c.site(site)
     grasp = h + np.asarray(offset, float)
-    rel_p, rel_R = hR.T @ (grasp - h), hR.T @ R  # the tool in the handle's frame
+    rel_p = hR.T @ (grasp - h)  # the tool's position in the handle's frame
     path = [(grasp - pre * R[:, 2], R), (grasp, R)]
     for value in arc:
         p, r = c.site(site, **{joint: value})
@@ -512,11 +512,12 @@ class KitchenExpert:
     once the last subtask's script has finished.
     """
 
-    def __init__(self, env, tasks: Sequence[str], style: Style = Style(), rng: Optional[np.random.Generator] = None):
+    def __init__(self, env, tasks: Sequence[str], style: Optional[Style] = None,
+                 rng: Optional[np.random.Generator] = None):
         unknown = [t for t in tasks if t not in TASK_SCRIPTS]
         if unknown:
             raise ValueError(f"kitchen expert: no script for {unknown}; known: {sorted(TASK_SCRIPTS)}")
-        self.ctrl = Controller(env, style, rng if rng is not None else np.random.default_rng())
+        self.ctrl = Controller(env, style or Style(), rng if rng is not None else np.random.default_rng())
         self.tasks = list(tasks)
         self._script = self._run()
         self.current: Optional[str] = None

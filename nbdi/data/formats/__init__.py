@@ -157,7 +157,7 @@ def convert(src_path, dst_path, format: str | None = None, *, compression: str |
 
 
 # the built-in formats register themselves on import; order is detection order
-from . import native_format as _native  # noqa: E402,F401
+from . import native_format as _native  # noqa: E402,F401,I001
 from . import d4rl as _d4rl  # noqa: E402,F401
 from . import spirl as _spirl  # noqa: E402,F401
 from . import minari_format as _minari  # noqa: E402,F401
