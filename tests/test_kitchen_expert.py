@@ -207,9 +207,12 @@ def test_decision_points_near_subtask_ends_counts_by_hand():
     completed[30:, 3] = True  # subtask 3 at step 30
     assert completion_steps(completed) == {0: 10, 3: 30}
     dp = np.zeros(40, bool)
-    dp[[12, 20]] = True  # one within 5 steps of step 10, none near step 30
+    dp[[12, 20]] = True  # 12 is within 5 steps of step 10, 20 is not; none near step 30
     ds = SimpleNamespace(num_episodes=1, episode=lambda e: {"completed_tasks": completed})
     labels = SimpleNamespace(starts=np.array([0]), lengths=np.array([40]), decision_point=dp)
-    r = decision_points_near_subtask_ends(ds, labels, window=5)
+    r = decision_points_near_subtask_ends(ds, labels, window=(-5, 5))
     assert r["subtask_ends"] == 2 and r["fraction"] == 0.5
+    # windows: steps 5..15 (11 steps, 1 decision point) and 25..35 (11 steps, none)
+    assert r["window_rate"] == pytest.approx(1 / 22) and r["overall_rate"] == pytest.approx(2 / 40)
+    assert r["enrichment"] == pytest.approx((1 / 22) / (2 / 40))
     assert r["chance"] == pytest.approx(1 - (1 - 2 / 40) ** 11)

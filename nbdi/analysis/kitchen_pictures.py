@@ -111,22 +111,33 @@ def completion_steps(completed: np.ndarray) -> dict[int, int]:
     return {int(j): int(np.flatnonzero(on[:, j])[0]) for j in range(completed.shape[1]) if on[:, j].any()}
 
 
-def decision_points_near_subtask_ends(ds, labels, window: int = 5) -> dict:
-    """How often a decision point falls within ``window`` steps of a subtask's completion, against
-    the rate expected if the same number of decision points were spread uniformly."""
-    hits = n = 0
+def decision_points_near_subtask_ends(ds, labels, window: tuple[int, int] = (-10, 20)) -> dict:
+    """Decision points around subtask ends: of the steps from ``window[0]`` to ``window[1]``
+    around each completion (the last motion, letting go, backing out), the fraction that are
+    decision points, against the fraction over all steps (``enrichment`` = their ratio); and the
+    share of completions with at least one decision point in the window, against the share a
+    uniform spread of as many decision points would give."""
+    a, b = window
+    in_window = steps = any_hits = n = 0
+    dp_total = 0
     chance = []
     for e in range(ds.num_episodes):
         ep = ds.episode(e)
         lo, T = int(labels.starts[e]), int(labels.lengths[e])
-        dp = labels.decision_point[lo:lo + T]
+        dp = np.asarray(labels.decision_point[lo:lo + T], bool)
+        dp_total += int(dp.sum())
         for t in completion_steps(ep["completed_tasks"]).values():
+            seg = dp[max(0, t + a):min(T, t + b + 1)]
             n += 1
-            hits += bool(dp[max(0, t - window):t + window + 1].any())
-        width = 2 * window + 1
-        chance.append(1.0 - (1.0 - dp.mean()) ** width)
-    return {"subtask_ends": n, "with_decision_point_within": window, "fraction": hits / max(1, n),
-            "chance": float(np.mean(chance)) if chance else float("nan")}
+            in_window += int(seg.sum())
+            steps += len(seg)
+            any_hits += bool(seg.any())
+        chance.append(1.0 - (1.0 - dp.mean()) ** (b - a + 1) if T else 0.0)
+    overall = dp_total / max(1, int(np.sum(labels.lengths[:ds.num_episodes])))
+    window_rate = in_window / max(1, steps)
+    return {"subtask_ends": n, "window": [a, b], "window_rate": window_rate, "overall_rate": overall,
+            "enrichment": window_rate / overall if overall else float("nan"),
+            "fraction": any_hits / max(1, n), "chance": float(np.mean(chance)) if chance else float("nan")}
 
 
 def timeline(data: str | Path, labels_path: str | Path, out: str | Path, *, episodes: int = 4,
@@ -174,9 +185,10 @@ def timeline(data: str | Path, labels_path: str | Path, out: str | Path, *, epis
         ax.set_ylabel(f"ep {e}\nnovelty", fontsize=8)
     axes[-1, 0].set_xlabel("step")
     stats = decision_points_near_subtask_ends(ds, labels)
-    fig.suptitle(f"decision points (red) on the subtask timeline; {stats['fraction']:.0%} of subtask ends have "
-                 f"one within {stats['with_decision_point_within']} steps (uniform: {stats['chance']:.0%})",
-                 fontsize=9)
+    a, b = stats["window"]
+    fig.suptitle(f"decision points (red) on the subtask timeline (vertical lines: subtask completions); from {a} to "
+                 f"+{b} steps around a completion {stats['window_rate']:.1%} of steps are decision points, "
+                 f"{stats['enrichment']:.1f}x the {stats['overall_rate']:.1%} overall", fontsize=9)
     fig.tight_layout()
     save_figure(fig, out)
     return {"png": str(out), "episodes": chosen, **stats}
@@ -201,8 +213,9 @@ def add_commands(sub) -> None:
     p = gsub.add_parser("timeline", help="decision points on the subtask timeline of a few episodes",
                         description="For a few episodes of a kitchen dataset (from `nbdi collect kitchen`), "
                                     "plot the state-action novelty with its threshold, the decision points "
-                                    "and the subtask segments, and report how often a subtask's completion "
-                                    "has a decision point within 5 steps (against a uniform spread).")
+                                    "and the subtask segments, and report how concentrated the decision "
+                                    "points are from 10 steps before to 20 after a subtask's completion "
+                                    "(the last motion, letting go, backing out) against all steps.")
     p.add_argument("--data", required=True, metavar="DATA")
     p.add_argument("--labels", required=True, metavar="LABELS", help="labels.h5 from `nbdi novelty label`")
     p.add_argument("--out", required=True, metavar="PNG")
@@ -228,8 +241,9 @@ def cmd_timeline(args) -> int:
     if args.json:
         print(json.dumps(r))
     else:
-        print(f"wrote {r['png']}: episodes {r['episodes']}; {r['fraction']:.2f} of {r['subtask_ends']} subtask ends "
-              f"have a decision point within {r['with_decision_point_within']} steps (uniform spread: "
-              f"{r['chance']:.2f})")
+        a, b = r["window"]
+        print(f"wrote {r['png']}: episodes {r['episodes']}; {r['subtask_ends']} subtask ends: from {a} to +{b} steps "
+              f"around them {r['window_rate']:.3f} of steps are decision points ({r['enrichment']:.2f}x the overall "
+              f"{r['overall_rate']:.3f}); {r['fraction']:.2f} of the ends have one (uniform spread: {r['chance']:.2f})")
     return 0
 
