@@ -180,10 +180,17 @@ def test_batched_maze_stepping_matches_the_environments():
     for b in (fast, slow):
         b.reset()
     rng = np.random.default_rng(0)
-    ends = 0
-    for _ in range(150):
-        a = rng.uniform(-1, 1, (3, 2))
+    ends = wall_contacts = 0
+    push = rng.uniform(-1, 1, (3, 2))
+    for t in range(150):
+        if t % 25 == 0:  # push one way for a while: the point masses run into walls
+            push = np.sign(rng.uniform(-1, 1, (3, 2)))
+        a = np.clip(push + rng.normal(0, 0.2, (3, 2)), -1, 1)
         out_f, out_s = fast.step(a), slow.step(a)
+        for e in fast.envs:
+            model, data = e.unwrapped._pm.point_env.model, e.unwrapped._pm.point_env.data
+            wall_contacts += sum("ground" not in (model.geom(c.geom1).name, model.geom(c.geom2).name)
+                                 for c in data.contact[:data.ncon])
         for x, y in zip(out_f[:5], out_s[:5]):
             np.testing.assert_array_equal(x, y)
         assert [i["success"] for i in out_f[5]] == [i["success"] for i in out_s[5]]
@@ -191,3 +198,4 @@ def test_batched_maze_stepping_matches_the_environments():
         np.testing.assert_array_equal(fast.view, slow.view)
         ends += int((out_f[1] | out_f[2]).sum())
     assert ends >= 6  # resets were exercised
+    assert wall_contacts > 0  # and collisions with walls

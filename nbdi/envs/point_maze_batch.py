@@ -1,15 +1,21 @@
 """Many :class:`~nbdi.envs.point_maze.PointMazeNavEnv` of one maze stepped together, with the
 views of all of them rasterised in one batched call.
 
-Stepping E environments one by one spends most of its time outside the physics: one view
-rasterisation, frame stacking, distance checks and info dicts per environment and step. Here
-the MuJoCo point masses still step one by one (each ~40 us), but views, stacking, success and
-time limits are computed once for the whole batch. Results are identical to stepping the
-environments themselves (tested); resets go through each environment's own ``reset``.
+Stepping E environments one by one spends most of its time outside the physics: the wrapper
+layers, one view rasterisation, frame stacking, distance checks and info dicts per environment
+and step. Here each point mass gets only what gymnasium-robotics' ``PointEnv.step`` does to its
+simulator (velocity clipped to +-5, control set, ``mj_step``), straight on its ``MjData``, and
+views, stacking, success and time limits are computed once for the whole batch. Two calls are
+left out because they do not change the state: the ``mj_forward`` inside ``set_state`` (the
+step's own forward pass recomputes everything from qpos, qvel and the warm start) and the
+``mj_rnePostConstraint`` after it (contact forces for sensors). Results are identical to
+stepping the environments themselves (tested, through wall contacts, successes, time limits and
+resets); resets go through each environment's own ``reset``.
 """
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from .maze_view import xy_to_uv
@@ -60,6 +66,9 @@ class PointMazeStepper:
         self.frames = np.zeros((n, self.k, s, s, 3), np.uint8)  # oldest first
         # a TimeLimit wrapper (gym.make(..., max_episode_steps=N)) truncates like the env's own limit
         self.limits = np.array([min(env.max_episode_steps, _time_limit(e)) for env, e in zip(self.raw, envs)])
+        # each point mass's simulator (gymnasium-robotics PointMazeEnv.point_env)
+        self.sims = [(env._pm.point_env.model, env._pm.point_env.data, env._pm.point_env.frame_skip)
+                     for env in self.raw]
 
     def sync(self, i: int, view: np.ndarray) -> None:
         """Take environment ``i``'s stacked view after its own ``reset``."""
@@ -74,10 +83,13 @@ class PointMazeStepper:
         n = len(self.raw)
         state = np.empty((n, 4), np.float32)
         goals = np.empty((n, 2))
-        for i, env in enumerate(self.raw):
-            raw, _, _, _, _ = env._pm.step(actions[i])
+        for i, (env, (model, data, frame_skip)) in enumerate(zip(self.raw, self.sims)):
+            np.clip(data.qvel, -5.0, 5.0, out=data.qvel)  # PointEnv._clip_velocity
+            data.ctrl[:] = actions[i]
+            mujoco.mj_step(model, data, nstep=frame_skip)
             env._t += 1
-            state[i] = raw["observation"]
+            state[i, :2] = data.qpos
+            state[i, 2:] = data.qvel
             goals[i] = env.goal_xy
         t = np.array([env._t for env in self.raw])
         radius = np.array([env.success_distance for env in self.raw])
