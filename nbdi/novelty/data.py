@@ -22,18 +22,24 @@ class Normaliser:
     mean: np.ndarray
     std: np.ndarray
 
+    CLIP = 10.0  # normalised values are clipped to +-CLIP
+
     @classmethod
     def fit(cls, x: np.ndarray) -> "Normaliser":
-        """Per-dimension mean and std. The std has a floor of 1 % of the median dimension's: a
-        dimension (nearly) constant in the training data (a kitchen joint no demonstration
-        moves) would otherwise turn a contact's 1e-5 jiggle into a huge input and a false
-        novelty peak."""
+        """Per-dimension mean and std, the std floored at a tenth of the median dimension's.
+
+        Kitchen data has dimensions that the demonstrations (nearly) never move: untouched
+        joints, the kettle's orientation while it is carried upright. Standardised, a 0.4 rad
+        knock of such a joint by an RL agent became a 400-sigma input, the prior's output there
+        was meaningless (log-std -10), and the KL to it wrecked the critic. The floor keeps
+        such dimensions at their physical scale, and ``__call__`` clips what is still extreme.
+        """
         std = x.std(0)
-        floor = max(1e-6, 1e-2 * float(np.median(std))) if std.size else 1e-6
+        floor = max(1e-6, 0.1 * float(np.median(std))) if std.size else 1e-6
         return cls(x.mean(0).astype(np.float32), np.maximum(std, floor).astype(np.float32))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        return ((x - self.mean) / self.std).astype(np.float32)
+        return np.clip((x - self.mean) / self.std, -self.CLIP, self.CLIP).astype(np.float32)
 
     def state_dict(self) -> dict:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}
