@@ -11,7 +11,7 @@ collect:
 novelty: {}                      # kitchen preset (30-d state), early stopping
 label_percentile: 97.0
 skills:
-  epochs: 15                     # alpha 5e-4 (kitchen preset); H = 30 (nbdi), 10 (spirl)
+  epochs: 10                     # alpha 5e-4 (kitchen preset); H = 30 (nbdi), 10 (spirl)
 envs: [nbdi/KitchenMKBL-v0]      # 280 steps, +1 per subtask in order
 rl:
   steps: 100000
