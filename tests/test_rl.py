@@ -183,8 +183,12 @@ def test_resume_after_sigkill(tmp_path):
     proc.wait()
     done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
-    steps = [int(r["env_steps"]) for r in read_metrics(run)]
+    rows = read_metrics(run)
+    steps = [int(r["env_steps"]) for r in rows]
     assert steps == sorted(set(steps)) and steps[-1] == 3000  # no duplicate rows, same end
+    episodes = [int(r["episodes"]) for r in rows]
+    # the episode count carries on across the resume (Pendulum: 200 steps x 2 envs per 200 steps)
+    assert episodes == sorted(episodes) and episodes[-1] >= 12
     assert "resumed at" in (run / "log.txt").read_text()
     assert len(list((run / "checkpoints").glob("replay_*.npz"))) == 1
 

@@ -124,6 +124,7 @@ class Learner:
             choice_dim, prior_dim = self.skills.latent_dim, self.skills.latent_dim
         self.uses_images = image_shape is not None
         self.rng = np.random.default_rng(derive_seed(cfg.seed, "learner"))
+        self.episodes_before = 0  # finished training episodes of the runs this one resumed
         self.collector = SMDPCollector(self.envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
                                        choice_dim=choice_dim, preprocess=self.preprocess,
                                        sample_termination=cfg.sample_termination, rng=self.rng)
@@ -204,6 +205,11 @@ class Learner:
         return {"eval_return": float(returns.mean()), "eval_success": float(np.nanmean(successes))
                 if np.isfinite(successes).any() else math.nan}
 
+    @property
+    def episodes(self) -> int:
+        """Training episodes finished so far, across resumes."""
+        return self.episodes_before + len(self.collector.stats.returns)
+
     # ------------------------------------------------------------------ checkpoints
     def save(self, ckpt_dir: Path) -> None:
         from ..io import atomic_path
@@ -211,6 +217,7 @@ class Learner:
         replay_name = f"replay_{self.env_steps}.npz"
         self.replay.save(ckpt_dir / replay_name)
         obj = {"sac": self.sac.state_dict(), "env_steps": self.env_steps, "choices": self.choices,
+               "episodes": self.episodes,
                "update_credit": self.update_credit, "episode_offset": self.envs._episode,
                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "replay": replay_name}
         with atomic_path(ckpt_dir / "last.pt", suffix=".pt") as tmp:
@@ -224,6 +231,8 @@ class Learner:
         self.sac.load_state_dict(ck["sac"])
         self.replay.load(ckpt_dir / ck["replay"])
         self.env_steps, self.choices = int(ck["env_steps"]), int(ck["choices"])
+        # training episodes finished before the checkpoint (the collector counts from 0 again)
+        self.episodes_before = int(ck.get("episodes", 0))
         self.update_credit = float(ck["update_credit"])
         self.episode_offset = int(ck["episode_offset"])
         self.rng.bit_generator.state = ck["rng"]
@@ -322,7 +331,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
             st = col.stats
             rets, succ = st.returns[ep_seen:], st.successes[ep_seen:]
             dt = time.perf_counter() - t0
-            row = {"env_steps": s, "episodes": len(st.returns), "updates": learner.sac.updates,
+            row = {"env_steps": s, "episodes": learner.episodes, "updates": learner.sac.updates,
                    "return": float(np.mean(rets)) if rets else math.nan,
                    "success": float(np.nanmean(succ)) if rets and np.isfinite(succ).any() else math.nan,
                    **last_eval, "choices": len(col.skill_lengths),
