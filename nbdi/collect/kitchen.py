@@ -139,6 +139,7 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
     from ..io import write_json_atomic
     from ..progress import progress_bar
     from ..runs import Run
+    from . import ordered_map
 
     if cfg.episodes < 1:
         raise ValueError("episodes must be >= 1")
@@ -156,37 +157,24 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
     lengths, per_task = [], {t: [0, 0] for t in ALL_TASKS}
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} kitchen episodes with {cfg.workers} worker(s) -> {path}")
-        pool = None
-        if cfg.workers > 1:
-            import multiprocessing as mp
-
-            pool = mp.get_context("spawn").Pool(cfg.workers)
-            results = pool.imap(_collect_chunk, chunks)
-        else:
-            results = map(_collect_chunk, chunks)
-        try:
-            with NativeWriter(path, attrs=attrs) as writer:
-                bar = progress_bar(total=cfg.episodes, desc="collecting kitchen", unit="ep", disable=not progress)
-                for episodes in results:
-                    for steps, meta, final in episodes:
-                        writer.append(steps, meta, final)
-                        n_episodes += 1
-                        n_success += meta["success"]
-                        n_transitions += meta["length"]
-                        lengths.append(meta["length"])
-                        for t in meta["tasks"]:
-                            per_task[t][1] += 1
-                            per_task[t][0] += t in meta["completed"]
-                        run.log_metrics({"episode": n_episodes - 1, "tasks": "|".join(meta["tasks"]),
-                                         "completed": len(meta["completed"]), "success": int(meta["success"]),
-                                         "length": meta["length"], "elapsed_s": time.perf_counter() - t0})
-                    bar.update(len(episodes))
-                    bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
-                bar.close()
-        finally:
-            if pool is not None:
-                pool.close()
-                pool.join()
+        with ordered_map(_collect_chunk, chunks, cfg.workers) as results, NativeWriter(path, attrs=attrs) as writer:
+            bar = progress_bar(total=cfg.episodes, desc="collecting kitchen", unit="ep", disable=not progress)
+            for episodes in results:
+                for steps, meta, final in episodes:
+                    writer.append(steps, meta, final)
+                    n_episodes += 1
+                    n_success += meta["success"]
+                    n_transitions += meta["length"]
+                    lengths.append(meta["length"])
+                    for t in meta["tasks"]:
+                        per_task[t][1] += 1
+                        per_task[t][0] += t in meta["completed"]
+                    run.log_metrics({"episode": n_episodes - 1, "tasks": "|".join(meta["tasks"]),
+                                     "completed": len(meta["completed"]), "success": int(meta["success"]),
+                                     "length": meta["length"], "elapsed_s": time.perf_counter() - t0})
+                bar.update(len(episodes))
+                bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
+            bar.close()
         seconds = time.perf_counter() - t0
         summary = {"path": str(path), "episodes": n_episodes, "transitions": n_transitions,
                    "success_rate": n_success / max(1, n_episodes), "failures": n_episodes - n_success,

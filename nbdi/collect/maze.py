@@ -93,6 +93,7 @@ def collect_maze(cfg: MazeCollectConfig, path: str | os.PathLike, *, progress: b
     from ..data.native import NativeWriter
     from ..progress import progress_bar
     from ..runs import Run
+    from . import ordered_map
 
     if cfg.episodes < 1 or cfg.episodes_per_maze < 1:
         raise ValueError("episodes and episodes_per_maze must be >= 1")
@@ -114,37 +115,24 @@ def collect_maze(cfg: MazeCollectConfig, path: str | os.PathLike, *, progress: b
     lengths = []
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} episodes in {len(groups)} mazes with {cfg.workers} worker(s) -> {path}")
-        pool = None
-        if cfg.workers > 1:
-            import multiprocessing as mp
-
-            pool = mp.get_context("spawn").Pool(cfg.workers)
-            results = pool.imap(_collect_group, groups)
-        else:
-            results = map(_collect_group, groups)
-        try:
-            with NativeWriter(path, attrs=attrs) as writer:
-                bar = progress_bar(total=cfg.episodes, desc="collecting maze", unit="ep", disable=not progress)
-                for g_index, episodes in enumerate(results):
-                    g_success = 0
-                    for steps, meta, final in episodes:
-                        writer.append(steps, meta, final)
-                        n_episodes += 1
-                        n_success += meta["success"]
-                        g_success += meta["success"]
-                        n_transitions += meta["length"]
-                        lengths.append(meta["length"])
-                    bar.update(len(episodes))
-                    bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
-                    run.log_metrics({"maze_group": g_index, "layout_seed": episodes[0][1]["layout_seed"],
-                                     "episodes": len(episodes), "successes": g_success,
-                                     "mean_length": float(np.mean([m["length"] for _, m, _ in episodes])),
-                                     "elapsed_s": time.perf_counter() - t0})
-                bar.close()
-        finally:
-            if pool is not None:
-                pool.close()
-                pool.join()
+        with ordered_map(_collect_group, groups, cfg.workers) as results, NativeWriter(path, attrs=attrs) as writer:
+            bar = progress_bar(total=cfg.episodes, desc="collecting maze", unit="ep", disable=not progress)
+            for g_index, episodes in enumerate(results):
+                g_success = 0
+                for steps, meta, final in episodes:
+                    writer.append(steps, meta, final)
+                    n_episodes += 1
+                    n_success += meta["success"]
+                    g_success += meta["success"]
+                    n_transitions += meta["length"]
+                    lengths.append(meta["length"])
+                bar.update(len(episodes))
+                bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
+                run.log_metrics({"maze_group": g_index, "layout_seed": episodes[0][1]["layout_seed"],
+                                 "episodes": len(episodes), "successes": g_success,
+                                 "mean_length": float(np.mean([m["length"] for _, m, _ in episodes])),
+                                 "elapsed_s": time.perf_counter() - t0})
+            bar.close()
         seconds = time.perf_counter() - t0
         summary = {"path": str(path), "episodes": n_episodes, "transitions": n_transitions,
                    "success_rate": n_success / max(1, n_episodes), "failures": n_episodes - n_success,
