@@ -345,19 +345,16 @@ class Controller:
 
 # ---------------------------------------------------------------------------- postures
 NEUTRAL = np.array([0.148, -1.55, 1.844, -2.477, 0.26, 0.713, 1.595])  # the start pose, off joint 2's limit
-_HOMES: dict[str, np.ndarray] = {}
+_HOMES: dict[str, tuple[np.ndarray, bool]] = {}
 
 
 def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], *, near: np.ndarray,
-                 free_axis=None, tries: int = 40, margin: float = 0.1, seed: int = 0) -> np.ndarray:
+                 free_axis=None, tries: int = 40, margin: float = 0.1, seed: int = 0) -> tuple[np.ndarray, tuple]:
     """The posture for the first of ``waypoints`` (tool poses ``(p, R)``) from which IK can follow
     all of them: chains solved from random seeds (each waypoint from the previous solution);
     among the chains that reach every waypoint staying ``margin`` inside the joint limits, the
-    one starting closest to ``near``."""
-    return _find_posture(kin, qpos, waypoints, near, free_axis, tries, margin, seed)[0]
-
-
-def _find_posture(kin, qpos, waypoints, near, free_axis, tries, margin, seed):
+    one starting closest to ``near``. Returns the posture and its ranking key (smaller is better:
+    any waypoint missed, limits too close, distance from ``near``)."""
     rng = np.random.default_rng(seed)
     best, best_key = None, None
     seeds = [near] + [rng.uniform(kin.lo + 0.1 * (kin.hi - kin.lo), kin.hi - 0.1 * (kin.hi - kin.lo))
@@ -385,9 +382,9 @@ def home(ctrl: Controller, task: str, waypoints: Sequence[tuple], free_axis=None
     is fixed, so the posture is too."""
     if task not in _HOMES:
         qpos = ctrl.data.qpos.copy()
-        plain = _find_posture(ctrl.kin, qpos, waypoints, NEUTRAL, free_axis, 40, 0.1, 0)
-        flipped = _find_posture(ctrl.kin, qpos, [(p, R @ FLIP) for p, R in waypoints], NEUTRAL, free_axis, 40,
-                                0.1, 0)
+        plain = find_posture(ctrl.kin, qpos, waypoints, near=NEUTRAL, free_axis=free_axis)
+        flipped = find_posture(ctrl.kin, qpos, [(p, R @ FLIP) for p, R in waypoints], near=NEUTRAL,
+                               free_axis=free_axis)
         _HOMES[task] = (flipped[0], True) if flipped[1] < plain[1] else (plain[0], False)
     return _HOMES[task]
 
