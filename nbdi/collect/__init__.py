@@ -18,3 +18,25 @@ def ordered_map(fn, items, workers: int):
     finally:
         pool.close()
         pool.join()
+
+
+def finish_collection(run, path, run_dir, lengths: list[int], n_success: int, seconds: float,
+                      extra: dict) -> dict:
+    """The collection summary (counts, success, episode lengths, speed, size; ``extra`` after the
+    failures), logged and written to ``run_dir/summary.json``."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..io import write_json_atomic
+
+    n_episodes, n_transitions = len(lengths), int(sum(lengths))
+    summary = {"path": str(path), "episodes": n_episodes, "transitions": n_transitions,
+               "success_rate": n_success / max(1, n_episodes), "failures": n_episodes - n_success, **extra,
+               "episode_length": {"min": int(min(lengths)), "mean": float(np.mean(lengths)), "max": int(max(lengths))},
+               "seconds": seconds, "transitions_per_second": n_transitions / seconds,
+               "bytes": Path(path).stat().st_size, "run_folder": str(run_dir)}
+    run.log(f"done: {json.dumps(summary)}")
+    write_json_atomic(Path(run_dir) / "summary.json", summary)
+    return summary

@@ -18,7 +18,6 @@ written in order, so the dataset does not depend on the number of workers.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -136,10 +135,9 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
                     run_dir: str | os.PathLike | None = None, overwrite: bool = False) -> dict:
     from ..data.native import NativeWriter
     from ..envs.kitchen import ALL_TASKS
-    from ..io import write_json_atomic
     from ..progress import progress_bar
     from ..runs import Run
-    from . import ordered_map
+    from . import finish_collection, ordered_map
 
     if cfg.episodes < 1:
         raise ValueError("episodes must be >= 1")
@@ -153,7 +151,7 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
              "observations59": "FrankaKitchen-v1 observation: robot qpos 9, robot qvel 9, object qpos 21, object qvel 20",
              "tasks": list(ALL_TASKS)}
     t0 = time.perf_counter()
-    n_success = n_transitions = n_episodes = 0
+    n_success = n_episodes = 0
     lengths, per_task = [], {t: [0, 0] for t in ALL_TASKS}
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} kitchen episodes with {cfg.workers} worker(s) -> {path}")
@@ -164,7 +162,6 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
                     writer.append(steps, meta, final)
                     n_episodes += 1
                     n_success += meta["success"]
-                    n_transitions += meta["length"]
                     lengths.append(meta["length"])
                     for t in meta["tasks"]:
                         per_task[t][1] += 1
@@ -176,13 +173,5 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
                 bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
             bar.close()
         seconds = time.perf_counter() - t0
-        summary = {"path": str(path), "episodes": n_episodes, "transitions": n_transitions,
-                   "success_rate": n_success / max(1, n_episodes), "failures": n_episodes - n_success,
-                   "subtask_success": {t: (c / n if n else None) for t, (c, n) in per_task.items()},
-                   "episode_length": {"min": int(min(lengths)), "mean": float(np.mean(lengths)),
-                                      "max": int(max(lengths))},
-                   "seconds": seconds, "transitions_per_second": n_transitions / seconds,
-                   "bytes": path.stat().st_size, "run_folder": str(run_dir)}
-        run.log(f"done: {json.dumps(summary)}")
-        write_json_atomic(run_dir / "summary.json", summary)
-    return summary
+        subtasks = {t: (c / n if n else None) for t, (c, n) in per_task.items()}
+        return finish_collection(run, path, run_dir, lengths, n_success, seconds, {"subtask_success": subtasks})

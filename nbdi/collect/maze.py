@@ -16,7 +16,6 @@ flagged ``success: false``, and counted in the summary: nothing is hidden.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -93,7 +92,7 @@ def collect_maze(cfg: MazeCollectConfig, path: str | os.PathLike, *, progress: b
     from ..data.native import NativeWriter
     from ..progress import progress_bar
     from ..runs import Run
-    from . import ordered_map
+    from . import finish_collection, ordered_map
 
     if cfg.episodes < 1 or cfg.episodes_per_maze < 1:
         raise ValueError("episodes and episodes_per_maze must be >= 1")
@@ -111,7 +110,7 @@ def collect_maze(cfg: MazeCollectConfig, path: str | os.PathLike, *, progress: b
              "images": f"{cfg.view_size}x{cfg.view_size} agent-centred view, {cfg.fov_cells} cells across; "
                        "stack 2 consecutive frames for the observation"}
     t0 = time.perf_counter()
-    n_success = n_transitions = n_episodes = 0
+    n_success = n_episodes = 0
     lengths = []
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} episodes in {len(groups)} mazes with {cfg.workers} worker(s) -> {path}")
@@ -124,7 +123,6 @@ def collect_maze(cfg: MazeCollectConfig, path: str | os.PathLike, *, progress: b
                     n_episodes += 1
                     n_success += meta["success"]
                     g_success += meta["success"]
-                    n_transitions += meta["length"]
                     lengths.append(meta["length"])
                 bar.update(len(episodes))
                 bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
@@ -134,14 +132,4 @@ def collect_maze(cfg: MazeCollectConfig, path: str | os.PathLike, *, progress: b
                                  "elapsed_s": time.perf_counter() - t0})
             bar.close()
         seconds = time.perf_counter() - t0
-        summary = {"path": str(path), "episodes": n_episodes, "transitions": n_transitions,
-                   "success_rate": n_success / max(1, n_episodes), "failures": n_episodes - n_success,
-                   "mazes": len(groups), "episode_length": {"min": int(min(lengths)), "mean": float(np.mean(lengths)),
-                                                            "max": int(max(lengths))},
-                   "seconds": seconds, "transitions_per_second": n_transitions / seconds,
-                   "bytes": path.stat().st_size, "run_folder": str(run_dir)}
-        run.log(f"done: {json.dumps(summary)}")
-        from ..io import write_json_atomic
-
-        write_json_atomic(run_dir / "summary.json", summary)
-    return summary
+        return finish_collection(run, path, run_dir, lengths, n_success, seconds, {"mazes": len(groups)})
