@@ -1,5 +1,6 @@
 """The skill model: known answers on synthetic primitives, padding invariance, modes, runtime API."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -10,6 +11,7 @@ from nbdi.cli import main
 from nbdi.data import TrajectoryDataset, save_dataset
 from nbdi.novelty.io import write_labels
 from nbdi.novelty.labels import segment, summarise
+from nbdi.runs import read_metrics
 from nbdi.skills.data import fixed_segments, nbdi_segments
 from nbdi.skills.model import SkillModel, SkillModelConfig, gaussian_kl
 from nbdi.skills.train import LoadedSkills, SkillFitConfig, fit_skills
@@ -169,3 +171,57 @@ def test_fit_command_and_errors(primitives, tmp_path, capsys):
                          tmp_path / "o.h5")
     assert main(["skills", "fit", "--data", str(other), "--labels", str(labels), "--out", str(tmp_path / "w")]) == 2
     assert "labels made from another dataset" in capsys.readouterr().err
+
+
+def _skill_run_for_pendulum(path, termination_bias: float, mode: str = "nbdi"):
+    """A skill run folder as `nbdi skills fit` writes it, for Pendulum-v1 (3-d state, 1-d action),
+    whose termination head's output is pinned by its last bias (weights zeroed)."""
+    from nbdi.novelty.data import Normaliser
+
+    h = 30 if mode == "nbdi" else 10
+    model = SkillModel(SkillModelConfig(), 3, 1, termination=mode == "nbdi")
+    if mode == "nbdi":
+        last = model.decoder[-1]
+        with torch.no_grad():
+            last.weight[-1].zero_()
+            last.bias[-1] = termination_bias
+    meta = {"state_dim": 3, "action_dim": 1, "termination": mode == "nbdi", "image_shape": None,
+            "uses_images": False, "frame_stack": 2, "horizon": h, "mode": mode, "data": "", "labels": ""}
+    (path / "checkpoints").mkdir(parents=True)
+    torch.save({"model": model.state_dict(), "model_cfg": dataclasses.asdict(SkillModelConfig()),
+                "normaliser": Normaliser(np.zeros(3, np.float32), np.ones(3, np.float32)).state_dict(),
+                "meta": meta}, path / "checkpoints" / "best.pt")
+    return path
+
+
+@pytest.mark.parametrize("bias,termination,mean_len", [(20.0, "threshold", 1.0), (-20.0, "threshold", 200 / 7),
+                                                        (20.0, "off", 200 / 7)])
+def test_probe_counts_skill_lengths_and_termination_rate(tmp_path, bias, termination, mean_len):
+    """Pendulum episodes are 200 steps: a head that always fires gives 200 one-step skills per
+    episode; one that never fires (or is switched off) gives 6 skills of H = 30 and one of 20."""
+    from nbdi.skills.probe import ProbeConfig, probe_skills
+
+    run = _skill_run_for_pendulum(tmp_path / "sk", bias)
+    cfg = ProbeConfig(skills=str(run), env="Pendulum-v1", episodes=3, envs=2, termination=termination)
+    s = probe_skills(cfg, tmp_path / "probe", progress=False)
+    assert s["episodes"] == 3
+    assert s["skill_len_mean"] == pytest.approx(mean_len)
+    assert s["skills_executed"] == (600 if mean_len == 1 else 21)
+    assert s["termination_rate"] == (1.0 if mean_len == 1 else 0.0)
+    assert s["skill_frac_short"] == pytest.approx(1.0 if mean_len == 1 else 1 / 7)
+    assert all(v == s["termination_rate"] for v in s["termination_rate_by_step"].values())
+    assert np.isfinite(s["return_mean"]) and s["return_mean"] < 0  # Pendulum costs
+    assert len(read_metrics(tmp_path / "probe")) == 3
+    assert (tmp_path / "probe" / "plots" / "probe.png").stat().st_size > 0
+    assert json.loads((tmp_path / "probe" / "probe.json").read_text())["episodes"] == 3
+
+
+def test_probe_command_and_errors(tmp_path, capsys):
+    run = _skill_run_for_pendulum(tmp_path / "sk", -20.0, mode="spirl")
+    assert main(["skills", "probe", "--skills", str(run), "--env", "Pendulum-v1", "--episodes", "2",
+                 "--envs", "2", "--out", str(tmp_path / "p")]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["mode"] == "spirl" and out["skill_len_mean"] == pytest.approx(10.0)  # 200 = 20 x H
+    assert main(["skills", "probe", "--skills", str(run), "--env", "MountainCarContinuous-v0",
+                 "--out", str(tmp_path / "q")]) == 2
+    assert "3-d states" in capsys.readouterr().err

@@ -30,6 +30,27 @@ def add_commands(sub) -> None:
     add_run_arguments(p)
     p.set_defaults(func=cmd_fit)
 
+    p = gsub.add_parser("probe", help="run a skill model's prior in closed loop on an env, before any RL",
+                        description="Episodes in which the prior alone picks every skill (z ~ p(z|s), or its "
+                                    "mean) and the frozen decoder runs it until its termination head fires "
+                                    "or H steps pass: where every skill-space SAC run starts. Reports the "
+                                    "returns and successes, the executed skill lengths (against the labelled "
+                                    "data's), and the termination rate per bin of episode step (a rate that "
+                                    "climbs along the episode means the closed-loop states drift off the "
+                                    "data). Writes OUT/probe.json, OUT/metrics.csv (per episode) and "
+                                    "OUT/plots/probe.png.")
+    p.add_argument("--skills", required=True, metavar="RUN", help="a run folder of `nbdi skills fit`")
+    p.add_argument("--env", help="Gymnasium id (default nbdi/Maze40-v0)")
+    p.add_argument("--episodes", type=int, help="episodes (default 32)")
+    p.add_argument("--envs", type=int, help="environments in lock-step (default 8)")
+    p.add_argument("--z", choices=["sample", "mean"], help="prior sample (default) or its mean")
+    p.add_argument("--termination", choices=["threshold", "sample", "off"],
+                   help="p > 0.5 (default, as in `nbdi rl`), Bernoulli, or off (every skill runs H steps)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--out", metavar="DIR", help="write probe.json, metrics.csv and plots/probe.png here")
+    add_config_arguments(p)
+    p.set_defaults(func=cmd_probe)
+
 
 def cmd_fit(args) -> int:
     from ..cli import config_from_args
@@ -38,5 +59,16 @@ def cmd_fit(args) -> int:
     cfg = config_from_args(SkillFitConfig, args, {k: k for k in ("labels", "mode", "epochs", "max_skill_length",
                                                                   "seed")}, extra=(f"data={args.data}",))
     summary = fit_skills(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
+    print(json.dumps(summary))
+    return 0
+
+
+def cmd_probe(args) -> int:
+    from ..cli import config_from_args
+    from .probe import ProbeConfig, probe_skills
+
+    cfg = config_from_args(ProbeConfig, args, {k: k for k in ("env", "episodes", "envs", "z", "termination", "seed")},
+                           extra=(f"skills={args.skills}",))
+    summary = probe_skills(cfg, args.out)
     print(json.dumps(summary))
     return 0
