@@ -63,20 +63,19 @@ class PointMazeStepper:
         first = self.raw[0]
         self.layout, self.renderer, self.k = first.layout, first.renderer, first.frame_stack
         n, s = len(self.raw), first.renderer.size
-        self.frames = np.zeros((n, self.k, s, s, 3), np.uint8)  # oldest first
+        # the stacked views as the environments return them: frames on channels, oldest first
+        self.views = np.zeros((n, s, s, 3 * self.k), np.uint8)
         # a TimeLimit wrapper (gym.make(..., max_episode_steps=N)) truncates like the env's own limit
         self.limits = np.array([min(env.max_episode_steps, _time_limit(e)) for env, e in zip(self.raw, envs)])
         # each point mass's simulator (gymnasium-robotics PointMazeEnv.point_env)
         self.sims = [(env._pm.point_env.model, env._pm.point_env.data, env._pm.point_env.frame_skip)
                      for env in self.raw]
+        self.radius = np.array([env.success_distance for env in self.raw])
+        self.own_limits = np.array([env.max_episode_steps for env in self.raw])
 
     def sync(self, i: int, view: np.ndarray) -> None:
         """Take environment ``i``'s stacked view after its own ``reset``."""
-        self.frames[i] = view.reshape(*view.shape[:2], self.k, 3).transpose(2, 0, 1, 3)
-
-    def stacked(self) -> np.ndarray:
-        n, k, s = self.frames.shape[:3]
-        return np.ascontiguousarray(self.frames.transpose(0, 2, 3, 1, 4)).reshape(n, s, s, 3 * k)
+        self.views[i] = view
 
     def step(self, actions: np.ndarray):
         actions = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
@@ -84,7 +83,9 @@ class PointMazeStepper:
         state = np.empty((n, 4), np.float32)
         goals = np.empty((n, 2))
         for i, (env, (model, data, frame_skip)) in enumerate(zip(self.raw, self.sims)):
-            np.clip(data.qvel, -5.0, 5.0, out=data.qvel)  # PointEnv._clip_velocity
+            qvel = data.qvel
+            if abs(qvel[0]) > 5.0 or abs(qvel[1]) > 5.0:  # PointEnv._clip_velocity (a no-op inside)
+                np.clip(qvel, -5.0, 5.0, out=qvel)
             data.ctrl[:] = actions[i]
             mujoco.mj_step(model, data, nstep=frame_skip)
             env._t += 1
@@ -92,14 +93,12 @@ class PointMazeStepper:
             state[i, 2:] = data.qvel
             goals[i] = env.goal_xy
         t = np.array([env._t for env in self.raw])
-        radius = np.array([env.success_distance for env in self.raw])
         # the same float64 distance as PointMazeNavEnv.step (from the float32 state)
-        success = np.linalg.norm(state[:, :2].astype(np.float64) - goals, axis=1) <= radius
+        success = np.linalg.norm(state[:, :2].astype(np.float64) - goals, axis=1) <= self.radius
         # the env's own limit truncates only unsuccessful steps; a TimeLimit wrapper truncates
         # regardless (gymnasium sets both flags then)
-        own = np.array([env.max_episode_steps for env in self.raw])
-        truncated = (~success & (t >= own)) | (t >= self.limits)
-        self.frames[:, :-1] = self.frames[:, 1:]
-        self.frames[:, -1] = self.renderer.render(xy_to_uv(state[:, :2].astype(np.float64), self.layout))
+        truncated = (~success & (t >= self.own_limits)) | (t >= self.limits)
+        self.views[..., :-3] = self.views[..., 3:]  # drop the oldest frame
+        self.views[..., -3:] = self.renderer.render(xy_to_uv(state[:, :2].astype(np.float64), self.layout))
         infos = [{"success": bool(s)} for s in success]
-        return state, self.stacked(), success.astype(np.float64), success, truncated, infos
+        return state, self.views.copy(), success.astype(np.float64), success, truncated, infos
