@@ -272,17 +272,20 @@ def test_report_mean_and_confidence_interval(tmp_path):
             w.writerow(["env_steps", "success", "eval_success", "choices", "skill_len_1_5", "skill_len_30_30",
                         "skill_frac_short"])
             w.writerow([1000, 0.0, 0.0, 10, 0.5, 0.5, 0.5])
+            w.writerow([1500, 0.1, 1.0 - final, 20, 0.0, 1.0, 0.0])
             w.writerow([2000, final, final, 30, 0.0, 1.0, 0.0])
         paths.append(run)
     rep = write_report(paths, tmp_path / "rep")
     row = [ln for ln in rep["results"].splitlines() if ln.startswith("| nbdi/Maze40-v0")][0]
     f = np.array(list(finals.values()))
     assert f"{f.mean():.2f} +- {f.std():.2f}" in row
+    # the evaluations after half the steps (1500: 1 - final, 2000: final) average to 0.5 in every seed
+    assert "2nd-half evals 0.50 +- 0.00" in row
     x, mean, half = curves([load_run(p) for p in paths], "eval_success")
-    assert x.tolist() == [1000, 2000] and mean[1] == pytest.approx(f.mean())
-    assert half[1] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
-    # skill lengths weighted by choices: (10 * 0.5 + 30 * 0) / 40 of the skills were 1-5 steps
-    assert "12.5 %" in rep["skill_lengths"]
+    assert x.tolist() == [1000, 1500, 2000] and mean[2] == pytest.approx(f.mean())
+    assert half[2] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
+    # skill lengths weighted by choices: (10 * 0.5 + 20 * 0 + 30 * 0) / 60 of the skills were 1-5 steps
+    assert "8.3 %" in rep["skill_lengths"]
 
 
 def _random_batch(n, obs_dim, act_dim, skills):

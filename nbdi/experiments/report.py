@@ -4,7 +4,9 @@ table in the paper's form (environment x method) and the skill-length table, fro
 Runs are grouped by ``(env, method)`` from their ``config.yaml``; seeds are the runs of a group.
 "Final" is the evaluation success (or return, for tasks without success) at the last logged row,
 mean +- standard deviation over seeds; "train" is the training episodes' success over the last
-10 % of env steps (or the last episodes before, when none ended there). The CI is
+10 % of env steps (or the last episodes before, when none ended there); "2nd-half evals" is the
+mean of every evaluation after half the env steps (per seed, then mean +- std over seeds), a
+steadier figure than the final evaluation's few episodes. The CI is
 ``mean +- t_{0.975, n-1} s / sqrt(n)``.
 """
 
@@ -67,13 +69,16 @@ def summarise_group(runs: list[dict]) -> dict:
     horizon_steps = min(_num(r["rows"][-1]["env_steps"]) for r in runs)
     has_success = any(np.isfinite(_series(r["rows"], "eval_success")).any() for r in runs)
     metric = "eval_success" if has_success else "eval_return"
-    finals, trains = [], []
+    finals, trains, late_evals = [], [], []
     bins_total: dict[str, float] = {}
     n_choices = 0.0
     for r in runs:
         rows = [row for row in r["rows"] if _num(row["env_steps"]) <= horizon_steps]
         finals.append(_num(rows[-1][metric]))
         steps = _series(rows, "env_steps")
+        # every evaluation of the second half: less noisy than the final one alone (8 episodes)
+        ev = _series(rows, metric)[steps > 0.5 * horizon_steps]
+        late_evals.append(float(np.nanmean(ev)) if np.isfinite(ev).any() else math.nan)
         late = steps > 0.9 * horizon_steps
         series = _series(rows, "success" if has_success else "return")
         tr = series[late]
@@ -94,6 +99,7 @@ def summarise_group(runs: list[dict]) -> dict:
     return {"metric": metric, "seeds": len(runs), "env_steps": horizon_steps,
             "final_mean": float(np.nanmean(f)), "final_std": float(np.nanstd(f)),
             "finals": [float(x) for x in f], "train_late_mean": float(np.nanmean(trains)),
+            "late_eval_mean": float(np.nanmean(late_evals)), "late_eval_std": float(np.nanstd(late_evals)),
             "skill_lengths": {k: v / n_choices for k, v in bins_total.items()} if n_choices else {},
             "runs": [str(r["path"]) for r in runs]}
 
@@ -160,7 +166,8 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
         for m in methods:
             s = table.get(f"{e}|{m}")
             cells.append("" if s is None else f"{s['final_mean']:.2f} +- {s['final_std']:.2f} "
-                         f"(train {s['train_late_mean']:.2f}; n={s['seeds']}, {s['env_steps']:.0f} steps)")
+                         f"(2nd-half evals {s['late_eval_mean']:.2f} +- {s['late_eval_std']:.2f}; "
+                         f"train {s['train_late_mean']:.2f}; n={s['seeds']}, {s['env_steps']:.0f} steps)")
         metric = next((table[f"{e}|{m}"]["metric"] for m in methods if f"{e}|{m}" in table), "")
         lines.append(f"| {e}, {metric.replace('eval_', '')} | " + " | ".join(cells) + " |")
     bins = ["skill_len_1_5", "skill_len_6_10", "skill_len_11_20", "skill_len_21_29", "skill_len_30_30", "short"]
