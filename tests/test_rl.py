@@ -266,7 +266,8 @@ def test_report_mean_and_confidence_interval(tmp_path):
     for seed, final in finals.items():
         run = tmp_path / f"nbdi_s{seed}"
         run.mkdir()
-        (run / "config.yaml").write_text(yaml.safe_dump({"env": "nbdi/Maze40-v0", "method": "nbdi", "seed": seed}))
+        (run / "config.yaml").write_text(yaml.safe_dump({"env": "nbdi/Maze40-v0", "method": "nbdi", "seed": seed,
+                                                         "steps": 2000, "eval_interval": 500}))
         with open(run / "metrics.csv", "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["env_steps", "success", "eval_success", "choices", "skill_len_1_5", "skill_len_30_30",
@@ -286,6 +287,14 @@ def test_report_mean_and_confidence_interval(tmp_path):
     assert half[2] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
     # skill lengths weighted by choices: (10 * 0.5 + 20 * 0 + 30 * 0) / 60 of the skills were 1-5 steps
     assert "8.3 %" in rep["skill_lengths"]
+    # rows carry the last evaluation until the next one: with evaluations every 1000 steps, the
+    # 1500 row repeats the 1000 one and is not counted again
+    from nbdi.experiments.report import _fresh_evaluations
+
+    assert _fresh_evaluations(np.array([1000, 1500, 2000]), {"eval_interval": 1000, "steps": 2000}).tolist() == \
+        [True, False, True]
+    assert _fresh_evaluations(np.array([500, 1500, 1800]), {"eval_interval": 1000, "steps": 3000}).tolist() == \
+        [False, True, False]
 
 
 def _random_batch(n, obs_dim, act_dim, skills):

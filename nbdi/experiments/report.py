@@ -65,6 +65,19 @@ def _series(rows, key):
     return np.array([_num(r.get(key)) for r in rows])
 
 
+def _fresh_evaluations(steps: np.ndarray, cfg: dict) -> np.ndarray:
+    """Rows that hold a new evaluation: metrics rows repeat the last one until the next. `nbdi rl`
+    evaluates when the env steps cross a multiple of ``eval_interval``, and at the end."""
+    interval = cfg.get("eval_interval")
+    if not interval:
+        return np.ones(len(steps), bool)
+    block = steps // interval
+    fresh = np.diff(np.r_[0, block]) > 0
+    if "steps" in cfg and len(steps) and steps[-1] >= cfg["steps"]:
+        fresh[-1] = True
+    return fresh
+
+
 def summarise_group(runs: list[dict]) -> dict:
     horizon_steps = min(_num(r["rows"][-1]["env_steps"]) for r in runs)
     has_success = any(np.isfinite(_series(r["rows"], "eval_success")).any() for r in runs)
@@ -77,7 +90,7 @@ def summarise_group(runs: list[dict]) -> dict:
         finals.append(_num(rows[-1][metric]))
         steps = _series(rows, "env_steps")
         # every evaluation of the second half: less noisy than the final one alone (8 episodes)
-        ev = _series(rows, metric)[steps > 0.5 * horizon_steps]
+        ev = _series(rows, metric)[_fresh_evaluations(steps, r["cfg"]) & (steps > 0.5 * horizon_steps)]
         late_evals.append(float(np.nanmean(ev)) if np.isfinite(ev).any() else math.nan)
         late = steps > 0.9 * horizon_steps
         series = _series(rows, "success" if has_success else "return")
