@@ -167,6 +167,23 @@ def test_flat_sac_learns_pendulum(tmp_path):
     assert (tmp_path / "pend" / "plots" / "return.png").exists()
 
 
+def test_evaluation_policy_mean_or_sample():
+    """The mean policy repeats itself on the same episodes; the sampled one does not."""
+    from nbdi.rl.train import Learner, RLConfig
+
+    def returns(policy):
+        learner = Learner(RLConfig(env="Pendulum-v1", method="sac", steps=2, envs=1, eval_episodes=2,
+                                   eval_policy=policy))
+        return [learner.evaluate()["eval_return"] for _ in range(2)]  # same env seeds (env_steps 0)
+
+    a, b = returns("mean")
+    assert a == b
+    a, b = returns("sample")
+    assert a != b
+    with pytest.raises(ValueError, match="eval_policy must be mean or sample"):
+        Learner(RLConfig(env="Pendulum-v1", method="sac", steps=2, envs=1, eval_policy="best"))
+
+
 def test_resume_after_sigkill(tmp_path):
     run = tmp_path / "killed"
     cmd = [sys.executable, "-m", "nbdi", "rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(run),

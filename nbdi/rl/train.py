@@ -48,6 +48,10 @@ class RLConfig:
     log_interval: int = 10_000
     eval_interval: int = 50_000
     eval_episodes: int = 8
+    # the evaluation policy: "mean" (deterministic: the policy's mean choice) or "sample" (as in
+    # training). For NBDI skills the mean z can be atypical of the posteriors the decoder was
+    # trained on, and its termination head then fires at most steps (`nbdi skills probe --z mean`)
+    eval_policy: str = "mean"
     checkpoint_interval: int = 50_000
     threads: int = 0
 
@@ -91,6 +95,8 @@ class Learner:
 
         if cfg.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{cfg.method}'")
+        if cfg.eval_policy not in ("mean", "sample"):
+            raise ValueError(f"eval_policy must be mean or sample, got '{cfg.eval_policy}'")
         self.cfg = cfg
         make = make_env_fn(cfg)
         self.envs = EnvBatch(make, cfg.envs, derive_seed(cfg.seed, "train-env"))
@@ -184,7 +190,8 @@ class Learner:
 
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, float]:
-        """One deterministic episode per evaluation environment (fresh seeds each time)."""
+        """One episode per evaluation environment (fresh seeds each time), with the policy's mean
+        (``eval_policy: mean``, the default) or sampled choices."""
         col = SMDPCollector(self.eval_envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
                             choice_dim=self.collector.choice.shape[1], preprocess=self.preprocess)
         col.reset(episode_offset=self.env_steps)  # a new set of episodes for every evaluation
@@ -194,7 +201,8 @@ class Learner:
         while not done.all():
             idx = np.flatnonzero(col.need_choice)
             if len(idx):
-                col.set_choices(idx, self.choose(idx, col.state, col.view, deterministic=True))
+                col.set_choices(idx, self.choose(idx, col.state, col.view,
+                                                 deterministic=self.cfg.eval_policy == "mean"))
             before = len(col.stats.returns)
             col.step()
             for j in range(before, len(col.stats.returns)):
