@@ -195,7 +195,7 @@ def _skill_run_for_pendulum(path, termination_bias: float, mode: str = "nbdi"):
 
 
 @pytest.mark.parametrize("bias,termination,mean_len", [(20.0, "threshold", 1.0), (-20.0, "threshold", 200 / 7),
-                                                        (20.0, "off", 200 / 7)])
+                                                        (20.0, "never", 200 / 7)])
 def test_probe_counts_skill_lengths_and_termination_rate(tmp_path, bias, termination, mean_len):
     """Pendulum episodes are 200 steps: a head that always fires gives 200 one-step skills per
     episode; one that never fires (or is switched off) gives 6 skills of H = 30 and one of 20."""
@@ -222,6 +222,13 @@ def test_probe_command_and_errors(tmp_path, capsys):
                  "--envs", "2", "--out", str(tmp_path / "p")]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["mode"] == "spirl" and out["skill_len_mean"] == pytest.approx(10.0)  # 200 = 20 x H
+    # every mode name survives the command line's YAML parsing of --set values
+    firing = _skill_run_for_pendulum(tmp_path / "fires", 20.0)
+    for mode, mean_len in (("never", 200 / 7), ("sample", 1.0), ("threshold", 1.0)):
+        assert main(["skills", "probe", "--skills", str(firing), "--env", "Pendulum-v1", "--episodes", "1",
+                     "--envs", "1", "--termination", mode]) == 0
+        assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["skill_len_mean"] == \
+            pytest.approx(mean_len), mode
     assert main(["skills", "probe", "--skills", str(run), "--env", "MountainCarContinuous-v0",
                  "--out", str(tmp_path / "q")]) == 2
     assert "3-d states" in capsys.readouterr().err

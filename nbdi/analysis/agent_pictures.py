@@ -43,6 +43,7 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
     ends = np.zeros((h, w))
     finished = np.zeros(envs, int)
     per_env = -(-episodes // envs)
+    counted: list[float] = []  # success of each counted episode
 
     def cells(xy):
         uv = xy_to_uv(xy, layout)
@@ -58,7 +59,10 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
         n_before = len(col.stats.returns)
         tr = col.step()
         just_ended = col.stats.envs[n_before:]
-        np.add.at(finished, just_ended, 1)
+        for j, i in enumerate(just_ended):  # only the episodes of environments still under their quota
+            if active[i]:
+                finished[i] += 1
+                counted.append(col.stats.successes[n_before + j])
         # skills that ended while the episode went on (an env whose episode just ended was reset,
         # so its batch.state is a new start): the state after the skill's last action
         ended_episode = np.isin(tr["env"], just_ended)
@@ -67,7 +71,7 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
             raw = batch.state[tr["env"][keep], :2]
             rr, cc = cells(raw)
             np.add.at(ends, (rr, cc), 1)
-    succ = np.asarray(col.stats.successes, float)
+    succ = np.asarray(counted, float)
     batch.close()
     learner.envs.close()
     learner.eval_envs.close()

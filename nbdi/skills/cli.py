@@ -44,8 +44,8 @@ def add_commands(sub) -> None:
     p.add_argument("--episodes", type=int, help="episodes (default 32)")
     p.add_argument("--envs", type=int, help="environments in lock-step (default 8)")
     p.add_argument("--z", choices=["sample", "mean"], help="prior sample (default) or its mean")
-    p.add_argument("--termination", choices=["threshold", "sample", "off"],
-                   help="p > 0.5 (default, as in `nbdi rl`), Bernoulli, or off (every skill runs H steps)")
+    p.add_argument("--termination", choices=["threshold", "sample", "never"],
+                   help="p > 0.5 (default, as in `nbdi rl`), Bernoulli, or never (every skill runs H steps)")
     p.add_argument("--seed", type=int)
     p.add_argument("--out", metavar="DIR", help="write probe.json, metrics.csv and plots/probe.png here")
     add_config_arguments(p)

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 Z_MODES = ("sample", "mean")
-TERMINATION_MODES = ("threshold", "sample", "off")
+TERMINATION_MODES = ("threshold", "sample", "never")
 
 
 @dataclass
@@ -38,7 +38,7 @@ class ProbeConfig:
     episodes: int = 32
     envs: int = 8
     z: str = "sample"  # sample: z ~ p(z|s); mean: the prior's mean
-    termination: str = "threshold"  # threshold: p > 0.5 (RL's default); sample: Bernoulli; off: H steps
+    termination: str = "threshold"  # threshold: p > 0.5 (RL's default); sample: Bernoulli; never: H steps
     time_bins: int = 8  # bins of episode step for the termination rate
     seed: int = 0
 
@@ -95,7 +95,7 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
 
     def executor(z, state, view):
         a, p = decoder(z, state, view)
-        if cfg.termination == "off":
+        if cfg.termination == "never":
             p = np.zeros_like(p)
         active = finished < per_env
         fired_at.append((col.ep_length[active].copy(), (p[active] > 0.5)))
