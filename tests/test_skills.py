@@ -231,4 +231,4 @@ def test_probe_command_and_errors(tmp_path, capsys):
             pytest.approx(mean_len), mode
     assert main(["skills", "probe", "--skills", str(run), "--env", "MountainCarContinuous-v0",
                  "--out", str(tmp_path / "q")]) == 2
-    assert "3-d states" in capsys.readouterr().err
+    assert "reads states of size 3, the environment gives 2" in capsys.readouterr().err

@@ -87,6 +87,25 @@ def make_env_fn(cfg: RLConfig):
     return make
 
 
+def check_skills_fit_env(skills, where: str, state0: np.ndarray, view0: Optional[np.ndarray],
+                         action_dim: int) -> None:
+    """A clear error when a skill model (:class:`~nbdi.skills.train.LoadedSkills`) and an
+    environment's observation and action shapes do not match; ``where`` names both."""
+    meta = skills.meta
+    if meta["state_dim"] != state0.shape[-1]:
+        raise ValueError(f"{where}: the skill model reads states of size {meta['state_dim']}, "
+                         f"the environment gives {state0.shape[-1]}")
+    if meta["action_dim"] != action_dim:
+        raise ValueError(f"{where}: the skill model outputs {meta['action_dim']}-d actions, "
+                         f"the environment takes {action_dim}-d")
+    if skills.uses_images:
+        if view0 is None:
+            raise ValueError(f"{where}: the skill model reads views; the environment has no 'view'")
+        if tuple(view0.shape) != tuple(meta["image_shape"]):
+            raise ValueError(f"{where}: views of shape {tuple(meta['image_shape'])} expected, "
+                             f"the environment gives {tuple(view0.shape)}")
+
+
 class Learner:
     """Everything of one run that a checkpoint holds; built from an :class:`RLConfig`."""
 
@@ -121,7 +140,7 @@ class Learner:
             if mode != cfg.method:
                 raise ValueError(f"{cfg.skills}: a skill model of mode '{mode}'; method {cfg.method} needs "
                                  f"one trained with --mode {cfg.method}")
-            self._check_skills_fit_env(state0, view0, action_dim)
+            check_skills_fit_env(self.skills, f"{cfg.skills} on {cfg.env}", state0, view0, action_dim)
             image_shape = tuple(self.skills.meta["image_shape"]) if self.skills.uses_images else None
             self.sac = SAC(cfg.sac, state0.shape[-1], self.skills.latent_dim, image_shape,
                            skill_model=self.skills.model)
@@ -141,22 +160,6 @@ class Learner:
         self.choices = 0  # transitions stored
         self.update_credit = 0.0
         self.episode_offset = 0
-
-    def _check_skills_fit_env(self, state0, view0, action_dim):
-        meta = self.skills.meta
-        where = f"{self.cfg.skills} on {self.cfg.env}"
-        if meta["state_dim"] != state0.shape[-1]:
-            raise ValueError(f"{where}: the skill model reads states of size {meta['state_dim']}, "
-                             f"the environment gives {state0.shape[-1]}")
-        if meta["action_dim"] != action_dim:
-            raise ValueError(f"{where}: the skill model outputs {meta['action_dim']}-d actions, "
-                             f"the environment takes {action_dim}-d")
-        if self.skills.uses_images:
-            if view0 is None:
-                raise ValueError(f"{where}: the skill model reads views; the environment has no 'view'")
-            if tuple(view0.shape) != tuple(meta["image_shape"]):
-                raise ValueError(f"{where}: views of shape {tuple(meta['image_shape'])} expected, "
-                                 f"the environment gives {tuple(view0.shape)}")
 
     # ------------------------------------------------------------------ acting
     def _tensors(self, state, view):

@@ -58,7 +58,13 @@ def _labelled_reference(meta: dict) -> dict:
 
 def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: bool = True) -> dict:
     from ..rl.collector import EnvBatch, SMDPCollector, split_obs
-    from ..rl.train import LENGTH_BINS, RLConfig, SkillExecutor, make_env_fn
+    from ..rl.train import (
+        LENGTH_BINS,
+        RLConfig,
+        SkillExecutor,
+        check_skills_fit_env,
+        make_env_fn,
+    )
     from ..seeding import derive_seed
     from .train import LoadedSkills
 
@@ -75,20 +81,16 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
     envs = EnvBatch(make_env_fn(RLConfig(env=cfg.env, env_kwargs=cfg.env_kwargs)), cfg.envs,
                     derive_seed(cfg.seed, "probe-env"))
     state0, view0 = split_obs(envs.envs[0].reset(seed=0)[0], cfg.env)
+    check_skills_fit_env(sk, f"{cfg.skills} on {cfg.env}", state0, view0, envs.action_low.shape[0])
     meta = sk.meta
-    if meta["state_dim"] != state0.shape[-1] or meta["action_dim"] != envs.action_low.shape[0]:
-        raise ValueError(f"{cfg.skills} on {cfg.env}: the skill model reads {meta['state_dim']}-d states and "
-                         f"writes {meta['action_dim']}-d actions; the environment has "
-                         f"{state0.shape[-1]}-d states and {envs.action_low.shape[0]}-d actions")
-    if sk.uses_images and view0 is None:
-        raise ValueError(f"{cfg.skills} on {cfg.env}: the skill model reads views; the environment has none")
     rng = np.random.default_rng(derive_seed(cfg.seed, "probe"))
     gen = torch.Generator().manual_seed(derive_seed(cfg.seed, "probe-z"))
     decoder = SkillExecutor(model)
     fired_at: list[tuple[np.ndarray, np.ndarray]] = []  # (episode step, fired) of counted steps
 
-    col = SMDPCollector(envs, None, horizon=h, gamma=1.0, choice_dim=sk.latent_dim, preprocess=sk.normaliser,
-                        sample_termination=cfg.termination == "sample", rng=rng)
+    # the executor below decides termination itself (and records what it decided): the collector
+    # only reads its 0 / 1 answer
+    col = SMDPCollector(envs, None, horizon=h, gamma=1.0, choice_dim=sk.latent_dim, preprocess=sk.normaliser)
     # exactly cfg.episodes episodes, spread over the environments
     per_env = cfg.episodes // cfg.envs + (np.arange(cfg.envs) < cfg.episodes % cfg.envs)
     finished = np.zeros(cfg.envs, int)
@@ -96,10 +98,14 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
     def executor(z, state, view):
         a, p = decoder(z, state, view)
         if cfg.termination == "never":
-            p = np.zeros_like(p)
+            fire = np.zeros(len(p), bool)
+        elif cfg.termination == "sample":
+            fire = rng.random(len(p)) < p
+        else:
+            fire = p > 0.5
         active = finished < per_env
-        fired_at.append((col.ep_length[active].copy(), (p[active] > 0.5)))
-        return a, p
+        fired_at.append((col.ep_length[active].copy(), fire[active]))
+        return a, fire.astype(np.float32)
 
     col.executor = executor
     col.reset()
