@@ -57,6 +57,7 @@ def _labelled_reference(meta: dict) -> dict:
 
 
 def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: bool = True) -> dict:
+    from ..progress import progress_bar
     from ..rl.collector import EnvBatch, SMDPCollector, split_obs
     from ..rl.train import (
         LENGTH_BINS,
@@ -88,14 +89,13 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
     decoder = SkillExecutor(model)
     fired_at: list[tuple[np.ndarray, np.ndarray]] = []  # (episode step, fired) of counted steps
 
-    # the executor below decides termination itself (and records what it decided): the collector
-    # only reads its 0 / 1 answer
-    col = SMDPCollector(envs, None, horizon=h, gamma=1.0, choice_dim=sk.latent_dim, preprocess=sk.normaliser)
     # exactly cfg.episodes episodes, spread over the environments
     per_env = cfg.episodes // cfg.envs + (np.arange(cfg.envs) < cfg.episodes % cfg.envs)
     finished = np.zeros(cfg.envs, int)
 
     def executor(z, state, view):
+        """The decoder; it decides termination itself and records what it decided (the collector
+        reads its 0 / 1 answer)."""
         a, p = decoder(z, state, view)
         if cfg.termination == "never":
             fire = np.zeros(len(p), bool)
@@ -107,10 +107,8 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
         fired_at.append((col.ep_length[active].copy(), fire[active]))
         return a, fire.astype(np.float32)
 
-    col.executor = executor
+    col = SMDPCollector(envs, executor, horizon=h, gamma=1.0, choice_dim=sk.latent_dim, preprocess=sk.normaliser)
     col.reset()
-    from ..progress import progress_bar
-
     bar = progress_bar(total=cfg.episodes, desc="probe", unit="ep", disable=not progress)
     skill_lengths: list[int] = []
     episodes: list[dict] = []
