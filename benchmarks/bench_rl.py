@@ -6,9 +6,10 @@
     (actor and two critics 256x256 ReLU MLPs), batch 256, both on this process's torch threads,
     replay buffers filled with the same random transitions. Two shapes: Pendulum (obs 3, action
     1) and kitchen-sized (obs 60, action 9). Ours with the hand-derived update (the default for
-    vector observations, nbdi/rl/fused.py), with autograd, and with
-    autograd and ``sac.compile`` (torch.compile of the losses, timed after its compile).
-    Target: at least 3x.
+    vector observations, nbdi/rl/fused.py), with autograd, each also with ``sac.compile``
+    (torch.compile, timed after its compile), and, where the CPU has native bf16, the
+    hand-derived update with ``sac.precision=bf16`` (mixed precision on the 256 x 256 products),
+    without and with compile. Target: at least 3x.
 (b) Skill rollouts on the 40x40 maze: 8 PointMaze environments in lock-step, the skill decoder
     (views + state, closed loop) batched across them, the policy choosing new skills at once
     when one ends. Env steps per second; target at least 10,000.
@@ -22,6 +23,7 @@ import time
 import numpy as np
 import torch
 
+from nbdi.precision import cpu_has_native_bf16
 from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig
 
@@ -33,9 +35,9 @@ def _random_transitions(n: int, obs_dim: int, act_dim: int) -> dict:
             "done": np.zeros(n)}
 
 
-def ours(obs_dim: int, act_dim: int, *, fused: bool, compile: bool = False):
+def ours(obs_dim: int, act_dim: int, *, fused: bool, compile: bool = False, precision: str = "fp32"):
     """A function ``run(n)`` doing ``n`` of our updates, warmed up (and compiled, with compile)."""
-    sac = SAC(SACConfig(fused=fused, compile=compile), obs_dim, act_dim)
+    sac = SAC(SACConfig(fused=fused, compile=compile, precision=precision), obs_dim, act_dim)
     buf = ReplayBuffer(100_000, obs_dim, act_dim)
     buf.add(_random_transitions(100_000, obs_dim, act_dim))
     rng = np.random.default_rng(0)
@@ -129,7 +131,7 @@ def matmul_floor_ms(obs_dim: int, act_dim: int, hidden: int = 256, batch: int = 
     return 1e3 * float(np.median(times))
 
 
-def updates_per_s(variants: dict, seconds: float, rounds: int = 3) -> dict[str, float]:
+def updates_per_s(variants: dict, seconds: float, rounds: int = 8) -> dict[str, float]:
     """Interleaved rounds (this VM's speed drifts), the median rate of each variant."""
     rates = {name: [] for name in variants}
     for _ in range(rounds):
@@ -194,24 +196,28 @@ def main() -> None:
     seconds = 5.0
     skills_run = sys.argv[1] if len(sys.argv) > 1 else None
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256 (median of 3 interleaved rounds)")
+    print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256 (median of 8 interleaved rounds)")
     for name, (o, a) in {"Pendulum (obs 3, act 1)": (3, 1), "kitchen-sized (obs 60, act 9)": (60, 9)}.items():
         variants = {"hand-derived (default)": ours(o, a, fused=True),
+                    "hand-derived, compile": ours(o, a, fused=True, compile=True),
                     "autograd": ours(o, a, fused=False),
-                    "autograd + torch.compile": ours(o, a, fused=False, compile=True)}
+                    "autograd, compile": ours(o, a, fused=False, compile=True)}
+        if cpu_has_native_bf16():
+            variants["hand-derived, bf16"] = ours(o, a, fused=True, precision="bf16")
+            variants["hand-derived, bf16, compile"] = ours(o, a, fused=True, compile=True, precision="bf16")
         try:
             variants["stable-baselines3"] = sb3(o, a)
         except ImportError:
             print("  stable-baselines3 is not installed (pip install -e .[bench]): no ratios")
-        rates = updates_per_s(variants, seconds / 2)
+        rates = updates_per_s(variants, seconds / 5)
         base = rates.get("stable-baselines3")
         print(f"  {name}:")
         for v, r in rates.items():
             ratio = f"  {r / base:.2f}x stable-baselines3" if base and v != "stable-baselines3" else ""
-            print(f"    {v:26s} {r:7.0f} updates/s{ratio}")
+            print(f"    {v:30s} {r:7.0f} updates/s{ratio}")
         floor = matmul_floor_ms(o, a)
         bound = f" = {1e3 / floor / base:.2f}x stable-baselines3" if base else ""
-        print(f"    {'matrix products alone':26s} {floor:7.2f} ms per update: at most {1e3 / floor:.0f} "
+        print(f"    {'fp32 matrix products alone':30s} {floor:7.2f} ms per update: at most {1e3 / floor:.0f} "
               f"updates/s{bound} (fp32)")
     print("  (target: 3x stable-baselines3)")
     sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run)

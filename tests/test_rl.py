@@ -152,12 +152,17 @@ def test_replay_save_load_keeps_order(tmp_path):
         buf.add({"state": np.zeros((1, 2))})
 
 
-def test_flat_sac_learns_pendulum(tmp_path):
+@pytest.mark.parametrize("precision", ["fp32", "bf16-compiled"])
+def test_flat_sac_learns_pendulum(tmp_path, precision):
+    from nbdi.precision import cpu_has_native_bf16
     from nbdi.rl.train import RLConfig, train_rl
 
+    fast = precision == "bf16-compiled"
+    if fast and not cpu_has_native_bf16():
+        pytest.skip("bf16 is emulated on this CPU (slow)")
     cfg = RLConfig(env="Pendulum-v1", method="sac", steps=10_000, envs=1, seed=0, learning_starts=1000,
                    log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000,
-                   sac=SACConfig(omega_init=1.0))
+                   sac=SACConfig(omega_init=1.0, precision="bf16" if fast else "fp32", compile=fast))
     s = train_rl(cfg, tmp_path / "pend", progress=False)
     assert s["env_steps"] == 10_000 and s["final_eval_return"] > -300
     rows = read_metrics(tmp_path / "pend")
@@ -361,3 +366,70 @@ def test_fused_update_equals_autograd(skills):
         for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(fast, name).parameters()):
             torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-6, msg=f"{name}.{pn}")
     assert fast.omega == pytest.approx(ref.omega, rel=1e-6)
+
+
+def _twin_sacs(skills: bool, hidden: int, obs_dim: int = 6, act_dim: int = 3, **cfg):
+    """Two SACs with the same initial weights: ``make(**overrides)`` builds more of them."""
+    torch.manual_seed(0)
+    sm = None
+    if skills:
+        from nbdi.skills.model import SkillModel, SkillModelConfig
+
+        sm = SkillModel(SkillModelConfig(latent_dim=act_dim, prior_hidden=hidden, prior_layers=3), obs_dim, 2)
+
+    def make(**overrides):
+        torch.manual_seed(1)
+        return SAC(SACConfig(critic_hidden=hidden, actor_hidden=hidden, **{**cfg, **overrides}), obs_dim, act_dim,
+                   skill_model=sm)
+
+    return make
+
+
+@pytest.mark.parametrize("skills", [False, True])
+def test_compiled_fused_update_equals_eager(skills):
+    """sac.compile compiles the hand-derived update: the same numbers as without (eager's random
+    draws included) over several updates; a batch of another shape is refused."""
+    make = _twin_sacs(skills, hidden=32)
+    ref, fast = make(), make(compile=True)
+    b = _random_batch(16, 6, 3, skills)
+    for step in range(3):
+        torch.manual_seed(10 + step)
+        m_ref = ref.update(b)
+        torch.manual_seed(10 + step)
+        m_fast = fast.update(b)
+        assert fast._fused.compiled and not ref._fused.compiled
+        for key in m_ref:
+            assert m_fast[key] == pytest.approx(m_ref[key], rel=1e-4, abs=1e-6), key
+    for name in ("actor", "critic", "critic_target"):
+        for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(fast, name).parameters()):
+            torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-6, msg=f"{name}.{pn}")
+    with pytest.raises(ValueError, match="batch changed"):
+        fast.update(_random_batch(8, 6, 3, skills))
+
+
+@pytest.mark.parametrize("skills", [False, True])
+def test_bf16_fused_update_close_to_fp32(skills):
+    """precision=bf16 runs the 256 x 256 products in bfloat16 and the thin first and last layers in
+    float32; its gradients stay within a few % of the float32 ones (the critic's at the same
+    weights; the actor's after critic steps that differ by as much)."""
+    make = _twin_sacs(skills, hidden=256)
+    ref, low = make(), make(precision="bf16")
+    b = _random_batch(256, 6, 3, skills)
+    torch.manual_seed(10)
+    m_ref = ref.update(b)
+    torch.manual_seed(10)
+    m_low = low.update(b)
+    layers = low._fused.critic.layers
+    assert [layer.dtype for layer in layers] == [torch.float32, torch.bfloat16, torch.float32]
+    assert [layer.dtype for layer in ref._fused.critic.layers] == [torch.float32] * 3
+    for key in m_ref:
+        assert m_low[key] == pytest.approx(m_ref[key], rel=2e-2, abs=1e-3), key
+    for name in ("actor", "critic"):
+        for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(low, name).parameters()):
+            assert q.grad.dtype == torch.float32
+            err = float((q.grad - p.grad).norm() / p.grad.norm())
+            # 0.1-5 % measured (deeper layers more): bf16 rounds to 0.4 % per element and the batch
+            # sums cancel; the actor also sees critics stepped from these slightly different gradients
+            assert err < 8e-2, f"{name}.{pn}: relative gradient error {err:.3g}"
+    with pytest.raises(ValueError, match="precision"):
+        make(precision="fp8")

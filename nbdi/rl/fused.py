@@ -3,11 +3,17 @@
 The networks here are plain ReLU MLPs and the losses have short closed-form derivatives, so
 this module writes the forward passes keeping just the activations the backward needs, and the
 backward passes as a few matrix products each: no autograd graph, no weight gradients of the
-critic in the actor's pass, no gradient of the inputs where none is needed. It computes the same
-update as ``SAC.update``'s autograd path (tested to float precision, with the same random draws)
-and fills ``p.grad`` for the same optimisers, so checkpoints, ``SAC.act`` and the rest are
-unchanged. On this machine it is about 1.2x autograd's speed; the fp32 matrix products
-themselves take most of the remaining time (benchmarks/bench_rl.py).
+critic in the actor's pass, no gradient of the inputs where none is needed. It fills ``p.grad``
+and steps the same optimisers (their fused Adam kernel called directly), so checkpoints,
+``SAC.act`` and the rest are unchanged.
+
+``precision``: in float32 it computes the same update as ``SAC.update``'s autograd path (tested
+to float precision, with the same random draws). In bfloat16 (``"auto"`` picks it on CPUs that
+compute it natively, see ``nbdi.precision``) the wide products (both sides >= 128: the 256 x 256
+hidden layers, forward and backward) take bfloat16 copies of their inputs and weights; the thin
+first and last layers, Q, the losses, every gradient handed to Adam and the weights themselves
+stay float32. That is mixed precision as in the skill model's training; tested to stay within
+bfloat16's rounding of the float32 update, and to learn Pendulum.
 
 Derivatives used (per sample, ``B`` the batch size, ``w`` = omega):
 
@@ -24,6 +30,8 @@ Derivatives used (per sample, ``B`` the batch size, ``w`` = omega):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import nn
 
@@ -32,6 +40,10 @@ from .sac import critic_target, squashed_log_prob
 
 _relu_backward = torch.ops.aten.threshold_backward
 LOGSTD_MIN, LOGSTD_MAX = -10.0, 2.0  # GaussianActor's clamp
+# a product runs in the low precision only if both its weight's sides are at least this wide:
+# bf16 pays off on the 256 x 256 layers, while thin products (a 4-wide input, a 1-wide Q) are
+# slower in bf16 than in float32 here and carry the precision that matters (Q, the actions)
+WIDE = 128
 
 
 def supported(sac) -> bool:
@@ -48,174 +60,269 @@ def _linears(seq: nn.Sequential) -> list[nn.Linear]:
     return lin
 
 
-class _Critic:
-    """The twin critic's tensors: first ``(n H, in)`` Linear, ``(n, H, H)`` hidden layers, ``(n, H, 1)`` out."""
+@dataclass
+class _Layer:
+    """One affine layer of ``n`` parallel networks, viewed as ``(n, in, out)`` weights and
+    ``(n, 1, out)`` biases. ``stored_out_in``: the parameter is laid out ``(.., out, in)`` (an
+    ``nn.Linear``), so its gradient is the product ``g^T x`` rather than ``x^T g``."""
 
-    def __init__(self, critic):
-        self.n, self.hidden_size = critic.n, critic.hidden_size
-        self.first_w, self.first_b = critic.first.weight, critic.first.bias
-        self.hidden = [(layer.weight, layer.bias) for layer in critic.hidden]
-        self.out_w, self.out_b = critic.out.weight, critic.out.bias
-        self.params = [self.first_w, self.first_b, *[t for wb in self.hidden for t in wb], self.out_w, self.out_b]
+    n: int
+    out: int
+    stored_out_in: bool
+    dtype: torch.dtype
 
-    def weights(self):
-        """The layers' (weight, bias) pairs as the products use them: the first layer as n batched
-        (in -> H) products, so that its output is (n, B, H) and contiguous."""
-        n, hidden = self.n, self.hidden_size
-        first = (self.first_w.view(n, hidden, -1).transpose(1, 2), self.first_b.view(n, 1, hidden))
-        return first, self.hidden
+    def view(self, w: torch.Tensor, b: torch.Tensor):
+        n = self.n
+        wv = w.view(n, self.out, -1).transpose(1, 2) if self.stored_out_in else w
+        if self.dtype != torch.float32:
+            # the copy is laid out (in, out): oneDNN's bf16 products are slower on transposed views
+            wv = wv.to(self.dtype, memory_format=torch.contiguous_format)
+        return wv, b.view(n, 1, self.out).to(self.dtype)
+
+
+class _Chain:
+    """Affine layers with ReLUs between them, as batched products over ``n`` members (2 for the
+    twin critic, 1 for the actor). The methods take the parameters as arguments (``params``: the
+    flat list ``[w0, b0, w1, b1, ...]``), so that a compiled update guards on tensors only.
+    ``weights(params)`` gives the tensors the products use (copies in bf16 layers);
+    ``forward`` keeps each layer's input; ``backward`` gives the parameter gradients (float32)
+    and optionally an input gradient."""
+
+    def __init__(self, layers: list[_Layer], params: list[nn.Parameter]):
+        self.layers = layers
+        self.n = layers[0].n
+        self.params = params
+        self.compiled = False
+
+    @staticmethod
+    def _dtype(inp: int, out: int, dtype: torch.dtype) -> torch.dtype:
+        return dtype if min(inp, out) >= WIDE else torch.float32
+
+    @classmethod
+    def critic(cls, critic, dtype) -> "_Chain":
+        n, hidden = critic.n, critic.hidden_size
+        first = critic.first  # one (in, n H) nn.Linear for both members
+        layers = [_Layer(n, hidden, True, cls._dtype(first.in_features, hidden, dtype))]
+        params = [first.weight, first.bias]
+        for lin in [*critic.hidden, critic.out]:  # EnsembleLinear: (n, in, out)
+            inp, out = lin.weight.shape[1:]
+            layers.append(_Layer(n, out, False, cls._dtype(inp, out, dtype)))
+            params += [lin.weight, lin.bias]
+        return cls(layers, params)
+
+    @classmethod
+    def actor(cls, actor, dtype) -> "_Chain":
+        lins = _linears(actor.net)
+        return cls([_Layer(1, lin.out_features, True, cls._dtype(lin.in_features, lin.out_features, dtype))
+                    for lin in lins], [t for lin in lins for t in (lin.weight, lin.bias)])
+
+    def weights(self, params: list[torch.Tensor]):
+        return [layer.view(params[2 * i], params[2 * i + 1]) for i, layer in enumerate(self.layers)]
 
     def forward(self, x: torch.Tensor, weights):
-        """``x = [s, u]`` (B, in) -> Q (n, B) and the activations [x, h1 (n, B, H), h2, ...]."""
-        (w1, b1), hidden = weights
-        h = torch.relu(torch.baddbmm(b1, x.expand(self.n, *x.shape), w1))
-        acts = [x, h]
-        for w, b in hidden:
-            h = torch.relu(torch.baddbmm(b, h, w))
-            acts.append(h)
-        q = torch.baddbmm(self.out_b, h, self.out_w).squeeze(-1)
-        return q, acts
+        """``x`` (B, in) -> the last layer's output (n, B, out), float32, and the layers' inputs."""
+        h = x.expand(self.n, *x.shape)
+        inputs, last = [], len(weights) - 1
+        for i, (w, b) in enumerate(weights):
+            h = h.to(w.dtype)
+            inputs.append(h)
+            # compiled, a separate bias add fuses with the ReLU and the next cast into one pass
+            # (baddbmm's own bias add is a slow extra pass in bf16)
+            h = torch.bmm(h, w) + b if self.compiled else torch.baddbmm(b, h, w)
+            if i < last:
+                h = h.relu_()
+        return h.float(), inputs
 
-    def backward(self, grad_q: torch.Tensor, acts: list, weights, *, params: bool,
+    def backward(self, g: torch.Tensor, inputs: list, weights, params: list[torch.Tensor] | None = None,
                  input_cols: slice | None = None):
-        """Back-propagate ``dL/dQ`` (n, B). ``params``: the parameter gradients (in ``params`` order);
-        ``input_cols``: also the gradient of those input columns (the action)."""
-        (w1, _), hidden = weights
+        """Back-propagate ``g`` = dL/d(output) (n, B, out). ``params`` given: their gradients (in
+        that order); ``input_cols``: also the gradient of those input columns, summed over the
+        members (the critic's action)."""
+        f32 = torch.float32
         grads = []
-        g = grad_q.unsqueeze(-1)  # (n, B, 1)
-        h = acts[-1]
-        if params:
-            grads += [g.sum(1, keepdim=True), torch.bmm(h.transpose(1, 2), g)]
-        g = _relu_backward(g * self.out_w.transpose(1, 2), h, 0)  # (n, B, H): an outer product
-        for i in range(len(hidden) - 1, -1, -1):
-            w, _ = hidden[i]
-            h_prev = acts[i + 1]
-            if params:
-                grads += [g.sum(1, keepdim=True), torch.bmm(h_prev.transpose(1, 2), g)]
-            g = _relu_backward(torch.bmm(g, w.transpose(1, 2)), h_prev, 0)
-        x = acts[0]
-        n = g.shape[0]
-        if params:
-            grad_w1 = torch.bmm(g.transpose(1, 2), x.expand(n, *x.shape)).view_as(self.first_w)
-            grads += [g.sum(1).view(-1), grad_w1]
+        for i in range(len(self.layers) - 1, -1, -1):
+            layer, (w, _), x = self.layers[i], weights[i], inputs[i]
+            g = g.to(w.dtype)
+            if params is not None:
+                grad_w = torch.bmm(g.transpose(1, 2), x) if layer.stored_out_in else torch.bmm(x.transpose(1, 2), g)
+                grads += [grad_w.to(f32).view_as(params[2 * i]), g.sum(1, dtype=f32).view_as(params[2 * i + 1])]
+            if i > 0:
+                # a 1-wide output (Q): the input gradient is an outer product
+                grad_x = g * w.transpose(1, 2) if w.shape[-1] == 1 else torch.bmm(g, w.transpose(1, 2))
+                g = _relu_backward(grad_x, x, 0)  # x = relu(previous output): its mask
         grad_input = None
         if input_cols is not None:
-            grad_input = torch.bmm(g, w1[:, input_cols].transpose(1, 2)).sum(0)
-        return grads[::-1], grad_input
+            w = weights[0][0]
+            grad_input = torch.bmm(g, w[:, input_cols].transpose(1, 2)).sum(0, dtype=f32)
+        # grads were collected last layer first, weight before bias: reverse the pairs
+        pairs = [grads[j:j + 2] for j in range(0, len(grads), 2)][::-1]
+        return [t for pair in pairs for t in pair], grad_input
 
 
-class _Actor:
-    """The policy MLP (Linear/ReLU pairs, then a Linear to (mean, raw log-std))."""
-
-    def __init__(self, actor):
-        self.linears = _linears(actor.net)
-        self.params = [t for lin in self.linears for t in (lin.weight, lin.bias)]
-
-    def forward(self, x: torch.Tensor):
-        acts = [x]
-        for lin in self.linears[:-1]:
-            x = torch.relu(torch.addmm(lin.bias, x, lin.weight.t()))
-            acts.append(x)
-        last = self.linears[-1]
-        return torch.addmm(last.bias, x, last.weight.t()), acts
-
-    def backward(self, g: torch.Tensor, acts: list) -> list[torch.Tensor]:
-        """``g`` = dL/d(output); the parameter gradients in ``params`` order."""
-        grads = []
-        for i in range(len(self.linears) - 1, -1, -1):
-            h = acts[i]  # layer i's input
-            grads += [g.sum(0), torch.mm(g.t(), h)]
-            if i > 0:
-                g = _relu_backward(torch.mm(g, self.linears[i].weight), h, 0)
-        return grads[::-1]
+def _adam_step(opt: torch.optim.Adam) -> None:
+    """``opt.step()`` for a fused, plain Adam (one parameter group), calling its kernel directly:
+    the same arithmetic on the same state, without ``Optimizer.step``'s per-call bookkeeping
+    (~0.15 ms, a tenth of a small update). Falls back to ``step()`` until the state exists."""
+    group = opt.param_groups[0]
+    params = group["params"]
+    states = [opt.state.get(p) for p in params]
+    if len(opt.param_groups) != 1 or any(not s for s in states) or not group.get("fused") or group["amsgrad"] \
+            or group["maximize"] or group.get("decoupled_weight_decay") or torch.is_tensor(group["lr"]):
+        opt.step()
+        return
+    steps = [s["step"] for s in states]
+    torch._foreach_add_(steps, 1)
+    beta1, beta2 = group["betas"]
+    torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in states],
+                       [s["exp_avg_sq"] for s in states], [], steps, amsgrad=False, lr=group["lr"],
+                       beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
+                       maximize=False, grad_scale=None, found_inf=None)
 
 
 class FusedSACUpdate:
     """``__call__(batch)`` does one update of ``sac`` (critic, actor, omega, target) and returns
-    the same metrics as ``SAC.update``."""
+    the same metrics as ``SAC.update``. ``dtype``: float32 or bfloat16 for the wide products.
+    ``compile``: torch.compile the two gradient computations (inductor fuses their elementwise
+    passes; about 15 s on the first update; random draws stay eager's, so the result is the same
+    as without)."""
 
-    def __init__(self, sac):
+    def __init__(self, sac, dtype: torch.dtype = torch.float32, compile: bool = False):
         if not supported(sac):
             raise ValueError("the fused SAC update supports vector observations only")
         self.sac = sac
-        self.critic = _Critic(sac.critic)
-        self.target = _Critic(sac.critic_target)
-        self.actor = _Actor(sac.actor)
-        self.out_dim = self.actor.linears[-1].out_features // 2
+        self.dtype = dtype
+        self.critic = _Chain.critic(sac.critic, dtype)
+        self.target = _Chain.critic(sac.critic_target, dtype)
+        self.actor = _Chain.actor(sac.actor, dtype)
+        self.out_dim = sac.actor.net[-1].out_features // 2
+        self.skills = sac.skills
+        self.gamma = float(sac.gamma)
+        self.compiled = compile
+        for chain in (self.critic, self.target, self.actor):
+            chain.compiled = compile
+        self._critic_fn, self._actor_fn = self._critic_grads, self._actor_grads
+        self._compiled_once: set = set()
+        self._signature = None
+        if compile:
+            self._critic_fn = torch.compile(self._critic_grads, dynamic=False)
+            self._actor_fn = torch.compile(self._actor_grads, dynamic=False)
 
-    def _policy(self, state: torch.Tensor, keep: bool):
-        """A reparameterised sample: (x, mu, logstd, std, noise, raw log-std, activations); ``u`` is
-        ``x`` (skills) or ``tanh(x)``."""
-        out, acts = self.actor.forward(state)
+    def _policy(self, state: torch.Tensor, actor_w, parts: int = 1):
+        """A reparameterised sample: (x, mu, logstd, std, noise, raw log-std, layer inputs); ``u``
+        is ``x`` (skills) or ``tanh(x)``. ``parts``: the rows are that many batches, each drawing
+        its noise in turn (the same numbers as one call per batch)."""
+        out, inputs = self.actor.forward(state, actor_w)
+        out = out.squeeze(0)
         mu, raw = out[:, :self.out_dim], out[:, self.out_dim:]
         logstd = raw.clamp(LOGSTD_MIN, LOGSTD_MAX)
         std = logstd.exp()
-        noise = torch.randn_like(mu)
+        noise = torch.cat([torch.randn_like(m) for m in mu.chunk(parts)]) if parts > 1 else torch.randn_like(mu)
         x = torch.addcmul(mu, std, noise)
-        return x, mu, logstd, std, noise, raw, (acts if keep else None)
+        return x, mu, logstd, std, noise, raw, inputs
 
     def _divergence(self, x, mu, logstd, prior_mu, prior_logstd):
-        sac = self.sac
-        if sac.skills:
+        if self.skills:
             return gaussian_kl(mu, logstd, prior_mu, prior_logstd)
         return squashed_log_prob(mu, logstd, x)
 
-    @torch.no_grad()
-    def __call__(self, b: dict) -> dict[str, float]:
-        sac = self.sac
-        skills = sac.skills
-        state, next_state, action = b["state"], b["next_state"], b["action"]
-        batch = state.shape[0]
-        omega = sac.log_omega.exp()
+    def _critic_grads(self, critic_p, target_p, actor_p, state, action, reward, k, done, next_state,
+                      next_prior_mu, next_prior_logstd, omega):
+        """The critic's gradients, its loss and mean Q; y from the target critic at (s', u' ~ pi(s')).
 
-        # ---- critic: y from the target critic at (s', u' ~ pi(s'))
-        x_n, mu_n, ls_n, _, _, _, _ = self._policy(next_state, keep=False)
-        d_next = self._divergence(x_n, mu_n, ls_n, b.get("next_prior_mu"), b.get("next_prior_logstd"))
-        u_next = x_n if skills else torch.tanh(x_n)
-        q_next, _ = self.target.forward(torch.cat([next_state, u_next], dim=-1), self.target.weights())
-        y = critic_target(b["reward"], b["k"], b["done"], sac.gamma, q_next.min(0).values, d_next, omega)
-        critic_w = self.critic.weights()
-        q, acts = self.critic.forward(torch.cat([state, action], dim=-1), critic_w)
+        The actor steps last, so its samples at s' (for y) and at s (for its own step) come from
+        the same weights: one forward pass over both batches, the s half kept for the actor."""
+        batch = state.shape[0]
+        pol = self._policy(torch.cat([next_state, state]), self.actor.weights(actor_p), parts=2)
+        x_n, mu_n, ls_n = (t[:batch] for t in pol[:3])
+        policy_at_s = ([t[batch:] for t in pol[:6]], [h[:, batch:] for h in pol[6]])
+        d_next = self._divergence(x_n, mu_n, ls_n, next_prior_mu, next_prior_logstd)
+        u_next = x_n if self.skills else torch.tanh(x_n)
+        q_next, _ = self.target.forward(torch.cat([next_state, u_next], dim=-1), self.target.weights(target_p))
+        y = critic_target(reward, k, done, self.gamma, q_next.squeeze(-1).min(0).values, d_next, omega)
+        critic_w = self.critic.weights(critic_p)
+        q, inputs = self.critic.forward(torch.cat([state, action], dim=-1), critic_w)
+        q = q.squeeze(-1)
         err = q - y
         critic_loss = 0.5 * err.square().mean(-1).sum()
-        grads, _ = self.critic.backward(err / batch, acts, critic_w, params=True)
-        for p, g in zip(self.critic.params, grads):
-            p.grad = g
-        sac.critic_opt.step()
+        grads, _ = self.critic.backward((err / batch).unsqueeze(-1), inputs, critic_w, critic_p)
+        return grads, critic_loss, q.mean(), policy_at_s
 
-        # ---- actor: through the updated critic into u, and through D
-        x, mu, logstd, std, noise, raw, actor_acts = self._policy(state, keep=True)
-        d = self._divergence(x, mu, logstd, b.get("prior_mu"), b.get("prior_logstd"))
-        u = x if skills else torch.tanh(x)
-        q_pi, acts = self.critic.forward(torch.cat([state, u], dim=-1), critic_w)
-        q_min, j = q_pi.min(0)
+    def _actor_grads(self, critic_p, actor_p, state, prior_mu, prior_logstd, omega, policy_at_s):
+        """The actor's gradients, its loss and mean divergence: through the (updated) critic into
+        u, and through D. ``policy_at_s``: its sample at s (from ``_critic_grads``)."""
+        batch = state.shape[0]
+        critic_w = self.critic.weights(critic_p)
+        actor_w = self.actor.weights(actor_p)
+        (x, mu, logstd, std, noise, raw), actor_inputs = policy_at_s
+        d = self._divergence(x, mu, logstd, prior_mu, prior_logstd)
+        u = x if self.skills else torch.tanh(x)
+        q_pi, inputs = self.critic.forward(torch.cat([state, u], dim=-1), critic_w)
+        q_min, j = q_pi.squeeze(-1).min(0)
         actor_loss = (omega * d - q_min).mean()
         # dL/dQ_j = -1/B on the minimum's member
-        grad_q = torch.zeros_like(q_pi).scatter_(0, j.unsqueeze(0), -1.0 / batch)
-        _, grad_u = self.critic.backward(grad_q, acts, critic_w, params=False,
-                                         input_cols=slice(state.shape[1], None))
+        grad_q = torch.zeros_like(q_pi).scatter_(0, j.view(1, -1, 1), -1.0 / batch)
+        _, grad_u = self.critic.backward(grad_q, inputs, critic_w, input_cols=slice(state.shape[1], None))
         w = omega / batch
-        if skills:
-            prior_var = (2 * b["prior_logstd"]).exp()
+        if self.skills:
+            prior_var = (2 * prior_logstd).exp()
             grad_x = grad_u
-            grad_mu = grad_x + w * (mu - b["prior_mu"]) / prior_var
+            grad_mu = grad_x + w * (mu - prior_mu) / prior_var
             grad_logstd = grad_x * std * noise + w * (std.square() / prior_var - 1.0)
         else:
             grad_x = grad_u * (1.0 - u.square()) + (2.0 * w) * u
             grad_mu = grad_x
             grad_logstd = grad_x * std * noise - w
         grad_logstd = grad_logstd * ((raw >= LOGSTD_MIN) & (raw <= LOGSTD_MAX))
-        grads = self.actor.backward(torch.cat([grad_mu, grad_logstd], dim=-1), actor_acts)
+        grads, _ = self.actor.backward(torch.cat([grad_mu, grad_logstd], dim=-1).unsqueeze(0), actor_inputs,
+                                       actor_w, actor_p)
+        return grads, actor_loss, d.mean()
+
+    def _run(self, fn, *args):
+        """``fn(*args)``; compiled, with eager's random numbers, and, once compiled, without
+        re-checking dynamo's guards: the inputs' shapes and dtypes are the same at every update
+        (``__call__`` checks the batch's), and the guards cost ~0.1 ms per update here."""
+        if not self.compiled:
+            return fn(*args)
+        import torch._inductor.config as inductor_config
+
+        with inductor_config.patch(fallback_random=True):
+            if fn not in self._compiled_once:
+                self._compiled_once.add(fn)
+                return fn(*args)
+            with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
+                return fn(*args)
+
+    def _check_batch(self, b: dict) -> None:
+        signature = tuple((k, tuple(t.shape), t.dtype) for k, t in b.items() if t is not None)
+        if self._signature is None:
+            self._signature = signature
+        elif signature != self._signature:
+            raise ValueError(f"compiled SAC update: the batch changed from {self._signature} to {signature}; "
+                             "the compiled update takes batches of one shape")
+
+    @torch.no_grad()
+    def __call__(self, b: dict) -> dict[str, float]:
+        sac = self.sac
+        if self.compiled:
+            self._check_batch(b)
+        omega = sac.log_omega.exp()
+        grads, critic_loss, q_mean, policy_at_s = self._run(
+            self._critic_fn, self.critic.params, self.target.params, self.actor.params, b["state"], b["action"],
+            b["reward"], b["k"], b["done"], b["next_state"], b.get("next_prior_mu"), b.get("next_prior_logstd"), omega)
+        for p, g in zip(self.critic.params, grads):
+            p.grad = g
+        _adam_step(sac.critic_opt)
+
+        grads, actor_loss, d_mean = self._run(self._actor_fn, self.critic.params, self.actor.params, b["state"],
+                                              b.get("prior_mu"), b.get("prior_logstd"), omega, policy_at_s)
         for p, g in zip(self.actor.params, grads):
             p.grad = g
-        sac.actor_opt.step()
+        _adam_step(sac.actor_opt)
 
-        d_mean = d.mean()
         if sac.cfg.tune_omega:
             sac.log_omega.grad = -(d_mean - sac.delta).reshape(())
-            sac.omega_opt.step()
+            _adam_step(sac.omega_opt)
         torch._foreach_lerp_(sac._target_params, sac._critic_params, sac.cfg.tau)
         sac.updates += 1
         return {"critic_loss": float(critic_loss), "actor_loss": float(actor_loss),
-                "divergence": float(d_mean), "omega": float(omega), "q": float(q.mean())}
-
+                "divergence": float(d_mean), "omega": float(omega), "q": float(q_mean)}

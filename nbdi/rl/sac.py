@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from ..precision import resolve_precision
 from ..skills.model import gaussian_kl
 from .networks import GaussianActor, TwinCritic
 
@@ -45,10 +46,16 @@ class SACConfig:
     target_divergence: Optional[float] = None  # delta; unset: action dim (flat), 1 (skills, maze)
     omega_init: float = 0.1
     tune_omega: bool = True
-    compile: bool = False  # torch.compile the losses (faster updates after a ~30 s compile)
+    # torch.compile the update (needs a C++ compiler; the first update compiles for ~15-30 s):
+    # with ``fused``, inductor fuses the hand-derived update's elementwise passes (~1.3x faster
+    # here, the same result); without, it compiles autograd's losses (slower here)
+    compile: bool = False
     # vector observations: the update with hand-derived backward passes (nbdi/rl/fused.py), the
     # same result as autograd's, faster; false: autograd
     fused: bool = True
+    # the fused update's wide (256 x 256) products: fp32, or bf16 (mixed precision: weights,
+    # gradients, Q and the losses stay float32), or auto (bf16 where the CPU computes it natively)
+    precision: str = "fp32"
 
 
 def critic_target(reward: torch.Tensor, k: torch.Tensor, done: torch.Tensor, gamma: float,
@@ -72,6 +79,7 @@ class SAC:
     def __init__(self, cfg: SACConfig, state_dim: int, action_dim: int,
                  image_shape: Optional[tuple[int, int, int]] = None, *, skill_model=None, skill_kind: str = "maze"):
         self.cfg = cfg
+        resolve_precision(cfg.precision)  # a bad value fails here, not at the first update
         self.skills = skill_model is not None
         self.action_dim = action_dim
         if self.skills:
@@ -156,8 +164,9 @@ class SAC:
         next_prior_logstd`` (the frozen prior's outputs, cached in the replay buffer)."""
         if self._fused is None:
             from . import fused
-            use = self.cfg.fused and not self.cfg.compile and fused.supported(self)
-            self._fused = fused.FusedSACUpdate(self) if use else False
+            use = self.cfg.fused and fused.supported(self)
+            dtype = torch.bfloat16 if resolve_precision(self.cfg.precision) == "bf16" else torch.float32
+            self._fused = fused.FusedSACUpdate(self, dtype, compile=self.cfg.compile) if use else False
         if self._fused:
             return self._fused(b)
         if self._loss_fns is None:
