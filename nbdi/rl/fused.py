@@ -99,7 +99,7 @@ class _Chain:
         return dtype if min(inp, out) >= WIDE else torch.float32
 
     @classmethod
-    def critic(cls, critic, dtype) -> "_Chain":
+    def critic(cls, critic, dtype) -> _Chain:
         n, hidden = critic.n, critic.hidden_size
         first = critic.first  # one (in, n H) nn.Linear for both members
         layers = [_Layer(n, hidden, True, cls._dtype(first.in_features, hidden, dtype))]
@@ -111,7 +111,7 @@ class _Chain:
         return cls(layers, params)
 
     @classmethod
-    def actor(cls, actor, dtype) -> "_Chain":
+    def actor(cls, actor, dtype) -> _Chain:
         lins = _linears(actor.net)
         return cls([_Layer(1, lin.out_features, True, cls._dtype(lin.in_features, lin.out_features, dtype))
                     for lin in lins], [t for lin in lins for t in (lin.weight, lin.bias)])
