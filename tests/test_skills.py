@@ -92,6 +92,24 @@ def test_spirl_mode_ignores_labels(primitives, tmp_path):
     assert (p == 0).all()
 
 
+def test_alpha_from_preset_unless_set(primitives, tmp_path):
+    """The KL weight comes from the preset (vector data: kitchen, 5e-4) unless the user sets one,
+    even a value equal to another preset's (the maze's 1e-2)."""
+    data = primitives[0]
+    base = {"data": str(data), "mode": "spirl", "epochs": 1, "steps_per_epoch": 2}
+    for name, kw, alpha in [("auto", {}, 5e-4), ("set", {"model": SkillModelConfig(alpha=1e-2)}, 1e-2),
+                            ("none", {"preset": "none"}, 1e-2), ("stack", {"preset": "stacking"}, 1e-4)]:
+        fit_skills(SkillFitConfig(**base, **kw), tmp_path / name, progress=False)
+        assert LoadedSkills.load(tmp_path / name).model.cfg.alpha == alpha, name
+    with pytest.raises(ValueError, match="preset"):
+        fit_skills(SkillFitConfig(**base, preset="lab"), tmp_path / "bad", progress=False)
+    from nbdi.cli import main
+
+    assert main(["skills", "fit", "--data", str(data), "--mode", "spirl", "--out", str(tmp_path / "cli"),
+                 "--set", "epochs=1", "--set", "steps_per_epoch=2", "--set", "model.alpha=0.01"]) == 0
+    assert LoadedSkills.load(tmp_path / "cli").model.cfg.alpha == 0.01
+
+
 def _batch(lengths, h, state_dim=3, action_dim=2, seed=0, pad_value=0.0):
     g = torch.Generator().manual_seed(seed)
     b = len(lengths)

@@ -16,6 +16,7 @@ each reduced as SPiRL does (a mean over elements: step x action dim, latent dim)
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -25,6 +26,8 @@ from torch.nn import functional as F
 
 from ..images import image_to_nchw
 from ..precision import resolve_precision
+
+DEFAULT_ALPHA = 1e-2  # the maze's KL weight (SPiRL)
 
 
 @dataclass
@@ -38,7 +41,9 @@ class SkillModelConfig:
     prior_layers: int = 6
     conv_channels: list[int] = field(default_factory=lambda: [8, 16, 32])  # as the ICM (paper)
     image_features: int = 64  # conv features joined to the state (image observations)
-    alpha: float = 1e-2  # KL weight: maze 1e-2, kitchen 5e-4, stacking 1e-4 (SPiRL configs)
+    # KL weight: maze 1e-2, kitchen 5e-4, stacking 1e-4 (SPiRL configs). Unset: `nbdi skills fit`
+    # takes its preset's value (the env family), a model built directly the maze's 1e-2
+    alpha: float | None = None
     termination_weight: float = 1.0
     termination_pos_weight: float = 1.0  # BCE weight of beta = 1 steps (they are rare)
     # "bf16": run the networks' training forward pass under bfloat16 autocast (weights, optimiser
@@ -96,6 +101,8 @@ class SkillModel(nn.Module):
     def __init__(self, cfg: SkillModelConfig, state_dim: int, action_dim: int, *, termination: bool = True,
                  image_shape: Optional[tuple[int, int, int]] = None):
         super().__init__()
+        if cfg.alpha is None:
+            cfg = dataclasses.replace(cfg, alpha=DEFAULT_ALPHA)
         self.cfg, self.termination = cfg, bool(termination)
         self.state_dim, self.action_dim = state_dim, action_dim
         self.image_shape = tuple(image_shape) if image_shape is not None else None

@@ -24,7 +24,7 @@ from ..data import DatasetError, load_dataset
 from ..novelty.data import Normaliser
 from .data import SkillData, fixed_segments, nbdi_segments
 from ..precision import resolve_precision
-from .model import SkillModel, SkillModelConfig
+from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
 ALPHA_PRESETS = {"maze": 1e-2, "kitchen": 5e-4, "stacking": 1e-4}  # SPiRL configs
@@ -131,8 +131,8 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     preset = cfg.preset if cfg.preset != "auto" else ("maze" if "images" in ds else "kitchen")
     if preset not in ("none", *ALPHA_PRESETS):
         raise ValueError(f"unknown preset '{cfg.preset}'")
-    if preset != "none" and model_cfg.alpha == SkillModelConfig().alpha:
-        model_cfg.alpha = ALPHA_PRESETS[preset]
+    if model_cfg.alpha is None:  # a value the user set is kept, whatever the preset
+        model_cfg.alpha = ALPHA_PRESETS[preset] if preset != "none" else DEFAULT_ALPHA
     model_cfg.precision = resolve_precision(model_cfg.precision)  # the run folder says which was used
     obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
     if obs_kind not in ("state", "both"):
