@@ -12,8 +12,8 @@ to float precision, with the same random draws). In bfloat16 (``"auto"`` picks i
 compute it natively, see ``nbdi.precision``) the wide products (both sides >= 128: the 256 x 256
 hidden layers, forward and backward) take bfloat16 copies of their inputs and weights; the thin
 first and last layers, Q, the losses, every gradient handed to Adam and the weights themselves
-stay float32. That is mixed precision as in the skill model's training; tested to stay within
-bfloat16's rounding of the float32 update, and to learn Pendulum.
+stay float32. That is mixed precision as in the skill model's training; tested: its gradients
+are within a few % of float32's, and flat SAC with it learns Pendulum.
 
 Derivatives used (per sample, ``B`` the batch size, ``w`` = omega):
 
@@ -190,7 +190,6 @@ class FusedSACUpdate:
         if not supported(sac):
             raise ValueError("the fused SAC update supports vector observations only")
         self.sac = sac
-        self.dtype = dtype
         self.critic = _Chain.critic(sac.critic, dtype)
         self.target = _Chain.critic(sac.critic_target, dtype)
         self.actor = _Chain.actor(sac.actor, dtype)
