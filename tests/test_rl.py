@@ -353,19 +353,24 @@ def test_fused_update_equals_autograd(skills):
     fast.actor.load_state_dict(ref.actor.state_dict())
     fast.critic.load_state_dict(ref.critic.state_dict())
     fast.critic_target.load_state_dict(copy.deepcopy(ref.critic_target.state_dict()))
-    b = _random_batch(16, obs_dim, act_dim, skills)
-    for step in range(4):
+    _assert_same_updates(ref, fast, _random_batch(16, obs_dim, act_dim, skills), steps=4)
+    assert fast._fused and not ref._fused
+    assert fast.omega == pytest.approx(ref.omega, rel=1e-6)
+
+
+def _assert_same_updates(ref, fast, b, steps):
+    """``steps`` updates of both on ``b`` with the same random draws: the same metrics each time,
+    the same parameters at the end (to float precision)."""
+    for step in range(steps):
         torch.manual_seed(10 + step)
         m_ref = ref.update(b)
         torch.manual_seed(10 + step)
         m_fast = fast.update(b)
-        assert fast._fused and not ref._fused
         for key in m_ref:
             assert m_fast[key] == pytest.approx(m_ref[key], rel=1e-4, abs=1e-6), key
     for name in ("actor", "critic", "critic_target"):
         for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(fast, name).parameters()):
             torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-6, msg=f"{name}.{pn}")
-    assert fast.omega == pytest.approx(ref.omega, rel=1e-6)
 
 
 def _twin_sacs(skills: bool, hidden: int, obs_dim: int = 6, act_dim: int = 3, **cfg):
@@ -391,18 +396,8 @@ def test_compiled_fused_update_equals_eager(skills):
     draws included) over several updates; a batch of another shape is refused."""
     make = _twin_sacs(skills, hidden=32)
     ref, fast = make(), make(compile=True)
-    b = _random_batch(16, 6, 3, skills)
-    for step in range(3):
-        torch.manual_seed(10 + step)
-        m_ref = ref.update(b)
-        torch.manual_seed(10 + step)
-        m_fast = fast.update(b)
-        assert fast._fused.compiled and not ref._fused.compiled
-        for key in m_ref:
-            assert m_fast[key] == pytest.approx(m_ref[key], rel=1e-4, abs=1e-6), key
-    for name in ("actor", "critic", "critic_target"):
-        for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(fast, name).parameters()):
-            torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-6, msg=f"{name}.{pn}")
+    _assert_same_updates(ref, fast, _random_batch(16, 6, 3, skills), steps=3)
+    assert fast._fused.compiled and not ref._fused.compiled
     with pytest.raises(ValueError, match="batch changed"):
         fast.update(_random_batch(8, 6, 3, skills))
 
