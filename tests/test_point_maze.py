@@ -199,3 +199,20 @@ def test_batched_maze_stepping_matches_the_environments():
         ends += int((out_f[1] | out_f[2]).sum())
     assert ends >= 6  # resets were exercised
     assert wall_contacts > 0  # and collisions with walls
+
+
+def test_stacked_views_equal_the_rendered_frames():
+    """MazeViewRenderer.stack (the batched stepper's frame stacking) gives the frames rendered
+    one by one and concatenated on channels, for 2 and 3 frames; codes_of reads a frame's wall
+    codes back (the agent's disc aside, which every frame shares)."""
+    r = MazeViewRenderer(HAND, 16, 4.0)
+    rng = np.random.default_rng(0)
+    uvs = [rng.uniform(0, 7, (5, 2)) for _ in range(3)]
+    frames = [r.render(uv) for uv in uvs]
+    for k in (2, 3):
+        np.testing.assert_array_equal(r.stack([r.codes(uv) for uv in uvs[:k]]),
+                                      np.concatenate(frames[:k], axis=-1))
+    for uv, frame in zip(uvs, frames):
+        codes = r.codes(uv)
+        assert codes.dtype == np.uint8 and set(np.unique(codes)) <= {0, 1}
+        np.testing.assert_array_equal(r.codes_of(frame)[:, ~r.agent_mask], codes[:, ~r.agent_mask])

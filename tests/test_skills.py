@@ -250,3 +250,46 @@ def test_probe_command_and_errors(tmp_path, capsys):
     assert main(["skills", "probe", "--skills", str(run), "--env", "MountainCarContinuous-v0",
                  "--out", str(tmp_path / "q")]) == 2
     assert "reads states of size 3, the environment gives 2" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("termination, image_shape", [(True, (16, 16, 6)), (False, (16, 16, 6)), (True, None)])
+def test_skill_executor_equals_decode(termination, image_shape):
+    """The rollouts' frozen executor gives exactly the model's decode (actions and termination
+    probabilities), with and without views and a termination head."""
+    from nbdi.rl.executor import SkillExecutor
+
+    torch.manual_seed(0)
+    model = SkillModel(SkillModelConfig(conv_channels=[4, 8]), 4, 2, termination=termination,
+                       image_shape=image_shape).eval()
+    rng = np.random.default_rng(0)
+    z = rng.standard_normal((8, model.cfg.latent_dim)).astype(np.float32)
+    state = rng.standard_normal((8, 4)).astype(np.float32)
+    view = rng.integers(0, 256, (8, *image_shape), dtype=np.uint8) if image_shape else None
+    actions, p_end = SkillExecutor(model)(z, state, view)
+    with torch.no_grad():
+        ref_a, ref_logit = model.decode(torch.from_numpy(z), torch.from_numpy(state),
+                                        torch.from_numpy(view) if image_shape else None)
+    np.testing.assert_array_equal(actions, ref_a.numpy())
+    if termination:
+        np.testing.assert_array_equal(p_end, torch.sigmoid(ref_logit).numpy())
+    else:
+        np.testing.assert_array_equal(p_end, np.zeros(8, np.float32))
+
+
+def test_direct_sequential_equals_modules():
+    """DirectSequential (module-free forward) gives nn.Sequential's outputs and gradients."""
+    from torch import nn
+
+    from nbdi.skills.model import DirectSequential
+
+    torch.manual_seed(0)
+    layers = [nn.Conv2d(3, 4, 4, stride=2, padding=1), nn.ReLU(), nn.Flatten(), nn.Linear(64, 5), nn.Tanh()]
+    direct, plain = DirectSequential(*layers), nn.Sequential(*layers)
+    x = torch.randn(2, 3, 8, 8, requires_grad=True)
+    out = direct(x)
+    g_direct = torch.autograd.grad(out.square().sum(), [x, *direct.parameters()])
+    ref = plain(x)
+    g_plain = torch.autograd.grad(ref.square().sum(), [x, *plain.parameters()])
+    assert torch.equal(out, ref)
+    assert all(torch.equal(a, b) for a, b in zip(g_direct, g_plain))
+    assert list(direct.state_dict()) == list(plain.state_dict())

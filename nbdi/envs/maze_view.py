@@ -38,21 +38,52 @@ class MazeViewRenderer:
         # the padded map in colour, one row per cell: a view is one np.take of flat cell indices
         # (2.5x faster than gathering wall flags, then colours)
         self.cell_rgb = lut[self.walls.view(np.uint8)].reshape(-1, 3)
+        self.wall_codes = self.walls.view(np.uint8).reshape(-1)
+        self._stack_lut: dict[int, np.ndarray] = {}
 
-    def render(self, uv: np.ndarray) -> np.ndarray:
-        """``uv (B, 2)`` or ``(2,)`` cell coordinates -> views ``(B, size, size, 3)`` (or one)."""
-        uv = np.asarray(uv, dtype=np.float64)
-        single = uv.ndim == 1
-        uv = uv.reshape(-1, 2)
+    def _cells(self, uv: np.ndarray) -> np.ndarray:
+        """``uv (B, 2)`` -> ``(B, S, S)`` flat indices into the padded map."""
         h, w = self.walls.shape
         cols = np.floor(uv[:, 0:1] + self.offsets[None, :]).astype(np.int64) + self.pad
         rows = np.floor(uv[:, 1:2] + self.offsets[None, :]).astype(np.int64) + self.pad
         np.clip(cols, 0, w - 1, out=cols)
         np.clip(rows, 0, h - 1, out=rows)
-        cell = (rows * w)[:, :, None] + cols[:, None, :]  # (B, S, S) flat cell indices
-        views = np.take(self.cell_rgb, cell, axis=0)
+        return (rows * w)[:, :, None] + cols[:, None, :]
+
+    def render(self, uv: np.ndarray) -> np.ndarray:
+        """``uv (B, 2)`` or ``(2,)`` cell coordinates -> views ``(B, size, size, 3)`` (or one)."""
+        uv = np.asarray(uv, dtype=np.float64)
+        single = uv.ndim == 1
+        views = np.take(self.cell_rgb, self._cells(uv.reshape(-1, 2)), axis=0)
         views[:, self.agent_mask] = AGENT_RGB
         return views[0] if single else views
+
+    # Stacked views of a batch, for environments stepped together. Every pixel of a frame is
+    # floor or wall (its code, 0 or 1) but for the agent's disc, which is the same in every
+    # frame. So the stack of k frames is one lookup of the k codes of each pixel in a table of
+    # 2**k colour rows: one contiguous gather instead of shifting the older frames along the
+    # channels and writing the new one in (strided copies of 3 bytes, ~3x slower here).
+    def codes(self, uv: np.ndarray) -> np.ndarray:
+        """``uv (B, 2)`` -> ``(B, size, size)`` uint8: 1 where the pixel shows a wall."""
+        return np.take(self.wall_codes, self._cells(np.asarray(uv, dtype=np.float64)))
+
+    def codes_of(self, frame: np.ndarray) -> np.ndarray:
+        """The codes of a rendered frame ``(..., size, size, 3)`` (the agent's pixels: any)."""
+        return (frame[..., 0] == WALL_RGB[0]).view(np.uint8)
+
+    def stack(self, codes: list[np.ndarray]) -> np.ndarray:
+        """Frames' codes, oldest first, each ``(B, S, S)`` -> views ``(B, S, S, 3k)``, equal to
+        the frames rendered and concatenated on channels."""
+        k = len(codes)
+        if k not in self._stack_lut:
+            rows = [np.concatenate([self.lut[(j >> i) & 1] for i in range(k)]) for j in range(2 ** k)]
+            self._stack_lut[k] = np.array(rows, np.uint8)
+        index = codes[0].astype(np.intp)
+        for i in range(1, k):
+            index |= codes[i].astype(np.intp) << i
+        views = np.take(self._stack_lut[k], index, axis=0)
+        views[:, self.agent_mask] = np.tile(np.array(AGENT_RGB, np.uint8), k)
+        return views
 
 
 def xy_to_uv(xy: np.ndarray, layout: Layout) -> np.ndarray:

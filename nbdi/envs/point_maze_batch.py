@@ -63,42 +63,51 @@ class PointMazeStepper:
         first = self.raw[0]
         self.layout, self.renderer, self.k = first.layout, first.renderer, first.frame_stack
         n, s = len(self.raw), first.renderer.size
-        # the stacked views as the environments return them: frames on channels, oldest first
-        self.views = np.zeros((n, s, s, 3 * self.k), np.uint8)
+        # the wall codes of each environment's last k frames, oldest first (MazeViewRenderer.stack)
+        self.codes = [np.zeros((n, s, s), np.uint8) for _ in range(self.k)]
         # a TimeLimit wrapper (gym.make(..., max_episode_steps=N)) truncates like the env's own limit
         self.limits = np.array([min(env.max_episode_steps, _time_limit(e)) for env, e in zip(self.raw, envs)])
-        # each point mass's simulator (gymnasium-robotics PointMazeEnv.point_env)
+        # each point mass's simulator (gymnasium-robotics PointMazeEnv.point_env), and views of
+        # its qpos, qvel and ctrl: MjData's arrays keep their memory for the data's lifetime, and
+        # fetching them anew costs ~0.3 us per access, 5 accesses per environment and step
         self.sims = [(env._pm.point_env.model, env._pm.point_env.data, env._pm.point_env.frame_skip)
                      for env in self.raw]
+        self.qpos = [data.qpos for _, data, _ in self.sims]
+        self.qvel = [data.qvel for _, data, _ in self.sims]
+        self.ctrl = [data.ctrl for _, data, _ in self.sims]
         self.radius = np.array([env.success_distance for env in self.raw])
         self.own_limits = np.array([env.max_episode_steps for env in self.raw])
+        self.goals = np.array([env.goal_xy for env in self.raw], dtype=np.float64)
+        self.state = np.empty((n, 4), np.float32)
 
     def sync(self, i: int, view: np.ndarray) -> None:
-        """Take environment ``i``'s stacked view after its own ``reset``."""
-        self.views[i] = view
+        """Take environment ``i``'s stacked view and goal after its own ``reset``."""
+        for j, codes in enumerate(self.codes):
+            codes[i] = self.renderer.codes_of(view[..., 3 * j:3 * j + 3])
+        self.goals[i] = self.raw[i].goal_xy
 
     def step(self, actions: np.ndarray):
         actions = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
-        n = len(self.raw)
-        state = np.empty((n, 4), np.float32)
-        goals = np.empty((n, 2))
-        for i, (env, (model, data, frame_skip)) in enumerate(zip(self.raw, self.sims)):
-            qvel = data.qvel
-            if abs(qvel[0]) > 5.0 or abs(qvel[1]) > 5.0:  # PointEnv._clip_velocity (a no-op inside)
-                np.clip(qvel, -5.0, 5.0, out=qvel)
-            data.ctrl[:] = actions[i]
+        state = self.state
+        for i, (model, data, frame_skip) in enumerate(self.sims):
+            qvel = self.qvel[i]
+            v0, v1 = qvel  # PointEnv._clip_velocity (a no-op inside +-5)
+            if v0 > 5.0 or v0 < -5.0 or v1 > 5.0 or v1 < -5.0:
+                qvel[0], qvel[1] = min(max(v0, -5.0), 5.0), min(max(v1, -5.0), 5.0)
+            self.ctrl[i][:] = actions[i]
             mujoco.mj_step(model, data, nstep=frame_skip)
+            state[i, :2] = self.qpos[i]
+            state[i, 2:] = qvel
+        for env in self.raw:
             env._t += 1
-            state[i, :2] = data.qpos
-            state[i, 2:] = data.qvel
-            goals[i] = env.goal_xy
         t = np.array([env._t for env in self.raw])
         # the same float64 distance as PointMazeNavEnv.step (from the float32 state)
-        success = np.linalg.norm(state[:, :2].astype(np.float64) - goals, axis=1) <= self.radius
+        success = np.linalg.norm(state[:, :2].astype(np.float64) - self.goals, axis=1) <= self.radius
         # the env's own limit truncates only unsuccessful steps; a TimeLimit wrapper truncates
         # regardless (gymnasium sets both flags then)
         truncated = (~success & (t >= self.own_limits)) | (t >= self.limits)
-        self.views[..., :-3] = self.views[..., 3:]  # drop the oldest frame
-        self.views[..., -3:] = self.renderer.render(xy_to_uv(state[:, :2].astype(np.float64), self.layout))
-        infos = [{"success": bool(s)} for s in success]
-        return state, self.views.copy(), success.astype(np.float64), success, truncated, infos
+        # drop the oldest frame, add the new one
+        self.codes = self.codes[1:] + [self.renderer.codes(xy_to_uv(state[:, :2].astype(np.float64), self.layout))]
+        views = self.renderer.stack(self.codes)
+        infos = [{"success": s} for s in success.tolist()]
+        return state.copy(), views, success.astype(np.float64), success, truncated, infos

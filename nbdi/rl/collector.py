@@ -91,8 +91,11 @@ class EnvBatch:
                 obs.append(o)
                 infos.append(info)
             final_state, final_view = self._stack(obs)
-        self.state, self.view = final_state.copy(), (final_view.copy() if final_view is not None else None)
-        for i in np.flatnonzero(terminated | truncated):
+        ended = np.flatnonzero(terminated | truncated)
+        # the next observations: the last ones, but for reset environments (copies only then)
+        self.state = final_state.copy() if len(ended) else final_state
+        self.view = final_view.copy() if (len(ended) and final_view is not None) else final_view
+        for i in ended:
             o, _ = self.envs[i].reset(seed=self.seed + self._episode)
             self._episode += 1
             s, v = split_obs(o)

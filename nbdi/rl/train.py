@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from .collector import EnvBatch, SMDPCollector, split_obs
+from .executor import SkillExecutor  # noqa: F401  (re-exported: nbdi.rl.train.SkillExecutor)
 from .replay import ReplayBuffer
 from .sac import SAC, SACConfig
 
@@ -54,20 +55,6 @@ class RLConfig:
     eval_policy: str = "mean"
     checkpoint_interval: int = 50_000
     threads: int = 0
-
-
-class SkillExecutor:
-    """The frozen decoder as an executor: actions and termination probabilities, batched."""
-
-    def __init__(self, model):
-        self.model = model.eval()
-
-    @torch.inference_mode()
-    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]):
-        img = torch.from_numpy(view) if (view is not None and self.model.dec_obs.conv is not None) else None
-        a, logit = self.model.decode(torch.from_numpy(z), torch.from_numpy(state), img)
-        p = torch.sigmoid(logit).numpy() if logit is not None else np.zeros(len(z), np.float32)
-        return a.numpy(), p
 
 
 def flat_executor(u: np.ndarray, state, view):

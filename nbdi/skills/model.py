@@ -52,13 +52,39 @@ class SkillModelConfig:
     precision: str = "auto"
 
 
+class DirectSequential(nn.Sequential):
+    """An ``nn.Sequential`` whose forward calls its layers' functions directly.
+
+    A module call costs ~4 us here (hooks, dispatch), which at the rollouts' batch of 8 is about
+    a third of the frozen decoder's time (6 hidden layers and a conv encoder). Linear, Conv2d,
+    ReLU and Flatten run as ``F.linear``, ``_conv_forward``, ``torch.relu`` and ``flatten``:
+    the same kernels on the same parameters, so the same numbers and ``state_dict`` keys as a
+    plain ``nn.Sequential``; any other layer is called as a module.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for layer in self._modules.values():
+            kind = type(layer)
+            if kind is nn.Linear:
+                x = F.linear(x, layer.weight, layer.bias)
+            elif kind is nn.ReLU:
+                x = torch.relu(x)
+            elif kind is nn.Conv2d:
+                x = layer._conv_forward(x, layer.weight, layer.bias)
+            elif kind is nn.Flatten:
+                x = x.flatten(layer.start_dim, layer.end_dim)
+            else:
+                x = layer(x)
+        return x
+
+
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
     mods, d = [], inp
     for _ in range(layers):
         mods += [nn.Linear(d, hidden), nn.ReLU()]
         d = hidden
     mods.append(nn.Linear(d, out))
-    return nn.Sequential(*mods)
+    return DirectSequential(*mods)
 
 
 class ObsEncoder(nn.Module):
@@ -76,10 +102,10 @@ class ObsEncoder(nn.Module):
             for cout in channels:
                 layers += [nn.Conv2d(cin, cout, 4, stride=2, padding=1), nn.ReLU()]
                 cin = cout
-            self.conv = nn.Sequential(*layers, nn.Flatten())
+            self.conv = DirectSequential(*layers, nn.Flatten())
             with torch.no_grad():
                 n = self.conv(torch.zeros(1, c, h, w)).shape[1]
-            self.proj = nn.Sequential(nn.Linear(n, image_features), nn.ReLU())
+            self.proj = DirectSequential(nn.Linear(n, image_features), nn.ReLU())
             self.out_dim = state_dim + image_features
 
     def forward(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> torch.Tensor:
