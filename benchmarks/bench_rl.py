@@ -144,7 +144,7 @@ def updates_per_s(variants: dict, seconds: float, rounds: int = 8) -> dict[str, 
     return {name: float(np.median(r)) for name, r in rates.items()}
 
 
-def skill_rollout_steps_per_s(seconds: float, skills_run: str | None) -> tuple[float, float]:
+def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: int = 8) -> tuple[float, float, float]:
     import gymnasium as gym
 
     import nbdi.envs  # noqa: F401
@@ -163,7 +163,7 @@ def skill_rollout_steps_per_s(seconds: float, skills_run: str | None) -> tuple[f
         model = SkillModel(SkillModelConfig(), 4, 2, termination=True, image_shape=(32, 32, 6))
         norm, horizon = Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), 30
     actor = GaussianActor.from_skill_prior(model)
-    envs = EnvBatch(lambda i: gym.make("nbdi/Maze40-v0"), 8, seed=0)
+    envs = EnvBatch(lambda i: gym.make("nbdi/Maze40-v0"), n_envs, seed=0)
     col = SMDPCollector(envs, SkillExecutor(model), horizon=horizon, gamma=0.99 ** 0.1, choice_dim=10,
                         preprocess=norm)
     col.reset()
@@ -182,13 +182,13 @@ def skill_rollout_steps_per_s(seconds: float, skills_run: str | None) -> tuple[f
     col.skill_lengths.clear()
     while time.perf_counter() - t0 < seconds:
         lockstep()
-        n += 8
+        n += n_envs
     sps = n / (time.perf_counter() - t0)
     # for scale: the environments alone, random actions
     t0, m = time.perf_counter(), 0
     while time.perf_counter() - t0 < seconds / 2:
-        envs.step(np.random.uniform(-1, 1, (8, 2)))
-        m += 8
+        envs.step(np.random.uniform(-1, 1, (n_envs, 2)))
+        m += n_envs
     return sps, m / (time.perf_counter() - t0), float(np.mean(col.skill_lengths))
 
 
@@ -224,6 +224,9 @@ def main() -> None:
     print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{' (' + skills_run + ')' if skills_run else ''}: "
           f"{sps:7.0f} env steps/s (target 10,000); environments alone {env_only:7.0f} steps/s; "
           f"mean skill length {mean_k:.1f}")
+    # for scale: the per-call costs of the decoder and the policy are spread over more environments
+    sps32, env32, _ = skill_rollout_steps_per_s(seconds, skills_run, n_envs=32)
+    print(f"    the same with 32 envs: {sps32:7.0f} env steps/s; environments alone {env32:7.0f} steps/s")
 
 
 if __name__ == "__main__":

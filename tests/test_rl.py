@@ -428,3 +428,49 @@ def test_bf16_fused_update_close_to_fp32(skills):
             assert err < 8e-2, f"{name}.{pn}: relative gradient error {err:.3g}"
     with pytest.raises(ValueError, match="precision"):
         make(precision="fp8")
+
+
+def test_old_critic_checkpoints_load():
+    """A checkpoint of the critic layout before the shared first layer (every layer an
+    EnsembleLinear) loads into today's SAC with the same Q values and Adam moments."""
+    from nbdi.rl.networks import TwinCritic
+
+    torch.manual_seed(0)
+    sac = SAC(SACConfig(), 5, 2)
+    b = {"state": torch.randn(256, 5), "next_state": torch.randn(256, 5), "action": torch.rand(256, 2) * 2 - 1,
+         "reward": torch.randn(256), "k": torch.ones(256), "done": torch.zeros(256)}
+    sac.update(b)  # Adam moments to carry over
+    new = sac.state_dict()
+    n, hidden = sac.critic.n, sac.critic.hidden_size
+
+    def to_old(sd):  # today's critic -> the old layout
+        out = {k: v for k, v in sd.items() if not k.startswith(("first.", "hidden."))}
+        out["hidden.0.weight"] = sd["first.weight"].view(n, hidden, -1).transpose(1, 2).clone()
+        out["hidden.0.bias"] = sd["first.bias"].view(n, 1, hidden).clone()
+        i = 0
+        while f"hidden.{i}.weight" in sd:
+            out[f"hidden.{i + 1}.weight"], out[f"hidden.{i + 1}.bias"] = sd[f"hidden.{i}.weight"], sd[f"hidden.{i}.bias"]
+            i += 1
+        return out
+
+    names = [name for name, _ in sac.critic.named_parameters()]
+    first = {names.index("first.weight"): "weight", names.index("first.bias"): "bias"}
+    state = {i: dict(st) for i, st in new["critic_opt"]["state"].items()}
+    for i, kind in first.items():  # the old first layer's Adam moments are laid out like its weight
+        for k in ("exp_avg", "exp_avg_sq"):
+            m = state[i][k]
+            state[i][k] = (m.view(n, hidden, -1).transpose(1, 2) if kind == "weight" else m.view(n, 1, hidden)).clone()
+    old_opt = {**new["critic_opt"], "state": state}
+    old = {**new, "critic": to_old(new["critic"]), "critic_target": to_old(new["critic_target"]), "critic_opt": old_opt}
+    assert "first.weight" not in old["critic"] and old["critic"]["hidden.0.weight"].shape == (n, 7, hidden)
+    other = SAC(SACConfig(), 5, 2)
+    other.load_state_dict(old)
+    for k, v in sac.critic.state_dict().items():
+        assert torch.equal(v, other.critic.state_dict()[k]), k
+    assert torch.equal(TwinCritic.upgrade_first_layer(old["critic"]["hidden.0.weight"]), new["critic"]["first.weight"])
+    got = other.critic_opt.state_dict()["state"]
+    for i in first:
+        for k in ("exp_avg", "exp_avg_sq"):
+            assert torch.equal(got[i][k], new["critic_opt"]["state"][i][k])
+    with torch.no_grad():
+        assert torch.equal(other.critic(b["state"], None, b["action"]), sac.critic(b["state"], None, b["action"]))

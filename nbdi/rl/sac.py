@@ -212,11 +212,19 @@ class SAC:
 
     def load_state_dict(self, d: dict) -> None:
         self.actor.load_state_dict(d["actor"])
-        self.critic.load_state_dict(d["critic"])
-        self.critic_target.load_state_dict(d["critic_target"])
+        old_layout = "first.weight" not in d["critic"]
+        self.critic.load_state_dict(TwinCritic.upgrade_state_dict(d["critic"]))
+        self.critic_target.load_state_dict(TwinCritic.upgrade_state_dict(d["critic_target"]))
         with torch.no_grad():
             self.log_omega.copy_(d["log_omega"])
         self.actor_opt.load_state_dict(d["actor_opt"])
-        self.critic_opt.load_state_dict(d["critic_opt"])
+        critic_opt = d["critic_opt"]
+        if old_layout:  # same parameter order; the first layer's Adam moments change shape too
+            names = [name for name, _ in self.critic.named_parameters()]
+            first = {names.index("first.weight"), names.index("first.bias")}
+            critic_opt = {**critic_opt, "state": {
+                i: {k: (TwinCritic.upgrade_first_layer(v) if i in first and k.startswith("exp_avg") else v)
+                    for k, v in st.items()} for i, st in critic_opt["state"].items()}}
+        self.critic_opt.load_state_dict(critic_opt)
         self.omega_opt.load_state_dict(d["omega_opt"])
         self.updates = int(d["updates"])
