@@ -474,3 +474,22 @@ def test_old_critic_checkpoints_load():
             assert torch.equal(got[i][k], new["critic_opt"]["state"][i][k])
     with torch.no_grad():
         assert torch.equal(other.critic(b["state"], None, b["action"]), sac.critic(b["state"], None, b["action"]))
+
+
+def test_old_checkpoints_take_the_episode_count_from_the_metrics(tmp_path):
+    """A checkpoint without an episode count (written before session 4) resumes with the count
+    of the metrics row logged at its env step, not from 0."""
+    from nbdi.rl.train import Learner, RLConfig, train_rl
+
+    cfg = RLConfig(env="Pendulum-v1", method="sac", steps=1200, envs=2, seed=0, learning_starts=400,
+                   log_interval=400, eval_interval=1200, eval_episodes=1, checkpoint_interval=1200)
+    train_rl(cfg, tmp_path / "run", progress=False)
+    ck_path = tmp_path / "run" / "checkpoints" / "last.pt"
+    ck = torch.load(ck_path, weights_only=False)
+    logged = int(read_metrics(tmp_path / "run")[-1]["episodes"])
+    assert ck["episodes"] == logged == 6  # 1200 env steps over 2 envs, 200-step episodes
+    del ck["episodes"]
+    torch.save(ck, ck_path)
+    learner = Learner(cfg)
+    learner.load(ck_path.parent)
+    assert learner.episodes_before == logged

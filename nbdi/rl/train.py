@@ -230,11 +230,24 @@ class Learner:
         self.replay.load(ckpt_dir / ck["replay"])
         self.env_steps, self.choices = int(ck["env_steps"]), int(ck["choices"])
         # training episodes finished before the checkpoint (the collector counts from 0 again)
-        self.episodes_before = int(ck.get("episodes", 0))
+        self.episodes_before = int(ck["episodes"]) if "episodes" in ck else self._episodes_logged(ckpt_dir.parent)
         self.update_credit = float(ck["update_credit"])
         self.episode_offset = int(ck["episode_offset"])
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
+
+
+    def _episodes_logged(self, run_dir: Path) -> int:
+        """Checkpoints of runs before session 4 hold no episode count: the metrics row logged at
+        the checkpoint's env step has it (0 when there is none)."""
+        from ..runs import read_metrics
+
+        try:
+            rows = read_metrics(run_dir)
+        except OSError:
+            return 0
+        at = [r for r in rows if r.get("env_steps") == str(self.env_steps) and r.get("episodes")]
+        return int(float(at[-1]["episodes"])) if at else 0
 
 
 def _length_histogram(lengths: list[int], horizon: int) -> dict[str, float]:
