@@ -137,7 +137,9 @@ def curves(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return x, mean, np.nan_to_num(half)
 
 
-def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str) -> None:
+def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np.inf, np.inf)) -> None:
+    """Mean and 95 % CI over seeds; the band is clipped to ``bounds`` (a success rate's t
+    interval over 3 seeds can reach far outside [0, 1])."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -153,7 +155,8 @@ def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str) -> None:
         if not ok.any():
             continue
         line, = ax.plot(x[ok], m[ok], label=f"{METHOD_NAMES[method]} ({len(runs)} seeds)")
-        ax.fill_between(x[ok], (m - h)[ok], (m + h)[ok], alpha=0.2, color=line.get_color())
+        lo, hi = np.clip(m - h, *bounds), np.clip(m + h, *bounds)
+        ax.fill_between(x[ok], lo[ok], hi[ok], alpha=0.2, color=line.get_color())
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
     ax.set_title(env)
@@ -205,7 +208,7 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
         for key, ylabel in ((("eval_success", "evaluation success rate"), ("success", "training success rate"))
                             if has_success else (("eval_return", "evaluation return"), ("return", "training return"))):
             p = out / f"curves_{slug}_{key}.png"
-            _plot(groups, e, key, p, ylabel)
+            _plot(groups, e, key, p, ylabel, bounds=(0.0, 1.0) if key.endswith("success") else (-np.inf, np.inf))
             plots.append(str(p))
     return {"out": str(out), "results": results_md, "skill_lengths": skills_md, "plots": plots}
 
