@@ -293,3 +293,10 @@ def test_direct_sequential_equals_modules():
     assert torch.equal(out, ref)
     assert all(torch.equal(a, b) for a, b in zip(g_direct, g_plain))
     assert list(direct.state_dict()) == list(plain.state_dict())
+    with torch.no_grad():  # in-place ReLUs without autograd, and the frozen form: the same numbers
+        assert torch.equal(direct(x), ref) and torch.equal(direct.frozen()(x), ref)
+        leading = DirectSequential(nn.ReLU(), nn.Linear(3, 2))
+        y = torch.randn(4, 3)
+        y0 = y.clone()
+        leading.frozen()(y)
+        assert torch.equal(y, y0)  # a leading ReLU never writes into the caller's input

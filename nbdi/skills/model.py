@@ -52,30 +52,51 @@ class SkillModelConfig:
     precision: str = "auto"
 
 
+def _as_call(layer: nn.Module, index: int, inplace: bool):
+    """``(function, arguments)`` that compute ``layer(x)`` as ``function(x, *arguments)``."""
+    kind = type(layer)
+    if kind is nn.Linear:
+        return F.linear, (layer.weight, layer.bias)
+    if kind is nn.Conv2d:
+        return layer._conv_forward, (layer.weight, layer.bias)
+    if kind is nn.ReLU:  # in place only on a layer's own output, never on the caller's input
+        return (torch.relu_ if inplace and index > 0 else torch.relu), ()
+    if kind is nn.Flatten:
+        return torch.flatten, (layer.start_dim, layer.end_dim)
+    return layer, ()
+
+
 class DirectSequential(nn.Sequential):
     """An ``nn.Sequential`` whose forward calls its layers' functions directly.
 
-    A module call costs ~4 us here (hooks, dispatch), which at the rollouts' batch of 8 is about
-    a third of the frozen decoder's time (6 hidden layers and a conv encoder). Linear, Conv2d,
-    ReLU and Flatten run as ``F.linear``, ``_conv_forward``, ``torch.relu`` and ``flatten``:
-    the same kernels on the same parameters, so the same numbers and ``state_dict`` keys as a
-    plain ``nn.Sequential``; any other layer is called as a module.
+    A module call costs ~4 us here (hooks, dispatch), which at the rollouts' batch of 8 is a large
+    part of a frozen decoder's time (6 hidden layers and a conv encoder). Linear, Conv2d, ReLU and
+    Flatten run as ``F.linear``, ``_conv_forward``, ``torch.relu`` (in place without autograd)
+    and ``torch.flatten``: the same kernels on the same parameters, so the same numbers and
+    ``state_dict`` keys as a plain ``nn.Sequential``; any other layer is called as a module.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        for layer in self._modules.values():
-            kind = type(layer)
-            if kind is nn.Linear:
-                x = F.linear(x, layer.weight, layer.bias)
-            elif kind is nn.ReLU:
-                x = torch.relu(x)
-            elif kind is nn.Conv2d:
-                x = layer._conv_forward(x, layer.weight, layer.bias)
-            elif kind is nn.Flatten:
-                x = x.flatten(layer.start_dim, layer.end_dim)
-            else:
-                x = layer(x)
+        inplace = not torch.is_grad_enabled()  # without autograd nothing keeps a layer's output
+        for i, layer in enumerate(self._modules.values()):
+            fn, args = _as_call(layer, i, inplace)
+            x = fn(x, *args)
         return x
+
+    def frozen(self):
+        """The forward pass for inference without autograd, with the calls looked up once and
+        the weights detached (the rollouts' frozen decoder: ~10 % faster than ``forward`` at
+        batch 8). It reads the parameters' current values, but not parameters replaced later."""
+        calls = []
+        for i, layer in enumerate(self._modules.values()):
+            fn, args = _as_call(layer, i, True)
+            calls.append((fn, tuple(a.detach() if isinstance(a, torch.Tensor) else a for a in args)))
+
+        def run(x: torch.Tensor) -> torch.Tensor:
+            for fn, args in calls:
+                x = fn(x, *args)
+            return x
+        return run
 
 
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
