@@ -300,3 +300,5 @@ def test_direct_sequential_equals_modules():
         y0 = y.clone()
         leading.frozen()(y)
         assert torch.equal(y, y0)  # a leading ReLU never writes into the caller's input
+        DirectSequential(nn.Flatten(), nn.ReLU()).frozen()(y)
+        assert torch.equal(y, y0)  # nor into a view of it

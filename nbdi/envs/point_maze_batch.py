@@ -78,7 +78,6 @@ class PointMazeStepper:
         self.radius = np.array([env.success_distance for env in self.raw])
         self.own_limits = np.array([env.max_episode_steps for env in self.raw])
         self.goals = np.array([env.goal_xy for env in self.raw], dtype=np.float64)
-        self.state = np.empty((n, 4), np.float32)
 
     def sync(self, i: int, view: np.ndarray) -> None:
         """Take environment ``i``'s stacked view and goal after its own ``reset``."""
@@ -88,7 +87,7 @@ class PointMazeStepper:
 
     def step(self, actions: np.ndarray):
         actions = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
-        state = self.state
+        state = np.empty((len(self.sims), 4), np.float32)
         for i, (model, data, frame_skip) in enumerate(self.sims):
             qvel = self.qvel[i]
             v0, v1 = qvel  # PointEnv._clip_velocity (a no-op inside +-5)
@@ -110,4 +109,4 @@ class PointMazeStepper:
         self.codes = self.codes[1:] + [self.renderer.codes(xy_to_uv(state[:, :2].astype(np.float64), self.layout))]
         views = self.renderer.stack(self.codes)
         infos = [{"success": s} for s in success.tolist()]
-        return state.copy(), views, success.astype(np.float64), success, truncated, infos
+        return state, views, success.astype(np.float64), success, truncated, infos

@@ -212,8 +212,9 @@ class SAC:
 
     def load_state_dict(self, d: dict) -> None:
         self.actor.load_state_dict(d["actor"])
-        old_layout = "first.weight" not in d["critic"]
-        self.critic.load_state_dict(TwinCritic.upgrade_state_dict(d["critic"]))
+        critic = TwinCritic.upgrade_state_dict(d["critic"])
+        old_layout = critic is not d["critic"]
+        self.critic.load_state_dict(critic)
         self.critic_target.load_state_dict(TwinCritic.upgrade_state_dict(d["critic_target"]))
         with torch.no_grad():
             self.log_omega.copy_(d["log_omega"])

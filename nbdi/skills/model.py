@@ -52,15 +52,16 @@ class SkillModelConfig:
     precision: str = "auto"
 
 
-def _as_call(layer: nn.Module, index: int, inplace: bool):
-    """``(function, arguments)`` that compute ``layer(x)`` as ``function(x, *arguments)``."""
+def _as_call(layer: nn.Module, inplace: bool):
+    """``(function, arguments)`` that compute ``layer(x)`` as ``function(x, *arguments)``;
+    ``inplace``: ``x`` is a fresh output nothing else reads, so a ReLU may overwrite it."""
     kind = type(layer)
     if kind is nn.Linear:
         return F.linear, (layer.weight, layer.bias)
     if kind is nn.Conv2d:
         return layer._conv_forward, (layer.weight, layer.bias)
-    if kind is nn.ReLU:  # in place only on a layer's own output, never on the caller's input
-        return (torch.relu_ if inplace and index > 0 else torch.relu), ()
+    if kind is nn.ReLU:
+        return (torch.relu_ if inplace else torch.relu), ()
     if kind is nn.Flatten:
         return torch.flatten, (layer.start_dim, layer.end_dim)
     return layer, ()
@@ -77,9 +78,21 @@ class DirectSequential(nn.Sequential):
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        inplace = not torch.is_grad_enabled()  # without autograd nothing keeps a layer's output
-        for i, layer in enumerate(self._modules.values()):
-            fn, args = _as_call(layer, i, inplace)
+        return self._run(self._calls(inplace=not torch.is_grad_enabled()), x)
+
+    def _calls(self, inplace: bool) -> list:
+        """The layers' ``(function, arguments)``. ``inplace`` (no autograd, so nothing keeps a
+        layer's output): a ReLU right after a Linear or Conv2d overwrites that layer's fresh
+        output; never the caller's input, nor a view of it (Flatten)."""
+        calls, fresh = [], False
+        for layer in self._modules.values():
+            calls.append(_as_call(layer, inplace and fresh))
+            fresh = type(layer) in (nn.Linear, nn.Conv2d)
+        return calls
+
+    @staticmethod
+    def _run(calls, x: torch.Tensor) -> torch.Tensor:
+        for fn, args in calls:
             x = fn(x, *args)
         return x
 
@@ -87,16 +100,9 @@ class DirectSequential(nn.Sequential):
         """The forward pass for inference without autograd, with the calls looked up once and
         the weights detached (the rollouts' frozen decoder: ~10 % faster than ``forward`` at
         batch 8). It reads the parameters' current values, but not parameters replaced later."""
-        calls = []
-        for i, layer in enumerate(self._modules.values()):
-            fn, args = _as_call(layer, i, True)
-            calls.append((fn, tuple(a.detach() if isinstance(a, torch.Tensor) else a for a in args)))
-
-        def run(x: torch.Tensor) -> torch.Tensor:
-            for fn, args in calls:
-                x = fn(x, *args)
-            return x
-        return run
+        calls = [(fn, tuple(a.detach() if isinstance(a, torch.Tensor) else a for a in args))
+                 for fn, args in self._calls(inplace=True)]
+        return lambda x: self._run(calls, x)
 
 
 def mlp(inp: int, hidden: int, layers: int, out: int) -> nn.Sequential:
