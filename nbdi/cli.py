@@ -39,10 +39,25 @@ def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     parser.add_argument("--version", action="version", version=f"nbdi {__version__}")
+    parser.add_argument("--threads", type=_positive_int, metavar="N",
+                        help="torch threads for this command (default: torch's own, one per core). "
+                             "Use 1 when two nbdi commands share the machine: at small batches two "
+                             "commands each on all cores slow each other down many times over. A "
+                             "config's own 'threads' value (rl, skills, novelty) takes precedence.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMAND_MODULES:
         importlib.import_module(module).add_commands(sub)
     return parser
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
 
 
 def add_group(sub, name: str, help: str, description: str, metavar: str = "SUBCOMMAND"):
@@ -90,6 +105,10 @@ def main(argv: list[str] | None = None) -> int:
         # a group without a subcommand prints that group's help
         (getattr(args, "group_parser", None) or parser).print_help()
         return 0 if args.command is None else 2
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     try:
         return int(args.func(args) or 0)
     except (DatasetError, ConfigError, RunFolderError, ValueError) as exc:

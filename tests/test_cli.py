@@ -122,3 +122,18 @@ def test_synthetic_t_junction(tmp_path):
     j = meta["junction_step"]
     assert np.sign(ep["actions"][j + 1, 0]) == meta["turn"] and ep["actions"][: j, 1].min() > 0.5
     ds.close()
+
+
+def test_threads_option_sets_torch_threads_and_rejects_nonsense(native_file, capsys):
+    import torch
+
+    before = torch.get_num_threads()
+    try:
+        assert main(["--threads", "1", "data", "inspect", str(native_file)]) == 0
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+    for bad in ("0", "two"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["--threads", bad, "data", "inspect", "x"])
+        assert "expected a whole number >= 1" in capsys.readouterr().err
