@@ -12,7 +12,9 @@
     without and with compile. Target: at least 3x.
 (b) Skill rollouts on the 40x40 maze: 8 PointMaze environments in lock-step, the skill decoder
     (views + state, closed loop) batched across them, the policy choosing new skills at once
-    when one ends. Env steps per second; target at least 10,000.
+    when one ends (the training loop's collector, executor and policy, without updates), with
+    the networks on PyTorch and on ONNX Runtime (``executor: torch | onnxruntime``). Env steps
+    per second; target at least 10,000.
 """
 
 from __future__ import annotations
@@ -144,14 +146,16 @@ def updates_per_s(variants: dict, seconds: float, rounds: int = 8) -> dict[str, 
     return {name: float(np.median(r)) for name, r in rates.items()}
 
 
-def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: int = 8) -> tuple[float, float, float]:
+def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: int = 8,
+                              backend: str = "auto") -> tuple[float, float, float]:
+    """Env steps/s of the training loop's rollouts (the collector, the executor and the policy of
+    :class:`~nbdi.rl.train.Learner`, on ``backend``), no updates; then the environments alone."""
     import gymnasium as gym
 
     import nbdi.envs  # noqa: F401
     from nbdi.novelty.data import Normaliser
     from nbdi.rl.collector import EnvBatch, SMDPCollector
-    from nbdi.rl.networks import GaussianActor
-    from nbdi.rl.train import SkillExecutor
+    from nbdi.rl.executor import RolloutPolicy, make_skill_executor
     from nbdi.skills.model import SkillModel, SkillModelConfig
 
     if skills_run:
@@ -162,18 +166,17 @@ def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: in
     else:  # an untrained model of the maze shapes: the same cost per step
         model = SkillModel(SkillModelConfig(), 4, 2, termination=True, image_shape=(32, 32, 6))
         norm, horizon = Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), 30
-    actor = GaussianActor.from_skill_prior(model)
+    sac = SAC(SACConfig(), 4, model.cfg.latent_dim, model.image_shape, skill_model=model)
+    policy = RolloutPolicy(sac, model.image_shape, backend)
     envs = EnvBatch(lambda i: gym.make("nbdi/Maze40-v0"), n_envs, seed=0)
-    col = SMDPCollector(envs, SkillExecutor(model), horizon=horizon, gamma=0.99 ** 0.1, choice_dim=10,
-                        preprocess=norm)
+    col = SMDPCollector(envs, make_skill_executor(model, backend), horizon=horizon, gamma=0.99 ** 0.1,
+                        choice_dim=model.cfg.latent_dim, preprocess=norm)
     col.reset()
 
     def lockstep():
         idx = np.flatnonzero(col.need_choice)
         if len(idx):
-            with torch.no_grad():
-                mu, ls = actor(torch.from_numpy(col.state[idx]), torch.from_numpy(col.view[idx]))
-                col.set_choices(idx, (mu + ls.exp() * torch.randn_like(mu)).numpy())
+            col.set_choices(idx, policy.choose(col.state[idx], col.view[idx]))
         return col.step()
 
     for _ in range(50):
@@ -220,13 +223,14 @@ def main() -> None:
         print(f"    {'fp32 matrix products alone':30s} {floor:7.2f} ms per update: at most {1e3 / floor:.0f} "
               f"updates/s{bound} (fp32)")
     print("  (target: 3x stable-baselines3)")
-    sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run)
-    print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{' (' + skills_run + ')' if skills_run else ''}: "
-          f"{sps:7.0f} env steps/s (target 10,000); environments alone {env_only:7.0f} steps/s; "
-          f"mean skill length {mean_k:.1f}")
+    where = f" ({skills_run})" if skills_run else ""
+    for backend in ("torch", "onnxruntime"):
+        sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run, backend=backend)
+        print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{where}, {backend}: {sps:7.0f} env steps/s "
+              f"(target 10,000); environments alone {env_only:7.0f} steps/s; mean skill length {mean_k:.1f}")
     # for scale: the per-call costs of the decoder and the policy are spread over more environments
     sps32, env32, _ = skill_rollout_steps_per_s(seconds, skills_run, n_envs=32)
-    print(f"    the same with 32 envs: {sps32:7.0f} env steps/s; environments alone {env32:7.0f} steps/s")
+    print(f"    the same with 32 envs (onnxruntime): {sps32:7.0f} env steps/s; environments alone {env32:7.0f} steps/s")
 
 
 if __name__ == "__main__":

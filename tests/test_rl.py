@@ -493,3 +493,41 @@ def test_old_checkpoints_take_the_episode_count_from_the_metrics(tmp_path):
     learner = Learner(cfg)
     learner.load(ck_path.parent)
     assert learner.episodes_before == logged
+
+
+@pytest.mark.parametrize("skills", [True, False])
+def test_onnx_rollout_policy_follows_the_live_weights(skills):
+    """The rollouts' policy on ONNX Runtime gives the torch backend's choices (the same random
+    draws, outputs up to float rounding), also after training changed the weights, and the
+    frozen prior's outputs."""
+    from nbdi.rl.executor import RolloutPolicy
+    from nbdi.skills.model import SkillModel, SkillModelConfig
+
+    torch.manual_seed(0)
+    shape = (16, 16, 6)
+    model = SkillModel(SkillModelConfig(conv_channels=[4, 8]), 4, 2, image_shape=shape) if skills else None
+    sac = SAC(SACConfig(), 4, 10 if skills else 2, shape, skill_model=model)
+    fast, ref = RolloutPolicy(sac, shape, "onnxruntime"), RolloutPolicy(sac, shape, "torch")
+    assert fast.policy is not None and ref.policy is None
+    rng = np.random.default_rng(0)
+    state = rng.standard_normal((5, 4)).astype(np.float32)
+    view = rng.integers(0, 256, (5, *shape), dtype=np.uint8)
+
+    def same_choices():
+        for deterministic in (True, False):
+            torch.manual_seed(1)
+            a = fast.choose(state, view, deterministic=deterministic)
+            torch.manual_seed(1)
+            b = ref.choose(state, view, deterministic=deterministic)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
+        return b
+
+    before = same_choices()
+    with torch.no_grad():  # training moves the weights in place
+        for p in sac.actor.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    after = same_choices()
+    assert np.abs(after - before).max() > 1e-3
+    if skills:
+        for x, y in zip(fast.prior_outputs(state, view), ref.prior_outputs(state, view)):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-5)

@@ -252,11 +252,13 @@ def test_probe_command_and_errors(tmp_path, capsys):
     assert "reads states of size 3, the environment gives 2" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("backend", ["torch", "onnxruntime"])
 @pytest.mark.parametrize("termination, image_shape", [(True, (16, 16, 6)), (False, (16, 16, 6)), (True, None)])
-def test_skill_executor_equals_decode(termination, image_shape):
-    """The rollouts' frozen executor gives exactly the model's decode (actions and termination
-    probabilities), with and without views and a termination head."""
-    from nbdi.rl.executor import SkillExecutor
+def test_skill_executor_equals_decode(termination, image_shape, backend):
+    """The rollouts' frozen executor gives the model's decode (actions and termination
+    probabilities), with and without views and a termination head: exactly on torch, up to float
+    rounding on ONNX Runtime (other kernels)."""
+    from nbdi.rl.executor import make_skill_executor
 
     torch.manual_seed(0)
     model = SkillModel(SkillModelConfig(conv_channels=[4, 8]), 4, 2, termination=termination,
@@ -265,15 +267,41 @@ def test_skill_executor_equals_decode(termination, image_shape):
     z = rng.standard_normal((8, model.cfg.latent_dim)).astype(np.float32)
     state = rng.standard_normal((8, 4)).astype(np.float32)
     view = rng.integers(0, 256, (8, *image_shape), dtype=np.uint8) if image_shape else None
-    actions, p_end = SkillExecutor(model)(z, state, view)
+    executor = make_skill_executor(model, backend)
+    assert executor.backend == backend
+    actions, p_end = executor(z, state, view)
     with torch.no_grad():
         ref_a, ref_logit = model.decode(torch.from_numpy(z), torch.from_numpy(state),
                                         torch.from_numpy(view) if image_shape else None)
-    np.testing.assert_array_equal(actions, ref_a.numpy())
+    same = np.testing.assert_array_equal if backend == "torch" else \
+        (lambda x, y: np.testing.assert_allclose(x, y, rtol=0, atol=1e-5))
+    assert actions.shape == (8, 2) and actions.dtype == np.float32 and p_end.dtype == np.float32
+    same(actions, ref_a.numpy())
     if termination:
-        np.testing.assert_array_equal(p_end, torch.sigmoid(ref_logit).numpy())
+        same(p_end, torch.sigmoid(ref_logit).numpy())
     else:
         np.testing.assert_array_equal(p_end, np.zeros(8, np.float32))
+    # a one-row batch too (the ONNX graph's batch dimension is free)
+    a1, _ = executor(z[:1], state[:1], view[:1] if image_shape else None)
+    np.testing.assert_allclose(a1, ref_a.numpy()[:1], rtol=0, atol=1e-5)
+
+
+def test_make_skill_executor_backends():
+    from torch import nn
+
+    from nbdi.rl.executor import OnnxSkillExecutor, SkillExecutor, make_skill_executor
+
+    model = SkillModel(SkillModelConfig(conv_channels=[4, 8]), 4, 2, image_shape=(16, 16, 3)).eval()
+    assert type(make_skill_executor(model, "torch")) is SkillExecutor
+    assert type(make_skill_executor(model, "auto")) is OnnxSkillExecutor
+    assert type(make_skill_executor(model, "onnxruntime")) is OnnxSkillExecutor
+    with pytest.raises(ValueError, match="executor must be one of"):
+        make_skill_executor(model, "tensorrt")
+    # a layer without an ONNX translation: auto falls back to torch, onnxruntime says which layer
+    model.decoder[1] = nn.Tanh()
+    assert type(make_skill_executor(model, "auto")) is SkillExecutor
+    with pytest.raises(ValueError, match="decoder.1: layer Tanh"):
+        make_skill_executor(model, "onnxruntime")
 
 
 def test_direct_sequential_equals_modules():

@@ -2,10 +2,16 @@
 all environments of a lock-step in one batched call (SPEC stage 5).
 
 At the rollouts' batch of 8 every call is overhead-bound (a 4x4 conv on 8 views costs ~50 us of
-setup for ~10 us of arithmetic). So the executor runs the decoder's layers as plain calls on
-their weights (``DirectSequential.frozen``: no module dispatch, ReLUs in place), with one
-concatenation of ``[z, state, view features]`` where :meth:`SkillModel.decode` makes two. The
-numbers are ``decode``'s (the same kernels on the same weights, in the same order; tested).
+setup for ~10 us of arithmetic). Two backends:
+
+- ``torch``: the decoder's layers as plain calls on their weights (``DirectSequential.frozen``:
+  no module dispatch, ReLUs in place), with one concatenation of ``[z, state, view features]``
+  where :meth:`SkillModel.decode` makes two. Exactly ``decode``'s numbers (the same kernels on
+  the same weights, in the same order; tested).
+- ``onnxruntime``: the whole decoder as one ONNX Runtime graph (:mod:`nbdi.rl.onnx_nets`),
+  ~2.5x faster per call; ``decode``'s numbers up to float rounding (~1e-6, tested).
+
+``make_skill_executor(model, "auto")`` takes onnxruntime when it is installed.
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ import torch
 
 from ..images import image_to_nchw
 
+BACKENDS = ("auto", "torch", "onnxruntime")
+
 
 class SkillExecutor:
     """``executor(z, state, view) -> (actions, p_terminate)`` for
@@ -26,6 +34,8 @@ class SkillExecutor:
     decoder reads no views) as NumPy arrays; the termination probability is 0 for a model
     without a termination head (SPiRL), so its skills run for ``H`` steps.
     """
+
+    backend = "torch"
 
     def __init__(self, model):
         self.model = model.eval()
@@ -51,3 +61,99 @@ class SkillExecutor:
         a, logit = self.decode(torch.from_numpy(z), torch.from_numpy(state), img)
         p = torch.sigmoid(logit).numpy() if logit is not None else np.zeros(len(z), np.float32)
         return a.numpy(), p
+
+
+class OnnxSkillExecutor:
+    """:class:`SkillExecutor`'s interface, with the decoder run by ONNX Runtime."""
+
+    backend = "onnxruntime"
+
+    def __init__(self, model):
+        from .onnx_nets import OnnxDecoder
+
+        self.model = model.eval()
+        self.decoder = OnnxDecoder(model)
+        self.action_dim, self.termination = model.action_dim, model.termination
+
+    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]):
+        out = self.decoder(z, state, view)
+        if not self.termination:
+            return out, np.zeros(len(out), np.float32)
+        # sigmoid in float32, as torch.sigmoid
+        return out[:, :self.action_dim], 1.0 / (1.0 + np.exp(-out[:, self.action_dim]))
+
+
+def _onnx(backend: str, what) -> bool:
+    """Whether ``what`` runs on ONNX Runtime for ``backend`` (an error for a bad name, or for
+    ``onnxruntime`` without the packages)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"executor must be one of {', '.join(BACKENDS)}, got '{backend}'")
+    if backend == "torch":
+        return False
+    from .onnx_nets import available
+
+    if not available():
+        if backend == "onnxruntime":
+            raise ValueError(f"executor onnxruntime ({what}): the onnxruntime and onnx packages are not "
+                             "installed (pip install onnxruntime onnx)")
+        return False
+    return True
+
+
+def make_skill_executor(model, backend: str = "auto"):
+    """The executor of ``model`` on ``backend``: ``torch``, ``onnxruntime`` or ``auto``
+    (onnxruntime if it is installed and can express the decoder, else torch)."""
+    if not _onnx(backend, "the skill decoder"):
+        return SkillExecutor(model)
+    try:
+        return OnnxSkillExecutor(model)
+    except ValueError:
+        if backend == "onnxruntime":
+            raise
+        return SkillExecutor(model)  # a decoder layer without an ONNX translation
+
+
+class RolloutPolicy:
+    """The SAC policy's choices and the frozen skill prior's outputs during rollouts, for
+    :class:`~nbdi.rl.train.Learner`. On ``onnxruntime`` the networks' forward passes run as
+    ONNX Runtime graphs, the policy's on its live weights (training changes them after every
+    update); the sampling stays in PyTorch (:meth:`SAC.sample_from`), so the random draws are
+    those of the torch backend. Gradients never flow through here: training uses the modules."""
+
+    def __init__(self, sac, image_shape=None, backend: str = "auto"):
+        self.sac = sac
+        self.uses_images = image_shape is not None
+        self.policy = self.prior = None
+        if _onnx(backend, "the policy"):
+            from .onnx_nets import OnnxGaussian
+
+            try:
+                self.policy = OnnxGaussian(sac.actor.obs, sac.actor.net, image_shape, weights="inputs")
+                if sac.prior is not None:
+                    self.prior = OnnxGaussian(sac.prior.prior_obs, sac.prior.prior, image_shape)
+            except ValueError:
+                if backend == "onnxruntime":
+                    raise
+                self.policy = self.prior = None
+
+    def _tensors(self, state, view):
+        s = torch.from_numpy(np.ascontiguousarray(state, np.float32))
+        v = torch.from_numpy(view) if (self.uses_images and view is not None) else None
+        return s, v
+
+    @torch.no_grad()
+    def choose(self, state: np.ndarray, view: Optional[np.ndarray], *, deterministic: bool = False) -> np.ndarray:
+        """Choices ``u`` for these observations (sampled, or the mean)."""
+        if self.policy is None:
+            return self.sac.sample(*self._tensors(state, view), deterministic=deterministic)[0].numpy()
+        mu, logstd = self.policy(state, view)
+        return self.sac.sample_from(torch.from_numpy(mu), torch.from_numpy(logstd),
+                                    deterministic=deterministic)[0].numpy()
+
+    @torch.no_grad()
+    def prior_outputs(self, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """The frozen skill prior's ``(mu, logstd)`` (skill SAC only)."""
+        if self.prior is None:
+            mu, logstd = self.sac.prior_dist(*self._tensors(state, view))
+            return mu.numpy(), logstd.numpy()
+        return self.prior(state, view)

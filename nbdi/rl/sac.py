@@ -114,6 +114,10 @@ class SAC:
     def sample(self, state, image=None, *, deterministic: bool = False):
         """``u`` and its divergence ``D(s)`` (differentiable); ``u`` is squashed for flat SAC."""
         mu, logstd = self.actor(state, image)
+        return self.sample_from(mu, logstd, deterministic=deterministic)
+
+    def sample_from(self, mu: torch.Tensor, logstd: torch.Tensor, *, deterministic: bool = False):
+        """:meth:`sample` from the policy's outputs ``(mu, logstd)`` (computed elsewhere)."""
         x = mu if deterministic else mu + logstd.exp() * torch.randn_like(mu)
         if self.skills:
             return x, mu, logstd

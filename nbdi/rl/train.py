@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from .collector import EnvBatch, SMDPCollector, split_obs
-from .executor import SkillExecutor  # noqa: F401  (re-exported: nbdi.rl.train.SkillExecutor)
+from .executor import BACKENDS, RolloutPolicy, SkillExecutor, make_skill_executor  # noqa: F401  (SkillExecutor re-exported)
 from .replay import ReplayBuffer
 from .sac import SAC, SACConfig
 
@@ -55,6 +55,10 @@ class RLConfig:
     eval_policy: str = "mean"
     checkpoint_interval: int = 50_000
     threads: int = 0
+    # the frozen skill decoder's backend in the rollouts: "torch" (exactly SkillModel.decode),
+    # "onnxruntime" (~2.5x faster per call at 8 environments; equal up to float rounding) or
+    # "auto" (onnxruntime where installed)
+    executor: str = "auto"
 
 
 def flat_executor(u: np.ndarray, state, view):
@@ -103,6 +107,8 @@ class Learner:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{cfg.method}'")
         if cfg.eval_policy not in ("mean", "sample"):
             raise ValueError(f"eval_policy must be mean or sample, got '{cfg.eval_policy}'")
+        if cfg.executor not in BACKENDS:
+            raise ValueError(f"executor must be one of {', '.join(BACKENDS)}, got '{cfg.executor}'")
         self.cfg = cfg
         make = make_env_fn(cfg)
         self.envs = EnvBatch(make, cfg.envs, derive_seed(cfg.seed, "train-env"))
@@ -131,10 +137,12 @@ class Learner:
             image_shape = tuple(self.skills.meta["image_shape"]) if self.skills.uses_images else None
             self.sac = SAC(cfg.sac, state0.shape[-1], self.skills.latent_dim, image_shape,
                            skill_model=self.skills.model)
-            self.horizon, self.executor = self.skills.horizon, SkillExecutor(self.skills.model)
+            self.horizon = self.skills.horizon
+            self.executor = make_skill_executor(self.skills.model, cfg.executor)
             self.preprocess = self.skills.normaliser
             choice_dim, prior_dim = self.skills.latent_dim, self.skills.latent_dim
         self.uses_images = image_shape is not None
+        self.policy = RolloutPolicy(self.sac, image_shape, cfg.executor)
         self.rng = np.random.default_rng(derive_seed(cfg.seed, "learner"))
         self.episodes_before = 0  # finished training episodes of the runs this one resumed
         self.collector = SMDPCollector(self.envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
@@ -149,23 +157,13 @@ class Learner:
         self.episode_offset = 0
 
     # ------------------------------------------------------------------ acting
-    def _tensors(self, state, view):
-        s = torch.from_numpy(np.ascontiguousarray(state, np.float32))
-        v = torch.from_numpy(view) if (self.uses_images and view is not None) else None
-        return s, v
-
     def choose(self, idx: np.ndarray, state, view, *, deterministic=False, random_actions=False) -> np.ndarray:
         if random_actions:
             return self.rng.uniform(-1, 1, (len(idx), self.collector.choice.shape[1])).astype(np.float32)
-        s, v = self._tensors(state[idx], view[idx] if view is not None else None)
-        with torch.no_grad():
-            return self.sac.sample(s, v, deterministic=deterministic)[0].numpy()
+        return self.policy.choose(state[idx], view[idx] if view is not None else None, deterministic=deterministic)
 
-    @torch.no_grad()
     def _prior_outputs(self, state, view):
-        s, v = self._tensors(state, view)
-        mu, ls = self.sac.prior_dist(s, v)
-        return mu.numpy(), ls.numpy()
+        return self.policy.prior_outputs(state, view)
 
     def store(self, tr: dict) -> int:
         n = len(tr["reward"])

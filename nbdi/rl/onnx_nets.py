@@ -1,0 +1,196 @@
+"""Networks run by ONNX Runtime, for the rollouts' small batches (one call per lock-step).
+
+At the rollouts' batch of 8 PyTorch's eager ops cost far more in dispatch than in arithmetic: a
+4x4 conv on 8 views has ~45 us of fixed cost for ~10 us of work, and the frozen skill decoder
+(three convs, a projection, seven linear layers) is ~13 such calls. ONNX Runtime runs the whole
+graph in one call, with a few us per node and its own conv and GEMM kernels: the same decoder
+runs ~2.5x faster here. The graphs are built directly from the layers (no exporter):
+Linear -> Gemm, Conv2d -> Conv, ReLU -> Relu, Flatten -> Flatten, and the views' scaling of
+:func:`nbdi.images.image_to_nchw` (uint8 NHWC -> float NCHW in [-0.5, 0.5]).
+
+The numbers are those of PyTorch up to float rounding (different kernels sum in a different
+order: ~1e-6 here, tested), not bit-identical; ``executor: torch`` keeps PyTorch's exact path.
+
+``weights``: ``"constant"`` bakes the current weights into the graph (a frozen network: ONNX
+Runtime may pre-pack them); ``"inputs"`` makes every weight a graph input, fed at each call from
+the live parameters (zero-copy NumPy views), for a network that training keeps changing (the
+policy).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+import torch
+from torch import nn
+
+
+def available() -> bool:
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class _Graph:
+    """An ONNX graph under construction: nodes, and weights as constants or named inputs."""
+
+    def __init__(self, weights: str):
+        if weights not in ("constant", "inputs"):
+            raise ValueError(f"weights must be 'constant' or 'inputs', got '{weights}'")
+        self.weights = weights
+        self.nodes, self.constants, self.inputs = [], [], []
+        # weight inputs: (name, layer, attribute), read from the layer at every call
+        self.params: list[tuple[str, nn.Module, str]] = []
+
+    def input(self, name: str, dtype, shape) -> str:
+        from onnx import helper
+
+        self.inputs.append(helper.make_tensor_value_info(name, dtype, shape))
+        return name
+
+    def constant(self, name: str, value) -> str:
+        from onnx import numpy_helper
+
+        self.constants.append(numpy_helper.from_array(np.asarray(value, np.float32), name))
+        return name
+
+    def weight(self, layer: nn.Module, attr: str, name: str) -> str:
+        t = getattr(layer, attr)
+        if self.weights == "constant":
+            return self.constant(name, t.detach().numpy())
+        from onnx import TensorProto
+
+        self.params.append((name, layer, attr))
+        return self.input(name, TensorProto.FLOAT, list(t.shape))
+
+    def node(self, op: str, inputs: list[str], **attrs) -> str:
+        from onnx import helper
+
+        out = f"{op.lower()}{len(self.nodes)}"
+        self.nodes.append(helper.make_node(op, inputs, [out], **attrs))
+        return out
+
+    # ------------------------------------------------------------------ layers
+    def image(self, x: str) -> str:
+        """uint8 ``(B, H, W, C)`` -> float ``(B, C, H, W)`` in [-0.5, 0.5], as image_to_nchw."""
+        from onnx import TensorProto
+
+        x = self.node("Cast", [x], to=TensorProto.FLOAT)
+        x = self.node("Div", [x, self.constant("c255", 255.0)])
+        x = self.node("Sub", [x, self.constant("c0_5", 0.5)])
+        return self.node("Transpose", [x], perm=[0, 3, 1, 2])
+
+    def sequential(self, seq: nn.Sequential, x: str, prefix: str) -> str:
+        for i, layer in enumerate(seq):
+            name = f"{prefix}.{i}"
+            kind = type(layer)
+            if kind is nn.Linear:
+                x = self.node("Gemm", [x, self.weight(layer, "weight", name + ".weight"),
+                                       self.weight(layer, "bias", name + ".bias")], transB=1)
+            elif kind is nn.Conv2d:
+                if (layer.groups != 1 or tuple(layer.dilation) != (1, 1) or layer.padding_mode != "zeros"
+                        or isinstance(layer.padding, str) or layer.bias is None):
+                    raise ValueError(f"{name}: only plain zero-padded Conv2d layers with a bias are supported")
+                ph, pw = layer.padding
+                x = self.node("Conv", [x, self.weight(layer, "weight", name + ".weight"),
+                                       self.weight(layer, "bias", name + ".bias")],
+                              kernel_shape=list(layer.kernel_size), strides=list(layer.stride), pads=[ph, pw, ph, pw])
+            elif kind is nn.ReLU:
+                x = self.node("Relu", [x])
+            elif kind is nn.Flatten and layer.start_dim == 1 and layer.end_dim == -1:
+                x = self.node("Flatten", [x], axis=1)
+            else:
+                raise ValueError(f"{name}: layer {kind.__name__} has no ONNX translation here")
+        return x
+
+    def obs_features(self, enc, state: str, view: Optional[str], prefix: str) -> str:
+        """:class:`~nbdi.skills.model.ObsEncoder`: the state, joined by the view's conv features."""
+        if enc.conv is None:
+            return state
+        feats = self.sequential(enc.conv, self.image(view), prefix + ".conv")
+        feats = self.sequential(enc.proj, feats, prefix + ".proj")
+        return self.node("Concat", [state, feats], axis=1)
+
+    def session(self, outputs: list[tuple[str, int]]):
+        """An ONNX Runtime session of the graph; ``outputs``: ``(tensor, width)`` pairs."""
+        import onnxruntime as ort
+        from onnx import TensorProto, helper
+
+        renamed = []
+        for j, (name, width) in enumerate(outputs):
+            self.nodes.append(helper.make_node("Identity", [name], [f"out{j}"]))
+            renamed.append(helper.make_tensor_value_info(f"out{j}", TensorProto.FLOAT, ["B", width]))
+        graph = helper.make_graph(self.nodes, "nbdi", self.inputs, renamed, self.constants)
+        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+        opts = ort.SessionOptions()
+        # one thread: at a batch of 8 a thread pool's hand-offs cost more than they save, and the
+        # rollouts' other work (physics, PyTorch) runs on the same cores
+        opts.intra_op_num_threads = 1
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts.log_severity_level = 3
+        return ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
+
+
+def _io(graph: _Graph, state_dim: int, image_shape, nz: Optional[int]):
+    from onnx import TensorProto
+
+    z = graph.input("z", TensorProto.FLOAT, ["B", nz]) if nz is not None else None
+    state = graph.input("state", TensorProto.FLOAT, ["B", state_dim])
+    view = graph.input("view", TensorProto.UINT8, ["B", *image_shape]) if image_shape is not None else None
+    return z, state, view
+
+
+class OnnxDecoder:
+    """The frozen decoder of a :class:`~nbdi.skills.model.SkillModel`:
+    ``decoder(z, state, view) -> (E, action_dim [+ 1 termination logit])`` float32, NumPy in
+    and out (``view`` ignored when the model reads none)."""
+
+    def __init__(self, model):
+        g = _Graph("constant")
+        image_shape = model.image_shape if model.dec_obs.conv is not None else None
+        z, state, view = _io(g, model.state_dim, image_shape, model.cfg.latent_dim)
+        feats = g.obs_features(model.dec_obs, state, view, "dec_obs")
+        out = g.sequential(model.decoder, g.node("Concat", [z, feats], axis=1), "decoder")
+        self.width = model.decoder[-1].out_features
+        self.uses_images = image_shape is not None
+        self.session = g.session([(out, self.width)])
+
+    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> np.ndarray:
+        feeds = {"z": np.ascontiguousarray(z, np.float32), "state": np.ascontiguousarray(state, np.float32)}
+        if self.uses_images:
+            feeds["view"] = np.ascontiguousarray(view, np.uint8)
+        return self.session.run(None, feeds)[0]
+
+
+class OnnxGaussian:
+    """A diagonal Gaussian head on an observation encoder: the SAC policy
+    (:class:`~nbdi.rl.networks.GaussianActor`) or a skill model's prior. ``net(features)`` gives
+    ``[mu, raw log-std]``; ``__call__(state, view) -> (mu, logstd)`` NumPy float32, the log-std
+    clamped to [-10, 2] as both modules do. ``weights="inputs"`` (a policy in training): every call
+    reads the parameters' current values."""
+
+    def __init__(self, obs_encoder, net: nn.Sequential, image_shape=None, *, weights: str = "constant"):
+        g = _Graph(weights)
+        image_shape = image_shape if obs_encoder.conv is not None else None
+        _, state, view = _io(g, obs_encoder.state_dim, image_shape, None)
+        out = g.sequential(net, g.obs_features(obs_encoder, state, view, "obs"), "net")
+        width = net[-1].out_features
+        self.dim = width // 2
+        self.uses_images = image_shape is not None
+        self.params = g.params
+        self.session = g.session([(out, width)])
+
+    def __call__(self, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        # the parameters' current values, as zero-copy views (Adam updates them in place)
+        feeds = {name: getattr(layer, attr).detach().numpy() for name, layer, attr in self.params}
+        feeds["state"] = np.ascontiguousarray(state, np.float32)
+        if self.uses_images:
+            feeds["view"] = np.ascontiguousarray(view, np.uint8)
+        out = self.session.run(None, feeds)[0]
+        return out[:, :self.dim], np.clip(out[:, self.dim:], -10.0, 2.0)
