@@ -528,6 +528,10 @@ def test_onnx_rollout_policy_follows_the_live_weights(skills):
             p.add_(0.05 * torch.randn_like(p))
     after = same_choices()
     assert np.abs(after - before).max() > 1e-3
+    # a parameter replaced by a new tensor (not in place) is read too
+    last = sac.actor.net[-1]
+    last.bias = torch.nn.Parameter(last.bias.detach() + 0.5)
+    assert np.abs(same_choices() - after).max() > 1e-3
     if skills:
         for x, y in zip(fast.prior_outputs(state, view), ref.prior_outputs(state, view)):
             np.testing.assert_allclose(x, y, rtol=0, atol=1e-5)

@@ -9,7 +9,7 @@ setup for ~10 us of arithmetic). Two backends:
   where :meth:`SkillModel.decode` makes two. Exactly ``decode``'s numbers (the same kernels on
   the same weights, in the same order; tested).
 - ``onnxruntime``: the whole decoder as one ONNX Runtime graph (:mod:`nbdi.rl.onnx_nets`),
-  ~2.5x faster per call; ``decode``'s numbers up to float rounding (~1e-6, tested).
+  ~2.5x faster per call; ``decode``'s numbers up to float rounding (~1e-6 in the actions, tested).
 
 ``make_skill_executor(model, "auto")`` takes onnxruntime when it is installed.
 """

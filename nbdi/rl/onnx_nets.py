@@ -9,7 +9,8 @@ Linear -> Gemm, Conv2d -> Conv, ReLU -> Relu, Flatten -> Flatten, and the views'
 :func:`nbdi.images.image_to_nchw` (uint8 NHWC -> float NCHW in [-0.5, 0.5]).
 
 The numbers are those of PyTorch up to float rounding (different kernels sum in a different
-order: ~1e-6 here, tested), not bit-identical; ``executor: torch`` keeps PyTorch's exact path.
+order, and the first conv takes the views' scaling into its weights: differences of ~1e-6 in
+the actions, tested), not bit-identical; ``executor: torch`` keeps PyTorch's exact path.
 
 ``weights``: ``"constant"`` bakes the current weights into the graph (a frozen network: ONNX
 Runtime may pre-pack them); ``"inputs"`` makes every weight a graph input, fed at each call from
@@ -84,21 +85,48 @@ class _Graph:
         x = self.node("Sub", [x, self.constant("c0_5", 0.5)])
         return self.node("Transpose", [x], perm=[0, 3, 1, 2])
 
-    def sequential(self, seq: nn.Sequential, x: str, prefix: str) -> str:
-        for i, layer in enumerate(seq):
+    def scaled_image_conv(self, view: str, conv: nn.Conv2d, image_shape, name: str) -> str:
+        """``conv(image(view))`` for constant weights, with the scaling folded into the conv:
+        ``conv(x / 255 - 0.5) = conv_{W / 255, no bias}(x) + (b - 0.5 conv_{W, no bias}(1))``,
+        where ``1`` is an image of ones, zero-padded as the scaled image is, so the second term is
+        a constant map. It saves two passes over the float image (~25 us of ~200 per decoder
+        call), and the transpose runs on the uint8 view."""
+        from onnx import TensorProto
+
+        self._check_conv(conv, name)
+        h, w, c = image_shape
+        weight = conv.weight.detach()
+        with torch.no_grad():
+            ones = torch.ones(1, c, h, w)
+            offset = conv.bias.detach().view(-1, 1, 1) - 0.5 * torch.nn.functional.conv2d(
+                ones, weight, None, conv.stride, conv.padding)[0]
+        x = self.node("Cast", [view], to=TensorProto.FLOAT)
+        x = self.node("Transpose", [x], perm=[0, 3, 1, 2])
+        x = self._conv(x, conv, self.constant(name + ".weight_scaled", (weight / 255.0).numpy()), None)
+        return self.node("Add", [x, self.constant(name + ".offset", offset.numpy())])
+
+    @staticmethod
+    def _check_conv(layer: nn.Conv2d, name: str) -> None:
+        if (layer.groups != 1 or tuple(layer.dilation) != (1, 1) or layer.padding_mode != "zeros"
+                or isinstance(layer.padding, str) or layer.bias is None):
+            raise ValueError(f"{name}: only plain zero-padded Conv2d layers with a bias are supported")
+
+    def _conv(self, x: str, layer: nn.Conv2d, weight: str, bias: Optional[str]) -> str:
+        ph, pw = layer.padding
+        return self.node("Conv", [x, weight] + ([bias] if bias is not None else []),
+                         kernel_shape=list(layer.kernel_size), strides=list(layer.stride), pads=[ph, pw, ph, pw])
+
+    def sequential(self, seq: nn.Sequential, x: str, prefix: str, start: int = 0) -> str:
+        for i, layer in enumerate(seq, start):
             name = f"{prefix}.{i}"
             kind = type(layer)
             if kind is nn.Linear:
                 x = self.node("Gemm", [x, self.weight(layer, "weight", name + ".weight"),
                                        self.weight(layer, "bias", name + ".bias")], transB=1)
             elif kind is nn.Conv2d:
-                if (layer.groups != 1 or tuple(layer.dilation) != (1, 1) or layer.padding_mode != "zeros"
-                        or isinstance(layer.padding, str) or layer.bias is None):
-                    raise ValueError(f"{name}: only plain zero-padded Conv2d layers with a bias are supported")
-                ph, pw = layer.padding
-                x = self.node("Conv", [x, self.weight(layer, "weight", name + ".weight"),
-                                       self.weight(layer, "bias", name + ".bias")],
-                              kernel_shape=list(layer.kernel_size), strides=list(layer.stride), pads=[ph, pw, ph, pw])
+                self._check_conv(layer, name)
+                x = self._conv(x, layer, self.weight(layer, "weight", name + ".weight"),
+                               self.weight(layer, "bias", name + ".bias"))
             elif kind is nn.ReLU:
                 x = self.node("Relu", [x])
             elif kind is nn.Flatten and layer.start_dim == 1 and layer.end_dim == -1:
@@ -107,11 +135,15 @@ class _Graph:
                 raise ValueError(f"{name}: layer {kind.__name__} has no ONNX translation here")
         return x
 
-    def obs_features(self, enc, state: str, view: Optional[str], prefix: str) -> str:
+    def obs_features(self, enc, state: str, view: Optional[str], image_shape, prefix: str) -> str:
         """:class:`~nbdi.skills.model.ObsEncoder`: the state, joined by the view's conv features."""
         if enc.conv is None:
             return state
-        feats = self.sequential(enc.conv, self.image(view), prefix + ".conv")
+        if self.weights == "constant" and type(enc.conv[0]) is nn.Conv2d:
+            first = self.scaled_image_conv(view, enc.conv[0], image_shape, prefix + ".conv.0")
+            feats = self.sequential(enc.conv[1:], first, prefix + ".conv", start=1)
+        else:
+            feats = self.sequential(enc.conv, self.image(view), prefix + ".conv")
         feats = self.sequential(enc.proj, feats, prefix + ".proj")
         return self.node("Concat", [state, feats], axis=1)
 
@@ -155,7 +187,7 @@ class OnnxDecoder:
         g = _Graph("constant")
         image_shape = model.image_shape if model.dec_obs.conv is not None else None
         z, state, view = _io(g, model.state_dim, image_shape, model.cfg.latent_dim)
-        feats = g.obs_features(model.dec_obs, state, view, "dec_obs")
+        feats = g.obs_features(model.dec_obs, state, view, image_shape, "dec_obs")
         out = g.sequential(model.decoder, g.node("Concat", [z, feats], axis=1), "decoder")
         self.width = model.decoder[-1].out_features
         self.uses_images = image_shape is not None
@@ -179,16 +211,27 @@ class OnnxGaussian:
         g = _Graph(weights)
         image_shape = image_shape if obs_encoder.conv is not None else None
         _, state, view = _io(g, obs_encoder.state_dim, image_shape, None)
-        out = g.sequential(net, g.obs_features(obs_encoder, state, view, "obs"), "net")
+        out = g.sequential(net, g.obs_features(obs_encoder, state, view, image_shape, "obs"), "net")
         width = net[-1].out_features
         self.dim = width // 2
         self.uses_images = image_shape is not None
         self.params = g.params
+        self._weights: list = []  # (tensor, NumPy view) of each weight input, as last fed
+        self._feeds: dict = {}
         self.session = g.session([(out, width)])
 
+    def _weight_feeds(self) -> dict:
+        """The parameters' current values, as zero-copy NumPy views: Adam and load_state_dict
+        update them in place, so the views stay valid while the same tensors are the layers'
+        parameters (checked at every call; making the views costs ~3 us each)."""
+        current = [getattr(layer, attr) for _, layer, attr in self.params]
+        if len(current) != len(self._weights) or any(t is not old for t, (old, _) in zip(current, self._weights)):
+            self._weights = [(t, t.detach().numpy()) for t in current]
+            self._feeds = {name: arr for (name, _, _), (_, arr) in zip(self.params, self._weights)}
+        return dict(self._feeds)
+
     def __call__(self, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        # the parameters' current values, as zero-copy views (Adam updates them in place)
-        feeds = {name: getattr(layer, attr).detach().numpy() for name, layer, attr in self.params}
+        feeds = self._weight_feeds()
         feeds["state"] = np.ascontiguousarray(state, np.float32)
         if self.uses_images:
             feeds["view"] = np.ascontiguousarray(view, np.uint8)
