@@ -284,12 +284,14 @@ class FusedSACUpdate:
             return fn(*args)
         import torch._inductor.config as inductor_config
 
-        with inductor_config.patch(fallback_random=True):
-            if fn not in self._compiled_once:
-                self._compiled_once.add(fn)
+        if fn not in self._compiled_once:  # the compiling call: random ops as eager's
+            self._compiled_once.add(fn)
+            with inductor_config.patch(fallback_random=True):
                 return fn(*args)
-            with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
-                return fn(*args)
+        # fallback_random acts at code generation only, and no guard can trigger a recompile
+        # here: the compiled code runs without the config patch (~25 us per call)
+        with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
+            return fn(*args)
 
     def _check_batch(self, b: dict) -> None:
         signature = tuple((k, tuple(t.shape), t.dtype) for k, t in b.items() if t is not None)
