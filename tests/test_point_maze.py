@@ -202,16 +202,25 @@ def test_batched_maze_stepping_matches_the_environments():
 
 
 def test_stacked_views_equal_the_rendered_frames():
-    """MazeViewRenderer.stack (the batched stepper's frame stacking) gives the frames rendered
-    one by one and concatenated on channels, for 2 and 3 frames; codes_of reads a frame's wall
+    """MazeViewRenderer.stack and push (the batched stepper's frame stacking) give the frames
+    rendered one by one and concatenated on channels, for 2 and 3 frames; codes_of reads a frame's wall
     codes back (the agent's disc aside, which every frame shares)."""
     r = MazeViewRenderer(HAND, 16, 4.0)
     rng = np.random.default_rng(0)
     uvs = [rng.uniform(0, 7, (5, 2)) for _ in range(3)]
     frames = [r.render(uv) for uv in uvs]
+    uvs.append(rng.uniform(-3, 10, (5, 2)))  # partly outside the map: outside counts as wall
+    frames.append(r.render(uvs[-1]))
+    h, w = r.walls.shape  # the pixels' cells: floor(uv + offset) in the padded map, clipped to it
+    cols, rows = (np.clip(np.floor(uvs[-1][:, j:j + 1] + r.offsets).astype(int) + r.pad, 0, n - 1)
+                  for j, n in ((0, w), (1, h)))
+    np.testing.assert_array_equal(r._cells(uvs[-1]), (rows * w)[:, :, None] + cols[:, None, :])
     for k in (2, 3):
         np.testing.assert_array_equal(r.stack([r.codes(uv) for uv in uvs[:k]]),
                                       np.concatenate(frames[:k], axis=-1))
+        # stepping: the oldest frame out, the next one in
+        index = r.push(r.stack_index([r.codes(uv) for uv in uvs[:k]]), r.codes(uvs[k]), k)
+        np.testing.assert_array_equal(r.views_of(index, k), np.concatenate(frames[1:k + 1], axis=-1))
     for uv, frame in zip(uvs, frames):
         codes = r.codes(uv)
         assert codes.dtype == np.uint8 and set(np.unique(codes)) <= {0, 1}

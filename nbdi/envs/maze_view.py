@@ -39,13 +39,16 @@ class MazeViewRenderer:
         # (2.5x faster than gathering wall flags, then colours)
         self.cell_rgb = lut[self.walls.view(np.uint8)].reshape(-1, 3)
         self.wall_codes = self.walls.view(np.uint8).reshape(-1)
+        self._padded_offsets = self.offsets + self.pad
         self._stack_lut: dict[int, np.ndarray] = {}
 
     def _cells(self, uv: np.ndarray) -> np.ndarray:
         """``uv (B, 2)`` -> ``(B, S, S)`` flat indices into the padded map."""
         h, w = self.walls.shape
-        cols = np.floor(uv[:, 0:1] + self.offsets[None, :]).astype(np.int64) + self.pad
-        rows = np.floor(uv[:, 1:2] + self.offsets[None, :]).astype(np.int64) + self.pad
+        # floor(uv + offset) + pad, clipped to the map: truncation equals the floor wherever the
+        # sum is >= 0, and below 0 both clip to 0
+        cols = (uv[:, 0:1] + self._padded_offsets).astype(np.intp)
+        rows = (uv[:, 1:2] + self._padded_offsets).astype(np.intp)
         np.clip(cols, 0, w - 1, out=cols)
         np.clip(rows, 0, h - 1, out=rows)
         return (rows * w)[:, :, None] + cols[:, None, :]
@@ -71,19 +74,35 @@ class MazeViewRenderer:
         """The codes of a rendered frame ``(..., size, size, 3)`` (the agent's pixels: any)."""
         return (frame[..., 0] == WALL_RGB[0]).view(np.uint8)
 
-    def stack(self, codes: list[np.ndarray]) -> np.ndarray:
-        """Frames' codes, oldest first, each ``(B, S, S)`` -> views ``(B, S, S, 3k)``, equal to
-        the frames rendered and concatenated on channels."""
-        k = len(codes)
+    # The codes of a stack as one index per pixel: bit i is frame i's code (oldest: bit 0).
+    # Stepping adds a frame with one shift and one or on bytes (push), instead of rebuilding the
+    # index from all k frames.
+    @staticmethod
+    def stack_index(codes: list[np.ndarray]) -> np.ndarray:
+        """Frames' codes, oldest first, each ``(B, S, S)`` -> their stack index (uint8)."""
+        index = codes[0].copy()
+        for i in range(1, len(codes)):
+            index |= codes[i] << i
+        return index
+
+    @staticmethod
+    def push(index: np.ndarray, codes: np.ndarray, k: int) -> np.ndarray:
+        """The index of a ``k``-frame stack after dropping its oldest frame and adding ``codes``."""
+        return (index >> 1) | (codes << (k - 1))
+
+    def views_of(self, index: np.ndarray, k: int) -> np.ndarray:
+        """A ``k``-frame stack index ``(B, S, S)`` -> views ``(B, S, S, 3k)``."""
         if k not in self._stack_lut:
             rows = [np.concatenate([self.lut[(j >> i) & 1] for i in range(k)]) for j in range(2 ** k)]
             self._stack_lut[k] = np.array(rows, np.uint8)
-        index = codes[0].astype(np.intp)
-        for i in range(1, k):
-            index |= codes[i].astype(np.intp) << i
         views = np.take(self._stack_lut[k], index, axis=0)
         views[:, self.agent_mask] = np.tile(np.array(AGENT_RGB, np.uint8), k)
         return views
+
+    def stack(self, codes: list[np.ndarray]) -> np.ndarray:
+        """Frames' codes, oldest first, each ``(B, S, S)`` -> views ``(B, S, S, 3k)``, equal to
+        the frames rendered and concatenated on channels."""
+        return self.views_of(self.stack_index(codes), len(codes))
 
 
 def xy_to_uv(xy: np.ndarray, layout: Layout) -> np.ndarray:

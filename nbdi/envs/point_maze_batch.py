@@ -63,8 +63,10 @@ class PointMazeStepper:
         first = self.raw[0]
         self.layout, self.renderer, self.k = first.layout, first.renderer, first.frame_stack
         n, s = len(self.raw), first.renderer.size
-        # the wall codes of each environment's last k frames, oldest first (MazeViewRenderer.stack)
-        self.codes = [np.zeros((n, s, s), np.uint8) for _ in range(self.k)]
+        if self.k > 8:
+            raise ValueError(f"the batched maze stepper stacks at most 8 frames (one bit each), got {self.k}")
+        # each environment's last k frames as one stack index (MazeViewRenderer.stack_index)
+        self.index = np.zeros((n, s, s), np.uint8)
         # a TimeLimit wrapper (gym.make(..., max_episode_steps=N)) truncates like the env's own limit
         self.limits = np.array([min(env.max_episode_steps, _time_limit(e)) for env, e in zip(self.raw, envs)])
         # each point mass's simulator (gymnasium-robotics PointMazeEnv.point_env), and views of
@@ -81,8 +83,8 @@ class PointMazeStepper:
 
     def sync(self, i: int, view: np.ndarray) -> None:
         """Take environment ``i``'s stacked view and goal after its own ``reset``."""
-        for j, codes in enumerate(self.codes):
-            codes[i] = self.renderer.codes_of(view[..., 3 * j:3 * j + 3])
+        self.index[i] = self.renderer.stack_index(
+            [self.renderer.codes_of(view[..., 3 * j:3 * j + 3]) for j in range(self.k)])
         self.goals[i] = self.raw[i].goal_xy
 
     def step(self, actions: np.ndarray):
@@ -106,7 +108,8 @@ class PointMazeStepper:
         # regardless (gymnasium sets both flags then)
         truncated = (~success & (t >= self.own_limits)) | (t >= self.limits)
         # drop the oldest frame, add the new one
-        self.codes = self.codes[1:] + [self.renderer.codes(xy_to_uv(state[:, :2].astype(np.float64), self.layout))]
-        views = self.renderer.stack(self.codes)
+        codes = self.renderer.codes(xy_to_uv(state[:, :2].astype(np.float64), self.layout))
+        self.index = self.renderer.push(self.index, codes, self.k)
+        views = self.renderer.views_of(self.index, self.k)
         infos = [{"success": s} for s in success.tolist()]
         return state, views, success.astype(np.float64), success, truncated, infos
