@@ -145,6 +145,7 @@ class SMDPCollector:
         self.ep_length = np.zeros(n, np.int64)
         self.stats = EpisodeStats()
         self.skill_lengths: list[int] = []
+        self._none = None  # the (empty) transitions of a lock-step that ends no choice
 
     def reset(self, episode_offset: int = 0) -> None:
         self.envs.reset(episode_offset)
@@ -193,13 +194,11 @@ class SMDPCollector:
         ended_episode = terminated | truncated
         end = fire | (self.k >= self.horizon) | ended_episode
         idx = np.flatnonzero(end)
-        out = {"state": self.start_state[idx].copy(), "action": self.choice[idx].copy(),
-               "reward": self.ret[idx].astype(np.float32), "k": self.k[idx].astype(np.float32),
-               "done": terminated[idx].astype(np.float32), "next_state": self.preprocess(final_state[idx]),
-               "env": idx, "terminated_by_skill": (fire & ~ended_episode)[idx]}
-        if self.start_view is not None:
-            out["image"] = self.start_view[idx].copy()
-            out["next_image"] = final_view[idx]
+        if not len(idx):  # most lock-steps end no choice (and so no episode either)
+            if self._none is None:
+                self._none = self._transitions(idx, terminated, fire, ended_episode, final_state, final_view)
+            return dict(self._none)
+        out = self._transitions(idx, terminated, fire, ended_episode, final_state, final_view)
         self.skill_lengths.extend(self.k[idx].tolist())
         for i in np.flatnonzero(ended_episode):
             self.stats.returns.append(float(self.ep_return[i]))
@@ -209,4 +208,15 @@ class SMDPCollector:
             self.ep_return[i] = 0.0
             self.ep_length[i] = 0
         self.need_choice[idx] = True
+        return out
+
+    def _transitions(self, idx, terminated, fire, ended_episode, final_state, final_view) -> dict:
+        """The transitions of the choices ``idx`` that ended at this lock-step."""
+        out = {"state": self.start_state[idx].copy(), "action": self.choice[idx].copy(),
+               "reward": self.ret[idx].astype(np.float32), "k": self.k[idx].astype(np.float32),
+               "done": terminated[idx].astype(np.float32), "next_state": self.preprocess(final_state[idx]),
+               "env": idx, "terminated_by_skill": (fire & ~ended_episode)[idx]}
+        if self.start_view is not None:
+            out["image"] = self.start_view[idx].copy()
+            out["next_image"] = final_view[idx]
         return out
