@@ -83,11 +83,15 @@ class OnnxSkillExecutor:
         return out[:, :self.action_dim], 1.0 / (1.0 + np.exp(-out[:, self.action_dim]))
 
 
+def check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"executor must be one of {', '.join(BACKENDS)}, got '{backend}'")
+
+
 def _onnx(backend: str, what) -> bool:
     """Whether ``what`` runs on ONNX Runtime for ``backend`` (an error for a bad name, or for
     ``onnxruntime`` without the packages)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"executor must be one of {', '.join(BACKENDS)}, got '{backend}'")
+    check_backend(backend)
     if backend == "torch":
         return False
     from .onnx_nets import available

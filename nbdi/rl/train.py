@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from .collector import EnvBatch, SMDPCollector, split_obs
-from .executor import BACKENDS, RolloutPolicy, SkillExecutor, make_skill_executor  # noqa: F401  (SkillExecutor re-exported)
+from .executor import RolloutPolicy, SkillExecutor, check_backend, make_skill_executor  # noqa: F401  (SkillExecutor re-exported)
 from .replay import ReplayBuffer
 from .sac import SAC, SACConfig
 
@@ -55,9 +55,9 @@ class RLConfig:
     eval_policy: str = "mean"
     checkpoint_interval: int = 50_000
     threads: int = 0
-    # the frozen skill decoder's backend in the rollouts: "torch" (exactly SkillModel.decode),
-    # "onnxruntime" (~2.5x faster per call at 8 environments; equal up to float rounding) or
-    # "auto" (onnxruntime where installed)
+    # the rollouts' forward passes (skill decoder, policy, prior): "torch" (exactly
+    # SkillModel.decode), "onnxruntime" (~2.5x faster decoder calls at 8 environments; equal up
+    # to float rounding) or "auto" (onnxruntime where installed)
     executor: str = "auto"
 
 
@@ -107,8 +107,7 @@ class Learner:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{cfg.method}'")
         if cfg.eval_policy not in ("mean", "sample"):
             raise ValueError(f"eval_policy must be mean or sample, got '{cfg.eval_policy}'")
-        if cfg.executor not in BACKENDS:
-            raise ValueError(f"executor must be one of {', '.join(BACKENDS)}, got '{cfg.executor}'")
+        check_backend(cfg.executor)  # before the environments are built
         self.cfg = cfg
         make = make_env_fn(cfg)
         self.envs = EnvBatch(make, cfg.envs, derive_seed(cfg.seed, "train-env"))
