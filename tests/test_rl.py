@@ -515,11 +515,13 @@ def test_onnx_rollout_policy_follows_the_live_weights(skills):
 
     def same_choices():
         for deterministic in (True, False):
-            torch.manual_seed(1)
-            a = fast.choose(state, view, deterministic=deterministic)
-            torch.manual_seed(1)
-            b = ref.choose(state, view, deterministic=deterministic)
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
+            for n in (5, 1, 3):  # batches of any size, one after the other (as the rollouts')
+                torch.manual_seed(1)
+                a = fast.choose(state[:n], view[:n], deterministic=deterministic)
+                torch.manual_seed(1)
+                b = ref.choose(state[:n], view[:n], deterministic=deterministic)
+                assert a.shape == b.shape == (n, sac.action_dim)
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
         return b
 
     before = same_choices()

@@ -40,7 +40,7 @@ class MazeViewRenderer:
         self.cell_rgb = lut[self.walls.view(np.uint8)].reshape(-1, 3)
         self.wall_codes = self.walls.view(np.uint8).reshape(-1)
         self._padded_offsets = self.offsets + self.pad
-        self._stack_lut: dict[int, np.ndarray] = {}
+        self._stack_lut: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # k: (colour rows, agent pixel)
 
     def _cells(self, uv: np.ndarray) -> np.ndarray:
         """``uv (B, 2)`` -> ``(B, S, S)`` flat indices into the padded map."""
@@ -49,8 +49,9 @@ class MazeViewRenderer:
         # sum is >= 0, and below 0 both clip to 0
         cols = (uv[:, 0:1] + self._padded_offsets).astype(np.intp)
         rows = (uv[:, 1:2] + self._padded_offsets).astype(np.intp)
-        np.clip(cols, 0, w - 1, out=cols)
-        np.clip(rows, 0, h - 1, out=rows)
+        # (np.maximum / np.minimum in place: np.clip's argument handling costs ~8 us a call)
+        np.minimum(np.maximum(cols, 0, out=cols), w - 1, out=cols)
+        np.minimum(np.maximum(rows, 0, out=rows), h - 1, out=rows)
         return (rows * w)[:, :, None] + cols[:, None, :]
 
     def render(self, uv: np.ndarray) -> np.ndarray:
@@ -94,9 +95,10 @@ class MazeViewRenderer:
         """A ``k``-frame stack index ``(B, S, S)`` -> views ``(B, S, S, 3k)``."""
         if k not in self._stack_lut:
             rows = [np.concatenate([self.lut[(j >> i) & 1] for i in range(k)]) for j in range(2 ** k)]
-            self._stack_lut[k] = np.array(rows, np.uint8)
-        views = np.take(self._stack_lut[k], index, axis=0)
-        views[:, self.agent_mask] = np.tile(np.array(AGENT_RGB, np.uint8), k)
+            self._stack_lut[k] = (np.array(rows, np.uint8), np.tile(np.array(AGENT_RGB, np.uint8), k))
+        lut, agent = self._stack_lut[k]
+        views = np.take(lut, index, axis=0)
+        views[:, self.agent_mask] = agent
         return views
 
     def stack(self, codes: list[np.ndarray]) -> np.ndarray:
@@ -109,7 +111,10 @@ def xy_to_uv(xy: np.ndarray, layout: Layout) -> np.ndarray:
     """gymnasium-robotics maze coordinates (centred, y up, 1 unit per cell) -> cell coordinates."""
     xy = np.asarray(xy, dtype=np.float64)
     h, w = layout.shape
-    return np.stack([xy[..., 0] + w / 2.0, h / 2.0 - xy[..., 1]], axis=-1)
+    uv = np.empty(xy.shape)  # (filled column by column: np.stack costs ~10 us per call of a batch)
+    np.add(xy[..., 0], w / 2.0, out=uv[..., 0])
+    np.subtract(h / 2.0, xy[..., 1], out=uv[..., 1])
+    return uv
 
 
 def uv_to_xy(uv: np.ndarray, layout: Layout) -> np.ndarray:

@@ -88,27 +88,31 @@ class PointMazeStepper:
         self.goals[i] = self.raw[i].goal_xy
 
     def step(self, actions: np.ndarray):
-        actions = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
-        state = np.empty((len(self.sims), 4), np.float32)
-        for i, (model, data, frame_skip) in enumerate(self.sims):
-            qvel = self.qvel[i]
-            v0, v1 = qvel  # PointEnv._clip_velocity (a no-op inside +-5)
+        actions = np.minimum(np.maximum(np.asarray(actions, np.float64), -1.0), 1.0)  # = np.clip, ~8 us less
+        rows = []
+        # per environment in Python floats: NumPy scalars, row views and slice assignments cost
+        # ~1 us each here, several per environment (a point mass: 2-d qpos, qvel and ctrl)
+        for (model, data, frame_skip), qpos, qvel, ctrl, (a0, a1) in zip(
+                self.sims, self.qpos, self.qvel, self.ctrl, actions.tolist()):
+            v0, v1 = qvel.tolist()  # PointEnv._clip_velocity (a no-op inside +-5)
             if v0 > 5.0 or v0 < -5.0 or v1 > 5.0 or v1 < -5.0:
                 qvel[0], qvel[1] = min(max(v0, -5.0), 5.0), min(max(v1, -5.0), 5.0)
-            self.ctrl[i][:] = actions[i]
+            ctrl[0], ctrl[1] = a0, a1
             mujoco.mj_step(model, data, nstep=frame_skip)
-            state[i, :2] = self.qpos[i]
-            state[i, 2:] = qvel
+            rows.append(qpos.tolist() + qvel.tolist())
+        state = np.array(rows, np.float32)
         for env in self.raw:
             env._t += 1
         t = np.array([env._t for env in self.raw])
         # the same float64 distance as PointMazeNavEnv.step (from the float32 state)
-        success = np.linalg.norm(state[:, :2].astype(np.float64) - self.goals, axis=1) <= self.radius
+        xy = state[:, :2].astype(np.float64)
+        d = xy - self.goals
+        success = np.sqrt(np.add.reduce(d * d, axis=1)) <= self.radius  # np.linalg.norm's own sum
         # the env's own limit truncates only unsuccessful steps; a TimeLimit wrapper truncates
         # regardless (gymnasium sets both flags then)
         truncated = (~success & (t >= self.own_limits)) | (t >= self.limits)
         # drop the oldest frame, add the new one
-        codes = self.renderer.codes(xy_to_uv(state[:, :2].astype(np.float64), self.layout))
+        codes = self.renderer.codes(xy_to_uv(xy, self.layout))
         self.index = self.renderer.push(self.index, codes, self.k)
         views = self.renderer.views_of(self.index, self.k)
         infos = [{"success": s} for s in success.tolist()]

@@ -39,7 +39,10 @@ class Normaliser:
         return cls(x.mean(0).astype(np.float32), np.maximum(std, floor).astype(np.float32))
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        return np.clip((x - self.mean) / self.std, -self.CLIP, self.CLIP).astype(np.float32)
+        z = (x - self.mean) / self.std
+        # np.maximum / np.minimum: np.clip's argument handling costs ~8 us (the rollouts call this
+        # at every step)
+        return np.minimum(np.maximum(z, -self.CLIP, out=z), self.CLIP, out=z).astype(np.float32, copy=False)
 
     def state_dict(self) -> dict:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}

@@ -185,7 +185,7 @@ class SMDPCollector:
         state = self.state
         actions, p_end = self.executor(self.choice, state, self.envs.view)
         reward, terminated, truncated, final_state, final_view, infos = self.envs.step(
-            self.envs.scale_action(np.clip(actions, -1.0, 1.0)))
+            self.envs.scale_action(np.minimum(np.maximum(actions, -1.0), 1.0)))  # = np.clip, ~8 us less
         self.ret += (self.gamma ** self.k) * reward
         self.k += 1
         self.ep_return += reward

@@ -151,8 +151,13 @@ class RolloutPolicy:
         if self.policy is None:
             return self.sac.sample(*self._tensors(state, view), deterministic=deterministic)[0].numpy()
         mu, logstd = self.policy(state, view)
-        return self.sac.sample_from(torch.from_numpy(mu), torch.from_numpy(logstd),
-                                    deterministic=deterministic)[0].numpy()
+        if deterministic:
+            x = mu
+        else:
+            # SAC.sample_from in NumPy (~4 torch calls on a few numbers cost ~30 us), with
+            # PyTorch's noise: the same random draws as the torch backend
+            x = mu + np.exp(logstd) * torch.randn(mu.shape).numpy()
+        return x if self.sac.skills else np.tanh(x)
 
     @torch.no_grad()
     def prior_outputs(self, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -216,24 +216,37 @@ class OnnxGaussian:
         self.dim = width // 2
         self.uses_images = image_shape is not None
         self.params = g.params
-        self._weights: list = []  # (tensor, NumPy view) of each weight input, as last fed
-        self._feeds: dict = {}
+        self._weights: list = []  # (tensor, NumPy view) of each weight input, as last bound
         self.session = g.session([(out, width)])
+        # weight inputs are bound once (IOBinding) as OrtValues over the parameters' memory, so
+        # a call hands ONNX Runtime just the state and view: feeding the ~20 weights anew at
+        # every run cost ~50 us of a ~130 us call of one observation
+        self._binding = self.session.io_binding()
 
-    def _weight_feeds(self) -> dict:
-        """The parameters' current values, as zero-copy NumPy views: Adam and load_state_dict
-        update them in place, so the views stay valid while the same tensors are the layers'
-        parameters (checked at every call; making the views costs ~3 us each)."""
+    def _bind_weights(self) -> None:
+        """Bind the parameters' current tensors (zero-copy): Adam and load_state_dict update
+        them in place, so the binding stays valid while the same tensors are the layers'
+        parameters (checked at every call); a replaced tensor is bound anew."""
+        import onnxruntime as ort
+
         current = [getattr(layer, attr) for _, layer, attr in self.params]
-        if len(current) != len(self._weights) or any(t is not old for t, (old, _) in zip(current, self._weights)):
-            self._weights = [(t, t.detach().numpy()) for t in current]
-            self._feeds = {name: arr for (name, _, _), (_, arr) in zip(self.params, self._weights)}
-        return dict(self._feeds)
+        if len(current) == len(self._weights) and all(t is old for t, (old, _) in zip(current, self._weights)):
+            return
+        self._weights = [(t, t.detach().numpy()) for t in current]
+        for (name, _, _), (_, arr) in zip(self.params, self._weights):
+            self._binding.bind_ortvalue_input(name, ort.OrtValue.ortvalue_from_numpy(arr))
 
     def __call__(self, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        feeds = self._weight_feeds()
-        feeds["state"] = np.ascontiguousarray(state, np.float32)
+        self._bind_weights()
+        state = np.ascontiguousarray(state, np.float32)
+        self._binding.bind_cpu_input("state", state)
         if self.uses_images:
-            feeds["view"] = np.ascontiguousarray(view, np.uint8)
-        out = self.session.run(None, feeds)[0]
-        return out[:, :self.dim], np.clip(out[:, self.dim:], -10.0, 2.0)
+            view = np.ascontiguousarray(view, np.uint8)
+            self._binding.bind_cpu_input("view", view)
+        # the output anew at each call: a bound output keeps its first run's shape (batch size)
+        self._binding.bind_output("out0")
+        self.session.run_with_iobinding(self._binding)
+        # (state and view are bound by reference; every call binds its own before running)
+        out = self._binding.get_outputs()[0].numpy()
+        # np.minimum / np.maximum: np.clip's argument handling costs ~8 us here
+        return out[:, :self.dim], np.minimum(np.maximum(out[:, self.dim:], -10.0), 2.0)
