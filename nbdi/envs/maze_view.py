@@ -40,6 +40,7 @@ class MazeViewRenderer:
         self.cell_rgb = lut[self.walls.view(np.uint8)].reshape(-1, 3)
         self.wall_codes = self.walls.view(np.uint8).reshape(-1)
         self._padded_offsets = self.offsets + self.pad
+        self._agent_pixels = np.flatnonzero(self.agent_mask)
         self._stack_lut: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # k: (colour rows, agent pixel)
 
     def _cells(self, uv: np.ndarray) -> np.ndarray:
@@ -98,7 +99,8 @@ class MazeViewRenderer:
             self._stack_lut[k] = (np.array(rows, np.uint8), np.tile(np.array(AGENT_RGB, np.uint8), k))
         lut, agent = self._stack_lut[k]
         views = np.take(lut, index, axis=0)
-        views[:, self.agent_mask] = agent
+        # the agent's pixels by flat index (a boolean mask is searched anew at every call)
+        views.reshape(len(views), -1, 3 * k)[:, self._agent_pixels] = agent
         return views
 
     def stack(self, codes: list[np.ndarray]) -> np.ndarray:
