@@ -13,9 +13,9 @@ order, and the first conv takes the views' scaling into its weights: differences
 the actions, tested), not bit-identical; ``executor: torch`` keeps PyTorch's exact path.
 
 ``weights``: ``"constant"`` bakes the current weights into the graph (a frozen network: ONNX
-Runtime may pre-pack them); ``"inputs"`` makes every weight a graph input, fed at each call from
-the live parameters (zero-copy NumPy views), for a network that training keeps changing (the
-policy).
+Runtime may pre-pack them); ``"inputs"`` makes every weight a graph input, bound once to the
+live parameters' memory (IOBinding over zero-copy NumPy views, rebound only when a parameter
+tensor is replaced), for a network that training keeps changing (the policy).
 """
 
 from __future__ import annotations
