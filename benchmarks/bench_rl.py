@@ -146,10 +146,26 @@ def updates_per_s(variants: dict, seconds: float, rounds: int = 8) -> dict[str, 
     return {name: float(np.median(r)) for name, r in rates.items()}
 
 
+class _Timed:
+    """``fn`` with the seconds spent in it added to ``totals[name]``."""
+
+    def __init__(self, fn, totals: dict, name: str):
+        self.fn, self.totals, self.name = fn, totals, name
+        totals[name] = 0.0
+
+    def __call__(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        out = self.fn(*args, **kwargs)
+        self.totals[self.name] += time.perf_counter() - t0
+        return out
+
+
 def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: int = 8,
-                              backend: str = "auto") -> tuple[float, float, float]:
+                              backend: str = "auto", parts: dict | None = None) -> tuple[float, float, float]:
     """Env steps/s of the training loop's rollouts (the collector, the executor and the policy of
-    :class:`~nbdi.rl.train.Learner`, on ``backend``), no updates; then the environments alone."""
+    :class:`~nbdi.rl.train.Learner`, on ``backend``), no updates; then the environments alone.
+    ``parts``: filled with where a lock-step's time goes, in us per lock-step (timers around the
+    decoder, the environments' step and the policy's choices; the rest is bookkeeping)."""
     import gymnasium as gym
 
     import nbdi.envs  # noqa: F401
@@ -169,24 +185,39 @@ def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: in
     sac = SAC(SACConfig(), 4, model.cfg.latent_dim, model.image_shape, skill_model=model)
     policy = RolloutPolicy(sac, model.image_shape, backend)
     envs = EnvBatch(lambda i: gym.make("nbdi/Maze40-v0"), n_envs, seed=0)
-    col = SMDPCollector(envs, make_skill_executor(model, backend), horizon=horizon, gamma=0.99 ** 0.1,
-                        choice_dim=model.cfg.latent_dim, preprocess=norm)
+    totals: dict = {}
+    timed = parts is not None
+    executor = make_skill_executor(model, backend)
+    col = SMDPCollector(envs, _Timed(executor, totals, "decoder") if timed else executor, horizon=horizon,
+                        gamma=0.99 ** 0.1, choice_dim=model.cfg.latent_dim, preprocess=norm)
+    choose = policy.choose
+    if timed:
+        envs.step = _Timed(envs.step, totals, "environments")
+        choose = _Timed(choose, totals, "choices")
     col.reset()
 
     def lockstep():
         idx = np.flatnonzero(col.need_choice)
         if len(idx):
-            col.set_choices(idx, policy.choose(col.state[idx], col.view[idx]))
+            col.set_choices(idx, choose(col.state[idx], col.view[idx]))
         return col.step()
 
     for _ in range(50):
         lockstep()
+    for name in totals:
+        totals[name] = 0.0
     n, t0 = 0, time.perf_counter()
     col.skill_lengths.clear()
     while time.perf_counter() - t0 < seconds:
         lockstep()
         n += n_envs
-    sps = n / (time.perf_counter() - t0)
+    elapsed = time.perf_counter() - t0
+    sps = n / elapsed
+    if timed:
+        locksteps = n // n_envs
+        parts.update({name: 1e6 * v / locksteps for name, v in totals.items()})
+        parts["bookkeeping"] = 1e6 * (elapsed - sum(totals.values())) / locksteps
+        del envs.step  # the environments alone (below) untimed
     # for scale: the environments alone, random actions
     t0, m = time.perf_counter(), 0
     while time.perf_counter() - t0 < seconds / 2:
@@ -228,6 +259,10 @@ def main() -> None:
         sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run, backend=backend)
         print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{where}, {backend}: {sps:7.0f} env steps/s "
               f"(target 10,000); environments alone {env_only:7.0f} steps/s; mean skill length {mean_k:.1f}")
+    parts: dict = {}
+    sps, _, _ = skill_rollout_steps_per_s(seconds, skills_run, parts=parts)
+    print(f"    where a lock-step of 8 goes (onnxruntime, timed run: {sps:.0f} env steps/s): "
+          + ", ".join(f"{name} {us:.0f} us" for name, us in parts.items()))
     # for scale: the per-call costs of the decoder and the policy are spread over more environments
     sps32, env32, _ = skill_rollout_steps_per_s(seconds, skills_run, n_envs=32)
     print(f"    the same with 32 envs (onnxruntime): {sps32:7.0f} env steps/s; environments alone {env32:7.0f} steps/s")
