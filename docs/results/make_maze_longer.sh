@@ -1,21 +1,31 @@
 #!/bin/sh
-# Extends the 40x40 SPiRL and NBDI runs of docs/results/maze.md from 100k to 300k env steps:
-# each resumes from its 100k checkpoint (copied to runs/maze_longer/rl/), 2 runs at a time;
-# then the report and 40 sampled episodes of each final policy. Needs runs/maze_results
-# (make_maze_results.sh). About 60 minutes on 2 cores; rerun it to resume after an interruption.
+# Extends the SPiRL and NBDI runs of docs/results/maze.md on one maze (MAZE=40, the default, or
+# MAZE=30) from 100k to 300k env steps: each resumes from its 100k checkpoint (copied to
+# runs/maze_longer/rl/, or runs/maze30_longer/rl/), 2 runs at a time; then the report and 40
+# sampled episodes of each final policy. THREADS=N runs each on N torch threads. Needs
+# runs/maze_results (make_maze_results.sh). About 60-75 minutes on 2 cores; rerun it to resume
+# after an interruption.
 set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 STEPS=${STEPS:-300000}
-export NBDI STEPS
-mkdir -p runs/maze_longer/rl runs/maze_longer/logs
+MAZE=${MAZE:-40}
+case "$MAZE" in
+    40) NAME=maze_longer ;;
+    30) NAME=maze30_longer ;;
+    *) echo "MAZE must be 40 or 30, got $MAZE" >&2; exit 2 ;;
+esac
+OUT=runs/$NAME
+THREADS_ARG=${THREADS:+--threads $THREADS}
+export NBDI STEPS MAZE OUT THREADS_ARG
+mkdir -p "$OUT/rl" "$OUT/logs"
 for m in spirl nbdi; do for s in 0 1 2; do echo "$m $s"; done; done | xargs -P 2 -L 1 sh -c '
-    src=runs/maze_results/rl/$0_maze40_v0_s$1; dst=runs/maze_longer/rl/$0_maze40_v0_s$1
+    src=runs/maze_results/rl/$0_maze${MAZE}_v0_s$1; dst=$OUT/rl/$0_maze${MAZE}_v0_s$1
     [ -d "$dst" ] || cp -r "$src" "$dst"
-    $NBDI rl --env nbdi/Maze40-v0 --method "$0" --seed "$1" --skills "runs/maze_results/skills_$0" \
-        --config "$dst/config.yaml" --steps "$STEPS" --out "$dst" --resume > "runs/maze_longer/logs/$0_s$1.log" 2>&1'
-$NBDI report runs/maze_longer/rl/* --out runs/maze_longer/report
-$NBDI behaviour runs/maze_longer/rl/* --episodes 40 --envs 8 --out runs/maze_longer/behaviour_sampled
-cp runs/maze_longer/report/results.md docs/results/maze_longer_results.md
-cp runs/maze_longer/report/skill_lengths.md docs/results/maze_longer_skill_lengths.md
-cp runs/maze_longer/report/results.json docs/results/maze_longer_results.json
-for f in runs/maze_longer/report/curves_*.png; do cp "$f" "docs/results/longer_$(basename "$f")"; done
+    $NBDI $THREADS_ARG rl --env "nbdi/Maze${MAZE}-v0" --method "$0" --seed "$1" --skills "runs/maze_results/skills_$0" \
+        --config "$dst/config.yaml" --steps "$STEPS" --out "$dst" --resume > "$OUT/logs/$0_s$1.log" 2>&1'
+$NBDI report "$OUT"/rl/* --out "$OUT/report"
+$NBDI behaviour "$OUT"/rl/* --episodes 40 --envs 8 --out "$OUT/behaviour_sampled"
+cp "$OUT/report/results.md" "docs/results/${NAME}_results.md"
+cp "$OUT/report/skill_lengths.md" "docs/results/${NAME}_skill_lengths.md"
+cp "$OUT/report/results.json" "docs/results/${NAME}_results.json"
+for f in "$OUT"/report/curves_*.png; do cp "$f" "docs/results/longer_$(basename "$f")"; done
