@@ -5,13 +5,13 @@
 (a) SAC gradient updates per second, ours against stable-baselines3's SAC with the same networks
     (actor and two critics 256x256 ReLU MLPs), batch 256, both on this process's torch threads,
     replay buffers filled with the same random transitions. Two shapes: Pendulum (obs 3, action
-    1) and kitchen-sized (obs 60, action 9). Ours with the hand-derived update (the default for
-    vector observations, nbdi/rl/fused.py), with autograd, each also with ``sac.compile``
-    (torch.compile, timed after its compile), and, where the CPU has native bf16, the
-    hand-derived update with ``sac.precision=bf16`` (mixed precision on the 256 x 256 products),
-    without and with compile. Target: at least 3x. Denormal floats are flushed to zero in this
-    process (``sac.flush_denormals``, our default), for stable-baselines3 too; the fastest
-    variant and stable-baselines3 are also timed with denormals kept, for scale.
+    1) and kitchen-sized (obs 60, action 9). Ours with each ``sac.update`` (nbdi/rl/sac_updates.py:
+    reference = autograd, analytic = hand-derived, compiled = the analytic update as one
+    torch.compile'd graph, timed after its compile), the default (``auto``) marked, and, where the
+    CPU has native bf16, the analytic and compiled updates with ``sac.precision=bf16`` (mixed
+    precision on the 256 x 256 products). Denormal floats are flushed to zero in this process
+    (``sac.flush_denormals``, our default), for stable-baselines3 too; the fastest variant and
+    stable-baselines3 are also timed with denormals kept, for scale.
 (b) Skill rollouts on the 40x40 maze: 8 PointMaze environments in lock-step, the skill decoder
     (views + state, closed loop) batched across them, the policy choosing new skills at once
     when one ends (the training loop's collector, executor and policy, without updates), with
@@ -27,9 +27,11 @@ import time
 import numpy as np
 import torch
 
+from nbdi.defaults import MAX_SKILL_LENGTH, SKILL_GAMMA
 from nbdi.precision import cpu_has_native_bf16, flush_denormals
 from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig
+from nbdi.rl.sac_updates import make_update, resolve_update
 
 
 def _random_transitions(n: int, obs_dim: int, act_dim: int) -> dict:
@@ -39,16 +41,17 @@ def _random_transitions(n: int, obs_dim: int, act_dim: int) -> dict:
             "done": np.zeros(n)}
 
 
-def ours(obs_dim: int, act_dim: int, *, fused: bool, compile: bool = False, precision: str = "fp32"):
-    """A function ``run(n)`` doing ``n`` of our updates, warmed up (and compiled, with compile)."""
-    sac = SAC(SACConfig(fused=fused, compile=compile, precision=precision), obs_dim, act_dim)
+def ours(obs_dim: int, act_dim: int, update: str, precision: str = "fp32"):
+    """A function ``run(n)`` doing ``n`` of our updates, warmed up (and compiled, when compiled)."""
+    sac = SAC(SACConfig(update=update, precision=precision), obs_dim, act_dim)
+    step = make_update(sac)
     buf = ReplayBuffer(100_000, obs_dim, act_dim)
     buf.add(_random_transitions(100_000, obs_dim, act_dim))
     rng = np.random.default_rng(0)
 
     def run(n: int) -> None:
         for _ in range(n):
-            sac.update(buf.sample(256, rng))
+            step(buf.sample(256, rng))
 
     run(20)
     return run
@@ -194,7 +197,7 @@ def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: in
         model, norm, horizon = sk.model, sk.normaliser, sk.horizon
     else:  # an untrained model of the maze shapes: the same cost per step
         model = SkillModel(SkillModelConfig(), 4, 2, termination=True, image_shape=(32, 32, 6))
-        norm, horizon = Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), 30
+        norm, horizon = Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), MAX_SKILL_LENGTH
     sac = SAC(SACConfig(), 4, model.cfg.latent_dim, model.image_shape, skill_model=model)
     policy = RolloutPolicy(sac, model.image_shape, backend)
     envs = EnvBatch(lambda i: gym.make("nbdi/Maze40-v0"), n_envs, seed=0)
@@ -202,7 +205,7 @@ def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: in
     timed = parts is not None
     executor = make_skill_executor(model, backend)
     col = SMDPCollector(envs, _Timed(executor, totals, "decoder") if timed else executor, horizon=horizon,
-                        gamma=0.99 ** 0.1, choice_dim=model.cfg.latent_dim, preprocess=norm)
+                        gamma=SKILL_GAMMA, choice_dim=model.cfg.latent_dim, preprocess=norm)
     choose = policy.choose
     if timed:
         envs.step = _Timed(envs.step, totals, "environments")
@@ -247,13 +250,13 @@ def main() -> None:
           "(unless said otherwise)")
     print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256 (median of 8 interleaved rounds)")
     for name, (o, a) in {"Pendulum (obs 3, act 1)": (3, 1), "kitchen-sized (obs 60, act 9)": (60, 9)}.items():
-        variants = {"hand-derived (default)": ours(o, a, fused=True),
-                    "hand-derived, compile": ours(o, a, fused=True, compile=True),
-                    "autograd": ours(o, a, fused=False),
-                    "autograd, compile": ours(o, a, fused=False, compile=True)}
-        if cpu_has_native_bf16():
-            variants["hand-derived, bf16"] = ours(o, a, fused=True, precision="bf16")
-            variants["hand-derived, bf16, compile"] = ours(o, a, fused=True, compile=True, precision="bf16")
+        default = resolve_update(SAC(SACConfig(), o, a)) + ", " + SACConfig().precision
+        variants = {}
+        precisions = ("fp32", "bf16") if cpu_has_native_bf16() else ("fp32",)
+        for update in ("reference", "analytic", "compiled"):
+            for precision in precisions if update != "reference" else ("fp32",):
+                name = f"{update}, {precision}" + (" (default)" if f"{update}, {precision}" == default else "")
+                variants[name] = ours(o, a, update, precision)
         fastest = list(variants)[-1]
         variants[f"{fastest}, denormals kept"] = _denormals_kept(variants[fastest])
         try:
@@ -271,12 +274,11 @@ def main() -> None:
         bound = f" = {1e3 / floor / base:.2f}x stable-baselines3" if base else ""
         print(f"    {'fp32 matrix products alone':44s} {floor:7.2f} ms per update: at most {1e3 / floor:.0f} "
               f"updates/s{bound} (fp32)")
-    print("  (target: 3x stable-baselines3)")
     where = f" ({skills_run})" if skills_run else ""
     for backend in ("torch", "onnxruntime"):
         sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run, backend=backend)
         print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{where}, {backend}: {sps:7.0f} env steps/s "
-              f"(target 10,000); environments alone {env_only:7.0f} steps/s; mean skill length {mean_k:.1f}")
+              f"; environments alone {env_only:7.0f} steps/s; mean skill length {mean_k:.1f}")
     parts: dict = {}
     sps, _, _ = skill_rollout_steps_per_s(seconds, skills_run, parts=parts)
     print(f"    where a lock-step of 8 goes (onnxruntime, timed run: {sps:.0f} env steps/s): "

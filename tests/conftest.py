@@ -32,3 +32,22 @@ def make_episodes(n=5, seed=0, obs_dim=3, act_dim=2, images=False, min_len=5, ma
 @pytest.fixture
 def episodes():
     return make_episodes()
+
+
+def random_batch(n: int, obs_dim: int, act_dim: int, skills: bool, image_shape=None) -> dict:
+    """A SAC batch of ``n`` random transitions (skills: with the prior's outputs; views: uint8)."""
+    import torch
+
+    g = torch.Generator().manual_seed(3)
+    b = {"state": torch.randn(n, obs_dim, generator=g), "next_state": torch.randn(n, obs_dim, generator=g),
+         "action": torch.rand(n, act_dim, generator=g) * 2 - 1, "reward": torch.randn(n, generator=g),
+         "k": torch.randint(1, 11, (n,), generator=g).float(), "done": (torch.rand(n, generator=g) < 0.2).float()}
+    if skills:
+        for key in ("prior_mu", "next_prior_mu"):
+            b[key] = torch.randn(n, act_dim, generator=g)
+        for key in ("prior_logstd", "next_prior_logstd"):
+            b[key] = torch.randn(n, act_dim, generator=g) * 0.3
+    if image_shape is not None:
+        for key in ("image", "next_image"):
+            b[key] = torch.randint(0, 256, (n, *image_shape), generator=g, dtype=torch.uint8)
+    return b

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import nbdi.envs  # noqa: F401
-from nbdi.envs.kitchen import KitchenTaskEnv, state30
+from nbdi.data.kitchen_state import state30
+from nbdi.envs.kitchen import KitchenTaskEnv
 
 
 @pytest.fixture(scope="module")

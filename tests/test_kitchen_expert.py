@@ -12,7 +12,8 @@ from nbdi.collect.kitchen import (
     valid_order,
 )
 from nbdi.collect.kitchen_expert import KitchenExpert, Style
-from nbdi.envs.kitchen import ALL_TASKS, DOWNSTREAM_TASKS, KitchenTaskEnv, state30
+from nbdi.data.kitchen_state import state30
+from nbdi.envs.kitchen import ALL_TASKS, DOWNSTREAM_TASKS, KitchenTaskEnv
 
 
 @pytest.mark.parametrize("task", ALL_TASKS)

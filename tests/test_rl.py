@@ -17,6 +17,7 @@ from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig, critic_target, squashed_log_prob
 from nbdi.runs import read_metrics
 from nbdi.tensorboard import read_scalars
+from conftest import random_batch
 
 
 class CounterEnv(gym.Env):
@@ -125,7 +126,7 @@ def test_divergences_against_monte_carlo():
     torch.manual_seed(0)
     mu_q, ls_q = torch.randn(5), torch.randn(5) * 0.3
     mu_p, ls_p = torch.randn(5), torch.randn(5) * 0.3
-    from nbdi.skills.model import gaussian_kl
+    from nbdi.nets import gaussian_kl
 
     q = torch.distributions.Normal(mu_q, ls_q.exp())
     p = torch.distributions.Normal(mu_p, ls_p.exp())
@@ -152,17 +153,18 @@ def test_replay_save_load_keeps_order(tmp_path):
         buf.add({"state": np.zeros((1, 2))})
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16-compiled"])
-def test_flat_sac_learns_pendulum(tmp_path, precision):
+@pytest.mark.parametrize("update", ["auto", "bf16-compiled"])
+def test_flat_sac_learns_pendulum(tmp_path, update):
     from nbdi.precision import cpu_has_native_bf16
     from nbdi.rl.train import RLConfig, train_rl
 
-    fast = precision == "bf16-compiled"
+    fast = update == "bf16-compiled"
     if fast and not cpu_has_native_bf16():
         pytest.skip("bf16 is emulated on this CPU (slow)")
     cfg = RLConfig(env="Pendulum-v1", method="sac", steps=10_000, envs=1, seed=0, learning_starts=1000,
                    log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000,
-                   sac=SACConfig(omega_init=1.0, precision="bf16" if fast else "fp32", compile=fast))
+                   sac=SACConfig(omega_init=1.0, precision="bf16" if fast else "fp32",
+                                 update="compiled" if fast else "auto"))
     s = train_rl(cfg, tmp_path / "pend", progress=False)
     assert s["env_steps"] == 10_000 and s["final_eval_return"] > -300
     rows = read_metrics(tmp_path / "pend")
@@ -319,62 +321,8 @@ def test_report_mean_and_confidence_interval(tmp_path):
         [False, True, False]
 
 
-def _random_batch(n, obs_dim, act_dim, skills):
-    g = torch.Generator().manual_seed(3)
-    b = {"state": torch.randn(n, obs_dim, generator=g), "next_state": torch.randn(n, obs_dim, generator=g),
-         "action": torch.rand(n, act_dim, generator=g) * 2 - 1, "reward": torch.randn(n, generator=g),
-         "k": torch.randint(1, 11, (n,), generator=g).float(), "done": (torch.rand(n, generator=g) < 0.2).float()}
-    if skills:
-        for key in ("prior_mu", "next_prior_mu"):
-            b[key] = torch.randn(n, act_dim, generator=g)
-        for key in ("prior_logstd", "next_prior_logstd"):
-            b[key] = torch.randn(n, act_dim, generator=g) * 0.3
-    return b
-
-
-@pytest.mark.parametrize("skills", [False, True])
-def test_fused_update_equals_autograd(skills):
-    """The hand-derived update (sac.fused) gives autograd's losses and parameters, over several
-    updates with the same random draws, for flat SAC and skill SAC."""
-    import copy
-
-    torch.manual_seed(0)
-    obs_dim, act_dim = 6, 3
-    if skills:
-        from nbdi.skills.model import SkillModel, SkillModelConfig
-
-        sm = SkillModel(SkillModelConfig(latent_dim=act_dim, prior_hidden=32, prior_layers=3), obs_dim, 2)
-        make = lambda fused: SAC(SACConfig(fused=fused, critic_hidden=32, critic_layers=3), obs_dim, act_dim,
-                                 skill_model=sm)
-    else:
-        make = lambda fused: SAC(SACConfig(fused=fused, critic_hidden=32, actor_hidden=32), obs_dim, act_dim)
-    ref = make(False)
-    fast = make(True)
-    fast.actor.load_state_dict(ref.actor.state_dict())
-    fast.critic.load_state_dict(ref.critic.state_dict())
-    fast.critic_target.load_state_dict(copy.deepcopy(ref.critic_target.state_dict()))
-    _assert_same_updates(ref, fast, _random_batch(16, obs_dim, act_dim, skills), steps=4)
-    assert fast._fused and not ref._fused
-    assert fast.omega == pytest.approx(ref.omega, rel=1e-6)
-
-
-def _assert_same_updates(ref, fast, b, steps):
-    """``steps`` updates of both on ``b`` with the same random draws: the same metrics each time,
-    the same parameters at the end (to float precision)."""
-    for step in range(steps):
-        torch.manual_seed(10 + step)
-        m_ref = ref.update(b)
-        torch.manual_seed(10 + step)
-        m_fast = fast.update(b)
-        for key in m_ref:
-            assert m_fast[key] == pytest.approx(m_ref[key], rel=1e-4, abs=1e-6), key
-    for name in ("actor", "critic", "critic_target"):
-        for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(fast, name).parameters()):
-            torch.testing.assert_close(q, p, rtol=1e-4, atol=1e-6, msg=f"{name}.{pn}")
-
-
 def _twin_sacs(skills: bool, hidden: int, obs_dim: int = 6, act_dim: int = 3, **cfg):
-    """Two SACs with the same initial weights: ``make(**overrides)`` builds more of them."""
+    """``make(**overrides)`` builds SACs with the same initial weights."""
     torch.manual_seed(0)
     sm = None
     if skills:
@@ -410,22 +358,31 @@ def test_sac_flushes_denormals_in_every_compute_thread():
         torch.set_flush_denormal(True)
 
 
-@pytest.mark.parametrize("skills", [False, True])
-def test_compiled_fused_update_equals_eager(skills):
-    """sac.compile compiles the hand-derived update: the same numbers as without (eager's random
-    draws included) over several updates; a batch of another shape is refused."""
-    make = _twin_sacs(skills, hidden=32)
-    ref, fast = make(), make(compile=True)
-    _assert_same_updates(ref, fast, _random_batch(16, 6, 3, skills), steps=3)
-    assert fast._fused.compiled and not ref._fused.compiled
+def test_compiled_update_takes_batches_of_one_shape():
+    from nbdi.rl.sac_updates import make_update
+
+    update = make_update(_twin_sacs(False, hidden=32)(update="compiled"))
+    update(random_batch(16, 6, 3, False))
     with pytest.raises(ValueError, match="batch changed"):
-        fast.update(_random_batch(8, 6, 3, skills))
+        update(random_batch(8, 6, 3, False))
+
+
+def test_bad_update_names_and_combinations():
+    from nbdi.rl.sac_updates import make_update
+
+    make = _twin_sacs(False, hidden=32)
+    with pytest.raises(ValueError, match="sac.update must be one of"):
+        make(update="fused")
+    with pytest.raises(ValueError, match="float32"):
+        make_update(make(update="reference", precision="bf16"))
+    with pytest.raises(ValueError, match="precision"):
+        make(precision="fp8")
 
 
 def test_inplace_adam_is_torch_adam():
-    """The compiled update's Adam step (fused._adam_inplace, its scalars from _adam_hyper) gives
+    """The compiled update's Adam step (_adam_inplace, its scalars from _adam_hyper) gives
     torch.optim.Adam's parameters and moments over several steps, from a fresh state."""
-    from nbdi.rl.fused import _adam_hyper, _adam_inplace, _adam_state
+    from nbdi.rl.sac_analytic import _adam_hyper, _adam_inplace, _adam_state
 
     g = torch.Generator().manual_seed(0)
     ref = [torch.randn(5, 3, generator=g), torch.randn(4, generator=g)]
@@ -447,18 +404,20 @@ def test_inplace_adam_is_torch_adam():
 
 
 def test_compiled_update_continues_from_a_loaded_checkpoint():
-    """A compiled SAC that loads an earlier checkpoint of itself steps the loaded optimiser
-    state (not the replaced tensors): the same parameters after the same updates again."""
+    """A compiled update of a SAC that loads an earlier checkpoint of itself steps the loaded
+    optimiser state (not the replaced tensors): the same parameters after the same updates again."""
     import copy
 
-    make = _twin_sacs(False, hidden=32)
-    sac = make(compile=True)
-    b = _random_batch(16, 6, 3, False)
+    from nbdi.rl.sac_updates import make_update
+
+    sac = _twin_sacs(False, hidden=32)(update="compiled")
+    update = make_update(sac)
+    b = random_batch(16, 6, 3, False)
 
     def updates(seeds):
         for seed in seeds:
             torch.manual_seed(seed)
-            sac.update(b)
+            update(b)
         return [p.detach().clone() for p in [*sac.actor.parameters(), *sac.critic.parameters()]]
 
     updates([1, 2])
@@ -472,96 +431,31 @@ def test_compiled_update_continues_from_a_loaded_checkpoint():
 
 
 @pytest.mark.parametrize("skills", [False, True])
-def test_bf16_fused_update_close_to_fp32(skills):
+def test_bf16_analytic_update_close_to_fp32(skills):
     """precision=bf16 runs the 256 x 256 products in bfloat16 and the thin first and last layers in
     float32; its gradients stay within a few % of the float32 ones (the critic's at the same
     weights; the actor's after critic steps that differ by as much)."""
+    from nbdi.rl.sac_updates import make_update
+
     make = _twin_sacs(skills, hidden=256)
-    ref, low = make(), make(precision="bf16")
-    b = _random_batch(256, 6, 3, skills)
+    ref, low = make(update="analytic"), make(update="analytic", precision="bf16")
+    ref_update, low_update = make_update(ref), make_update(low)
+    b = random_batch(256, 6, 3, skills)
     torch.manual_seed(10)
-    m_ref = ref.update(b)
+    m_ref = ref_update(b)
     torch.manual_seed(10)
-    m_low = low.update(b)
-    layers = low._fused.critic.layers
-    assert [layer.dtype for layer in layers] == [torch.float32, torch.bfloat16, torch.float32]
-    assert [layer.dtype for layer in ref._fused.critic.layers] == [torch.float32] * 3
+    m_low = low_update(b)
+    assert [layer.dtype for layer in low_update.critic.layers] == [torch.float32, torch.bfloat16, torch.float32]
+    assert [layer.dtype for layer in ref_update.critic.layers] == [torch.float32] * 3
     for key in m_ref:
         assert m_low[key] == pytest.approx(m_ref[key], rel=2e-2, abs=1e-3), key
     for name in ("actor", "critic"):
         for (pn, p), q in zip(getattr(ref, name).named_parameters(), getattr(low, name).parameters()):
             assert q.grad.dtype == torch.float32
             err = float((q.grad - p.grad).norm() / p.grad.norm())
-            # 0.1-5 % measured (deeper layers more): bf16 rounds to 0.4 % per element and the batch
-            # sums cancel; the actor also sees critics stepped from these slightly different gradients
+            # bf16 rounds to 0.4 % per element and the batch sums cancel (deeper layers err more);
+            # the actor also sees critics stepped from these slightly different gradients
             assert err < 8e-2, f"{name}.{pn}: relative gradient error {err:.3g}"
-    with pytest.raises(ValueError, match="precision"):
-        make(precision="fp8")
-
-
-def test_old_critic_checkpoints_load():
-    """A checkpoint of the critic layout before the shared first layer (every layer an
-    EnsembleLinear) loads into today's SAC with the same Q values and Adam moments."""
-    from nbdi.rl.networks import TwinCritic
-
-    torch.manual_seed(0)
-    sac = SAC(SACConfig(), 5, 2)
-    b = {"state": torch.randn(256, 5), "next_state": torch.randn(256, 5), "action": torch.rand(256, 2) * 2 - 1,
-         "reward": torch.randn(256), "k": torch.ones(256), "done": torch.zeros(256)}
-    sac.update(b)  # Adam moments to carry over
-    new = sac.state_dict()
-    n, hidden = sac.critic.n, sac.critic.hidden_size
-
-    def to_old(sd):  # today's critic -> the old layout
-        out = {k: v for k, v in sd.items() if not k.startswith(("first.", "hidden."))}
-        out["hidden.0.weight"] = sd["first.weight"].view(n, hidden, -1).transpose(1, 2).clone()
-        out["hidden.0.bias"] = sd["first.bias"].view(n, 1, hidden).clone()
-        i = 0
-        while f"hidden.{i}.weight" in sd:
-            out[f"hidden.{i + 1}.weight"], out[f"hidden.{i + 1}.bias"] = sd[f"hidden.{i}.weight"], sd[f"hidden.{i}.bias"]
-            i += 1
-        return out
-
-    names = [name for name, _ in sac.critic.named_parameters()]
-    first = {names.index("first.weight"): "weight", names.index("first.bias"): "bias"}
-    state = {i: dict(st) for i, st in new["critic_opt"]["state"].items()}
-    for i, kind in first.items():  # the old first layer's Adam moments are laid out like its weight
-        for k in ("exp_avg", "exp_avg_sq"):
-            m = state[i][k]
-            state[i][k] = (m.view(n, hidden, -1).transpose(1, 2) if kind == "weight" else m.view(n, 1, hidden)).clone()
-    old_opt = {**new["critic_opt"], "state": state}
-    old = {**new, "critic": to_old(new["critic"]), "critic_target": to_old(new["critic_target"]), "critic_opt": old_opt}
-    assert "first.weight" not in old["critic"] and old["critic"]["hidden.0.weight"].shape == (n, 7, hidden)
-    other = SAC(SACConfig(), 5, 2)
-    other.load_state_dict(old)
-    for k, v in sac.critic.state_dict().items():
-        assert torch.equal(v, other.critic.state_dict()[k]), k
-    assert torch.equal(TwinCritic.upgrade_first_layer(old["critic"]["hidden.0.weight"]), new["critic"]["first.weight"])
-    got = other.critic_opt.state_dict()["state"]
-    for i in first:
-        for k in ("exp_avg", "exp_avg_sq"):
-            assert torch.equal(got[i][k], new["critic_opt"]["state"][i][k])
-    with torch.no_grad():
-        assert torch.equal(other.critic(b["state"], None, b["action"]), sac.critic(b["state"], None, b["action"]))
-
-
-def test_old_checkpoints_take_the_episode_count_from_the_metrics(tmp_path):
-    """A checkpoint without an episode count (written before session 4) resumes with the count
-    of the metrics row logged at its env step, not from 0."""
-    from nbdi.rl.train import Learner, RLConfig, train_rl
-
-    cfg = RLConfig(env="Pendulum-v1", method="sac", steps=1200, envs=2, seed=0, learning_starts=400,
-                   log_interval=400, eval_interval=1200, eval_episodes=1, checkpoint_interval=1200)
-    train_rl(cfg, tmp_path / "run", progress=False)
-    ck_path = tmp_path / "run" / "checkpoints" / "last.pt"
-    ck = torch.load(ck_path, weights_only=False)
-    logged = int(read_metrics(tmp_path / "run")[-1]["episodes"])
-    assert ck["episodes"] == logged == 6  # 1200 env steps over 2 envs, 200-step episodes
-    del ck["episodes"]
-    torch.save(ck, ck_path)
-    learner = Learner(cfg)
-    learner.load(ck_path.parent)
-    assert learner.episodes_before == logged
 
 
 @pytest.mark.parametrize("skills", [True, False])

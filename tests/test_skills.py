@@ -13,7 +13,8 @@ from nbdi.novelty.io import write_labels
 from nbdi.novelty.labels import segment, summarise
 from nbdi.runs import read_metrics
 from nbdi.skills.data import fixed_segments, nbdi_segments
-from nbdi.skills.model import SkillModel, SkillModelConfig, gaussian_kl
+from nbdi.nets import gaussian_kl
+from nbdi.skills.model import SkillModel, SkillModelConfig
 from nbdi.skills.train import LoadedSkills, SkillFitConfig, fit_skills
 
 DIRS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
@@ -217,7 +218,7 @@ def _skill_run_for_pendulum(path, termination_bias: float, mode: str = "nbdi"):
 def test_probe_counts_skill_lengths_and_termination_rate(tmp_path, bias, termination, mean_len):
     """Pendulum episodes are 200 steps: a head that always fires gives 200 one-step skills per
     episode; one that never fires (or is switched off) gives 6 skills of H = 30 and one of 20."""
-    from nbdi.skills.probe import ProbeConfig, probe_skills
+    from nbdi.analysis.skill_probe import ProbeConfig, probe_skills
 
     run = _skill_run_for_pendulum(tmp_path / "sk", bias)
     cfg = ProbeConfig(skills=str(run), env="Pendulum-v1", episodes=3, envs=2, termination=termination)
@@ -308,7 +309,7 @@ def test_direct_sequential_equals_modules():
     """DirectSequential (module-free forward) gives nn.Sequential's outputs and gradients."""
     from torch import nn
 
-    from nbdi.skills.model import DirectSequential
+    from nbdi.nets import DirectSequential
 
     torch.manual_seed(0)
     layers = [nn.Conv2d(3, 4, 4, stride=2, padding=1), nn.ReLU(), nn.Flatten(), nn.Linear(64, 5), nn.Tanh()]

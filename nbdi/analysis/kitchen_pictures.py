@@ -195,7 +195,7 @@ def timeline(data: str | Path, labels_path: str | Path, out: str | Path, *, epis
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_group
+    from ..cli_args import add_group
 
     gsub = add_group(sub, "kitchen", help="Franka kitchen pictures: expert filmstrip, decision-point timeline",
                      description="Pictures of the Franka kitchen data: a rendered filmstrip of the scripted "

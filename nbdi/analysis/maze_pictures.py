@@ -119,7 +119,7 @@ def render_maze(spec: str, out: str | Path, data: str | None = None, max_episode
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_group
+    from ..cli_args import add_group
 
     gsub = add_group(sub, "maze", help="PointMaze layouts: render them, print their facts",
                      description="The PointMaze layouts: 20x20 training mazes (train:SEED) and the "

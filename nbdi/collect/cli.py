@@ -6,7 +6,7 @@ import json
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_group
+    from ..cli_args import add_config_arguments, add_group
 
     gsub = add_group(sub, "collect", help="collect demonstration datasets with scripted experts",
                      description="Collect task-agnostic demonstrations with scripted experts into "
@@ -51,7 +51,7 @@ def add_commands(sub) -> None:
 def cmd_collect_maze(args) -> int:
     from pathlib import Path
 
-    from ..cli import config_from_args
+    from ..cli_args import config_from_args
     from ..data.errors import DatasetError
     from .maze import MazeCollectConfig, collect_maze
 
@@ -71,7 +71,7 @@ def cmd_collect_maze(args) -> int:
 def cmd_collect_kitchen(args) -> int:
     from pathlib import Path
 
-    from ..cli import config_from_args
+    from ..cli_args import config_from_args
     from ..data.errors import DatasetError
     from .kitchen import KitchenCollectConfig, collect_kitchen
 

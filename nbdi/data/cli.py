@@ -24,7 +24,7 @@ class SampleConfig:
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_group, add_run_arguments
+    from ..cli_args import add_config_arguments, add_group, add_run_arguments
 
     gsub = add_group(sub, "data", help="inspect, convert, sample and generate demonstration data",
                      description="Demonstration datasets: inspect, convert to nbdi's native "
@@ -142,7 +142,7 @@ def cmd_synthetic(args) -> int:
 def cmd_sample(args) -> int:
     import numpy as np
 
-    from ..cli import config_from_args
+    from ..cli_args import config_from_args
     from ..progress import progress_bar
     from ..runs import Run
     from ..seeding import seed_everything

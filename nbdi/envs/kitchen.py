@@ -9,7 +9,7 @@ positions (as gymnasium-robotics checks them). The episode terminates when all s
 counted and is truncated after ``max_episode_steps`` (280, the paper's).
 
 Observation: the paper's 30-d state (robot joint positions 9 + object positions 21), sliced from
-the 59-d FrankaKitchen observation by :func:`state30`. ``info["completed_tasks"]`` lists the
+the 59-d FrankaKitchen observation by :func:`nbdi.data.kitchen_state.state30`. ``info["completed_tasks"]`` lists the
 subtasks counted so far (in order); ``info["tasks_done"]`` every subtask whose elements are at
 their goal now, in any order.
 """
@@ -21,42 +21,12 @@ from typing import Optional, Sequence
 import gymnasium as gym
 import numpy as np
 
+from ..data.kitchen_state import state30
 from .robotics import import_robotics
 
 ALL_TASKS = ("microwave", "kettle", "light switch", "slide cabinet", "hinge cabinet", "bottom burner",
              "top burner")
 DOWNSTREAM_TASKS = ("microwave", "kettle", "bottom burner", "light switch")  # the paper's MKBL
-ROBOT_QPOS = slice(0, 9)  # in the 59-d observation: robot qpos 9, robot qvel 9, object qpos 21, object qvel 20
-OBJECT_QPOS = slice(18, 39)
-
-
-def state30(observation59: np.ndarray) -> np.ndarray:
-    """Robot joint positions + object positions from the 59-d observation (any leading shape)."""
-    obs = np.asarray(observation59)
-    if obs.shape[-1] != 59:
-        raise ValueError(f"kitchen observation: expected 59 values in the last dimension, found {obs.shape[-1]}")
-    return np.concatenate([obs[..., ROBOT_QPOS], obs[..., OBJECT_QPOS]], axis=-1).astype(np.float32)
-
-
-def kitchen_state30(observations: np.ndarray) -> np.ndarray:
-    """The 30-d state from a kitchen observation in any of the layouts users have:
-
-    * 30 values: already the state;
-    * 59 values: gymnasium-robotics FrankaKitchen-v1 / Minari ``D4RL/kitchen/*`` (the dict
-      observation's ``observation`` entry): robot qpos 9, robot qvel 9, object qpos 21, object qvel 20;
-    * 60 values: D4RL's kitchen HDF5 files (relay-policy-learning's ``kitchen_multitask_v0``):
-      robot qpos 9, object qpos 21, then the 30-d goal.
-    """
-    obs = np.asarray(observations)
-    d = obs.shape[-1] if obs.ndim else 0
-    if d == 30:
-        return obs.astype(np.float32)
-    if d == 59:
-        return state30(obs)
-    if d == 60:
-        return obs[..., :30].astype(np.float32)
-    raise ValueError(f"kitchen observation: expected 30, 59 (FrankaKitchen-v1 / Minari) or 60 (D4RL) values "
-                     f"in the last dimension, found {d} (shape {obs.shape})")
 
 
 def _kitchen_module():

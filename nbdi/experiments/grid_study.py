@@ -291,7 +291,7 @@ def _kind(degree: int) -> str:
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_run_arguments
+    from ..cli_args import add_config_arguments, add_run_arguments
 
     p = sub.add_parser(
         "grid-study", help="the discrete grid-maze study: novelty vs termination improvement",
@@ -359,7 +359,7 @@ def cmd_grid_compare(args) -> int:
 
 
 def cmd_grid_study(args) -> int:
-    from ..cli import config_from_args
+    from ..cli_args import config_from_args
 
     cfg = config_from_args(GridStudyConfig, args, {k: k for k in ("layout", "size", "seed", "regime",
                                                                    "trajectories", "percentile")})

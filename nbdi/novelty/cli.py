@@ -9,7 +9,7 @@ from pathlib import Path
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_group, add_run_arguments
+    from ..cli_args import add_config_arguments, add_group, add_run_arguments
 
     gsub = add_group(sub, "novelty", help="state-action novelty (ICM): fit, score, label, show",
                      description="The state-action novelty module (ICM): its forward-prediction "
@@ -79,7 +79,7 @@ def _model_data_measure(p, measure_help: str) -> None:
 
 
 def cmd_fit(args) -> int:
-    from ..cli import config_from_args
+    from ..cli_args import config_from_args
     from .train import NoveltyFitConfig, fit_novelty
 
     cfg = config_from_args(NoveltyFitConfig, args, {"obs": "icm.obs", "steps": "steps", "seed": "seed"},
@@ -157,7 +157,7 @@ def cmd_label(args) -> int:
 
 def cmd_show(args) -> int:
     from ..data import load_dataset
-    from .pictures import novelty_figures
+    from ..analysis.novelty_pictures import novelty_figures
     from .train import NoveltyModel
 
     model = NoveltyModel.load(args.model)

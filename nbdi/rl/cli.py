@@ -6,7 +6,7 @@ import json
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_run_arguments
+    from ..cli_args import add_config_arguments, add_run_arguments
 
     p = sub.add_parser(
         "rl", help="downstream RL: flat SAC, or SAC over SPiRL / NBDI skills (semi-MDP)",
@@ -32,7 +32,7 @@ def add_commands(sub) -> None:
 
 
 def cmd_rl(args) -> int:
-    from ..cli import config_from_args
+    from ..cli_args import config_from_args
     from .train import RLConfig, train_rl
 
     cfg = config_from_args(RLConfig, args, {k: k for k in ("env", "method", "skills", "steps", "seed", "envs")})

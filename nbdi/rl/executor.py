@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from ..images import image_to_nchw
+from ..nets import gaussian_sample
 
 BACKENDS = ("auto", "torch", "onnxruntime")
 
@@ -121,7 +122,7 @@ class RolloutPolicy:
     """The SAC policy's choices and the frozen skill prior's outputs during rollouts, for
     :class:`~nbdi.rl.train.Learner`. On ``onnxruntime`` the networks' forward passes run as
     ONNX Runtime graphs, the policy's on its live weights (training changes them after every
-    update); the sampling stays in PyTorch (:meth:`SAC.sample_from`), so the random draws are
+    update); the random draws are PyTorch's (:meth:`SAC.sample`), so the random draws are
     those of the torch backend. Gradients never flow through here: training uses the modules."""
 
     def __init__(self, sac, image_shape=None, backend: str = "auto"):
@@ -151,12 +152,9 @@ class RolloutPolicy:
         if self.policy is None:
             return self.sac.sample(*self._tensors(state, view), deterministic=deterministic)[0].numpy()
         mu, logstd = self.policy(state, view)
-        if deterministic:
-            x = mu
-        else:
-            # SAC.sample_from in NumPy (~4 torch calls on a few numbers cost ~30 us), with
-            # PyTorch's noise: the same random draws as the torch backend
-            x = mu + np.exp(logstd) * torch.randn(mu.shape).numpy()
+        # SAC.sample in NumPy (torch calls on a few numbers cost more than the arithmetic), on
+        # PyTorch's noise: the same random draws as the torch backend
+        x = mu if deterministic else gaussian_sample(mu, logstd, torch.randn(mu.shape).numpy())
         return x if self.sac.skills else np.tanh(x)
 
     @torch.no_grad()

@@ -14,7 +14,7 @@ from typing import Optional
 import torch
 from torch import nn
 
-from ..skills.model import ObsEncoder, mlp
+from ..nets import ObsEncoder, gaussian_head, mlp
 
 
 class EnsembleLinear(nn.Module):
@@ -46,30 +46,6 @@ class TwinCritic(nn.Module):
     def forward(self, state, image, action) -> torch.Tensor:
         return self.head(self.obs(state, image), action)
 
-    @staticmethod
-    def upgrade_first_layer(t: torch.Tensor) -> torch.Tensor:
-        """An old first layer's ``(n, in, H)`` weight or ``(n, 1, H)`` bias (or their Adam
-        moments) as the ``first`` Linear's ``(n H, in)`` / ``(n H,)``: member j's unit h is row
-        ``j H + h``, as ``head`` splits them."""
-        n, _, hidden = t.shape
-        return t.reshape(n * hidden) if t.shape[1] == 1 else t.permute(0, 2, 1).reshape(n * hidden, -1)
-
-    @classmethod
-    def upgrade_state_dict(cls, sd: dict) -> dict:
-        """A state dict of the layout before the shared ``first`` layer (checkpoints of nbdi runs
-        up to session 2: every layer an EnsembleLinear ``hidden.i``) in today's layout;
-        today's unchanged."""
-        if "first.weight" in sd or "hidden.0.weight" not in sd:
-            return sd
-        out = {k: v for k, v in sd.items() if not k.startswith("hidden.")}
-        out["first.weight"] = cls.upgrade_first_layer(sd["hidden.0.weight"])
-        out["first.bias"] = cls.upgrade_first_layer(sd["hidden.0.bias"])
-        i = 1
-        while f"hidden.{i}.weight" in sd:
-            out[f"hidden.{i - 1}.weight"], out[f"hidden.{i - 1}.bias"] = sd[f"hidden.{i}.weight"], sd[f"hidden.{i}.bias"]
-            i += 1
-        return out
-
     def head(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The Q values from already encoded observations."""
         x = torch.relu(self.first(torch.cat([features, action], dim=-1)))
@@ -90,8 +66,7 @@ class GaussianActor(nn.Module):
         self.net = mlp(self.obs.out_dim, hidden, layers, 2 * out_dim)
 
     def forward(self, state, image=None) -> tuple[torch.Tensor, torch.Tensor]:
-        mu, logstd = self.net(self.obs(state, image)).chunk(2, dim=-1)
-        return mu, logstd.clamp(-10, 2)  # the skill prior's range
+        return gaussian_head(self.net(self.obs(state, image)))
 
     @classmethod
     def from_skill_prior(cls, skill_model) -> "GaussianActor":

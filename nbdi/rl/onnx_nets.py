@@ -26,6 +26,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..nets import LOGSTD_MAX, LOGSTD_MIN
+
 
 def available() -> bool:
     try:
@@ -249,4 +251,4 @@ class OnnxGaussian:
         # (state and view are bound by reference; every call binds its own before running)
         out = self._binding.get_outputs()[0].numpy()
         # np.minimum / np.maximum: np.clip's argument handling costs ~8 us here
-        return out[:, :self.dim], np.minimum(np.maximum(out[:, self.dim:], -10.0), 2.0)
+        return out[:, :self.dim], np.minimum(np.maximum(out[:, self.dim:], LOGSTD_MIN), LOGSTD_MAX)

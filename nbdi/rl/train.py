@@ -23,10 +23,12 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
+from ..defaults import env_family
 from .collector import EnvBatch, SMDPCollector, split_obs
-from .executor import RolloutPolicy, SkillExecutor, check_backend, make_skill_executor  # noqa: F401  (SkillExecutor re-exported)
+from .executor import RolloutPolicy, check_backend, make_skill_executor
 from .replay import ReplayBuffer
 from .sac import SAC, SACConfig
+from .sac_updates import make_update, resolve_update
 
 METHODS = ("sac", "spirl", "nbdi")
 LENGTH_BINS = ((1, 5), (6, 10), (11, 20), (21, 29), (30, 30))  # the paper's skill-length table
@@ -135,12 +137,14 @@ class Learner:
             check_skills_fit_env(self.skills, f"{cfg.skills} on {cfg.env}", state0, view0, action_dim)
             image_shape = tuple(self.skills.meta["image_shape"]) if self.skills.uses_images else None
             self.sac = SAC(cfg.sac, state0.shape[-1], self.skills.latent_dim, image_shape,
-                           skill_model=self.skills.model)
+                           skill_model=self.skills.model, family=env_family(cfg.env))
             self.horizon = self.skills.horizon
             self.executor = make_skill_executor(self.skills.model, cfg.executor)
             self.preprocess = self.skills.normaliser
             choice_dim, prior_dim = self.skills.latent_dim, self.skills.latent_dim
         self.uses_images = image_shape is not None
+        self.update_name = resolve_update(self.sac)  # the implementation sac.update names
+        self.update = make_update(self.sac)
         self.policy = RolloutPolicy(self.sac, image_shape, cfg.executor)
         self.rng = np.random.default_rng(derive_seed(cfg.seed, "learner"))
         self.episodes_before = 0  # finished training episodes of the runs this one resumed
@@ -227,24 +231,11 @@ class Learner:
         self.replay.load(ckpt_dir / ck["replay"])
         self.env_steps, self.choices = int(ck["env_steps"]), int(ck["choices"])
         # training episodes finished before the checkpoint (the collector counts from 0 again)
-        self.episodes_before = int(ck["episodes"]) if "episodes" in ck else self._episodes_logged(ckpt_dir.parent)
+        self.episodes_before = int(ck["episodes"])
         self.update_credit = float(ck["update_credit"])
         self.episode_offset = int(ck["episode_offset"])
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
-
-
-    def _episodes_logged(self, run_dir: Path) -> int:
-        """Checkpoints of runs before session 4 hold no episode count: the metrics row logged at
-        the checkpoint's env step has it (0 when there is none)."""
-        from ..runs import read_metrics
-
-        try:
-            rows = read_metrics(run_dir)
-        except OSError:
-            return 0
-        at = [r for r in rows if r.get("env_steps") == str(self.env_steps) and r.get("episodes")]
-        return int(float(at[-1]["episodes"])) if at else 0
 
 
 def _length_histogram(lengths: list[int], horizon: int) -> dict[str, float]:
@@ -297,7 +288,8 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     seed_everything(cfg.seed, deterministic_torch=False)
     learner = Learner(cfg)
     saved = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
-                                                             target_divergence=learner.sac.delta))
+                                                             target_divergence=learner.sac.delta,
+                                                             update=learner.update_name))
     run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
     ckpt_dir = run.path / "checkpoints"
     if resume and (ckpt_dir / "last.pt").exists():
@@ -329,7 +321,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
             learner.update_credit += cfg.updates_per_choice * new
             while learner.update_credit >= 1.0:
                 learner.update_credit -= 1.0
-                for k, v in learner.sac.update(learner.replay.sample(cfg.sac.batch_size, learner.rng)).items():
+                for k, v in learner.update(learner.replay.sample(cfg.sac.batch_size, learner.rng)).items():
                     losses.setdefault(k, []).append(v)
         s = learner.env_steps
         if _crossed(s, E, cfg.eval_interval) or s >= cfg.steps:

@@ -6,7 +6,7 @@ import json
 
 
 def add_commands(sub) -> None:
-    from ..cli import add_config_arguments, add_group, add_run_arguments
+    from ..cli_args import add_config_arguments, add_group, add_run_arguments
 
     gsub = add_group(sub, "skills", help="skill models: fit NBDI or SPiRL skills with a learned prior",
                      description="Skill models: a posterior q(z | s, a, beta), a closed-loop decoder "
@@ -53,7 +53,7 @@ def add_commands(sub) -> None:
 
 
 def cmd_fit(args) -> int:
-    from ..cli import config_from_args
+    from ..cli_args import config_from_args
     from .train import SkillFitConfig, fit_skills
 
     cfg = config_from_args(SkillFitConfig, args, {k: k for k in ("labels", "mode", "epochs", "max_skill_length",
@@ -64,8 +64,8 @@ def cmd_fit(args) -> int:
 
 
 def cmd_probe(args) -> int:
-    from ..cli import config_from_args
-    from .probe import ProbeConfig, probe_skills
+    from ..cli_args import config_from_args
+    from ..analysis.skill_probe import ProbeConfig, probe_skills
 
     cfg = config_from_args(ProbeConfig, args, {k: k for k in ("env", "episodes", "envs", "z", "termination", "seed")},
                            extra=(f"skills={args.skills}",))

@@ -10,44 +10,13 @@ the whole dataset in memory. A new format is a new module plus one ``register_fo
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 
 from ..dataset import TrajectoryDataset
 from ..errors import DatasetError
-
-Triple = tuple[Mapping[str, Any], Mapping[str, Any], Mapping[str, Any]]
-
-
-@dataclass
-class EpisodeSource:
-    """A stream of episodes read from some format."""
-
-    attrs: dict[str, Any]
-    num_episodes: int | None
-    episodes: Iterator[Triple]
-    path: str = ""
-
-
-@dataclass(frozen=True)
-class Format:
-    name: str
-    description: str
-    detect: Callable[[str], bool]
-    read: Callable[..., EpisodeSource]
-    aliases: tuple[str, ...] = field(default_factory=tuple)
-
-
-FORMATS: dict[str, Format] = {}
-
-
-def register_format(fmt: Format) -> Format:
-    FORMATS[fmt.name] = fmt
-    return fmt
-
+from .registry import FORMATS, EpisodeSource, Format, register_format  # noqa: F401  (the package's API)
 
 def detect_format(path: str | os.PathLike) -> str:
     """Name of the first registered format that recognises ``path``."""
@@ -113,8 +82,8 @@ STATE_MAPS = ("kitchen30",)
 
 def _map_state(state: str, ep: dict, final: dict, where: str) -> tuple[dict, dict]:
     """``kitchen30``: ``observations`` become the paper's 30-d kitchen state (see
-    :func:`nbdi.envs.kitchen.kitchen_state30`); the originals are kept as ``observations_original``."""
-    from ...envs.kitchen import kitchen_state30
+    :func:`nbdi.data.kitchen_state.kitchen_state30`); the originals are kept as ``observations_original``."""
+    from ..kitchen_state import kitchen_state30
 
     ep, final = dict(ep), dict(final or {})
     for d in (ep, final):

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DatasetError
-from . import EpisodeSource, Format, register_format
+from .registry import EpisodeSource, Format, register_format
 
 PREFIX = "minari:"
 

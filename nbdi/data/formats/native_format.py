@@ -1,7 +1,7 @@
 """Registry entry for nbdi's own HDF5 format (see :mod:`nbdi.data.native`)."""
 
 from ..native import is_native, read_native
-from . import EpisodeSource, Format, register_format
+from .registry import EpisodeSource, Format, register_format
 
 
 def _read(path: str) -> EpisodeSource:

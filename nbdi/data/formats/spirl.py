@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import DatasetError
 from ..native import open_hdf5
-from . import EpisodeSource, Format, register_format
+from .registry import EpisodeSource, Format, register_format
 
 _RENAME = {"states": "observations"}
 

@@ -59,15 +59,10 @@ def _labelled_reference(meta: dict) -> dict:
 def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: bool = True) -> dict:
     from ..progress import progress_bar
     from ..rl.collector import EnvBatch, SMDPCollector, split_obs
-    from ..rl.train import (
-        LENGTH_BINS,
-        RLConfig,
-        SkillExecutor,
-        check_skills_fit_env,
-        make_env_fn,
-    )
+    from ..rl.executor import SkillExecutor
+    from ..rl.train import LENGTH_BINS, RLConfig, check_skills_fit_env, make_env_fn
     from ..seeding import derive_seed
-    from .train import LoadedSkills
+    from ..skills.train import LoadedSkills
 
     if cfg.z not in Z_MODES:
         raise ValueError(f"z must be one of {', '.join(Z_MODES)}, got '{cfg.z}'")

@@ -1,20 +1,24 @@
-"""SAC's update with hand-derived backward passes, for vector observations.
+"""SAC's update with hand-derived backward passes, for vector observations: two
+implementations of :meth:`nbdi.rl.sac.SAC.update` that compute the same numbers faster.
 
-The networks here are plain ReLU MLPs and the losses have short closed-form derivatives, so
-this module writes the forward passes keeping just the activations the backward needs, and the
-backward passes as a few matrix products each: no autograd graph, no weight gradients of the
-critic in the actor's pass, no gradient of the inputs where none is needed. Eager, it fills
-``p.grad`` and steps the same optimisers (their fused Adam kernel called directly); compiled
-(``sac.compile``), the whole update is one graph that also does the Adam steps in place on the
-optimisers' own state tensors, so checkpoints, ``SAC.act`` and the rest are unchanged.
+The networks are plain ReLU MLPs and the losses have short closed-form derivatives, so the
+forward passes keep just the activations the backward needs, and the backward passes are a few
+matrix products each: no autograd graph, no weight gradients of the critic in the actor's pass,
+no gradient of the inputs where none is needed.
 
-``precision``: in float32 it computes the same update as ``SAC.update``'s autograd path (tested
-to float precision, with the same random draws). In bfloat16 (``"auto"`` picks it on CPUs that
-compute it natively, see ``nbdi.precision``) the wide products (both sides >= 128: the 256 x 256
-hidden layers, forward and backward) take bfloat16 copies of their inputs and weights; the thin
-first and last layers, Q, the losses, every gradient handed to Adam and the weights themselves
-stay float32. That is mixed precision as in the skill model's training; tested: its gradients
-are within a few % of float32's, and flat SAC with it learns Pendulum.
+* :class:`AnalyticUpdate` (``sac.update: analytic``): eager; fills ``p.grad`` and steps the SAC's
+  own optimisers.
+* :class:`CompiledUpdate` (``sac.update: compiled``): the whole update (critic, its Adam step,
+  the target critic, actor, omega) as one ``torch.compile``'d graph that steps the optimisers'
+  own state tensors in place, so checkpoints are those of ``torch.optim.Adam``. Its random draws
+  are made eagerly and passed in, so they are the reference's.
+
+``precision``: in float32 both compute the reference update (tested to float precision, with
+the same random draws). In bfloat16 (``"auto"`` picks it on CPUs that compute it natively, see
+``nbdi.precision``) the wide products (both sides >= 128: the 256 x 256 hidden layers, forward
+and backward) take bfloat16 copies of their inputs and weights; the thin first and last layers,
+Q, the losses, every gradient handed to Adam and the weights themselves stay float32: mixed
+precision, as in the skill model's training (tested: gradients within a few % of float32's).
 
 Derivatives used (per sample, ``B`` the batch size, ``w`` = omega):
 
@@ -26,7 +30,7 @@ Derivatives used (per sample, ``B`` the batch size, ``w`` = omega):
   ``dD/dl = -1`` (the Gaussian's ``-l``; the ``e^2`` term is constant under reparameterisation);
 * skill SAC: ``D = KL(N(m, s) || N(m_p, s_p))``, ``dD/dm = (m - m_p) / s_p^2``,
   ``dD/dl = s^2 / s_p^2 - 1``;
-* the actor's ``l`` is ``clamp(raw, -10, 2)``: no gradient where the clamp is active.
+* the actor's ``l`` is ``clamp(raw, LOGSTD_MIN, LOGSTD_MAX)``: no gradient where the clamp is active.
 """
 
 from __future__ import annotations
@@ -37,11 +41,10 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from ..skills.model import gaussian_kl
+from ..nets import LOGSTD_MAX, LOGSTD_MIN, gaussian_kl
 from .sac import critic_target, squashed_log_prob
+from .torch_private import fused_adam_step, relu_backward
 
-_relu_backward = torch.ops.aten.threshold_backward
-LOGSTD_MIN, LOGSTD_MAX = -10.0, 2.0  # GaussianActor's clamp
 # a product runs in the low precision only if both its weight's sides are at least this wide:
 # bf16 pays off on the 256 x 256 layers, while thin products (a 4-wide input, a 1-wide Q) are
 # slower in bf16 than in float32 here and carry the precision that matters (Q, the actions)
@@ -49,7 +52,7 @@ WIDE = 128
 
 
 def supported(sac) -> bool:
-    """Vector observations only (the image encoders keep the autograd path)."""
+    """Vector observations only (the image encoders keep the reference update)."""
     return sac.actor.obs.conv is None and sac.critic.obs.conv is None
 
 
@@ -151,7 +154,7 @@ class _Chain:
             if i > 0:
                 # a 1-wide output (Q): the input gradient is an outer product
                 grad_x = g * w.transpose(1, 2) if w.shape[-1] == 1 else torch.bmm(g, w.transpose(1, 2))
-                g = _relu_backward(grad_x, x, 0)  # x = relu(previous output): its mask
+                g = relu_backward(grad_x, x)  # x = relu(previous output): its mask
         grad_input = None
         if input_cols is not None:
             w = weights[0][0]
@@ -203,37 +206,22 @@ def _adam_inplace(params, grads, exp_avgs, exp_avg_sqs, steps, hyper: torch.Tens
         t.add_(1.0)
 
 
-def _adam_step(opt: torch.optim.Adam) -> None:
-    """``opt.step()`` for a fused, plain Adam (one parameter group), calling its kernel directly:
-    the same arithmetic on the same state, without ``Optimizer.step``'s per-call bookkeeping
-    (~0.15 ms, a tenth of a small update). Falls back to ``step()`` until the state exists."""
-    group = opt.param_groups[0]
-    params = group["params"]
-    states = [opt.state.get(p) for p in params]
-    if len(opt.param_groups) != 1 or any(not s for s in states) or not group.get("fused") or group["amsgrad"] \
-            or group["maximize"] or group.get("decoupled_weight_decay") or torch.is_tensor(group["lr"]):
-        opt.step()
-        return
-    steps = [s["step"] for s in states]
-    torch._foreach_add_(steps, 1)
-    beta1, beta2 = group["betas"]
-    torch._fused_adam_(params, [p.grad for p in params], [s["exp_avg"] for s in states],
-                       [s["exp_avg_sq"] for s in states], [], steps, amsgrad=False, lr=group["lr"],
-                       beta1=beta1, beta2=beta2, weight_decay=group["weight_decay"], eps=group["eps"],
-                       maximize=False, grad_scale=None, found_inf=None)
+def _draw_noise(batch: int, dim: int) -> torch.Tensor:
+    """The policy's noise at s' then at s, drawn as the reference update draws it (one batch at a
+    time), so that every implementation sees the same random numbers."""
+    return torch.cat([torch.randn(batch, dim), torch.randn(batch, dim)])
 
 
-class FusedSACUpdate:
-    """``__call__(batch)`` does one update of ``sac`` (critic, actor, omega, target) and returns
-    the same metrics as ``SAC.update``. ``dtype``: float32 or bfloat16 for the wide products.
-    ``compile``: torch.compile the whole update into one graph, the Adam steps and the target
-    critic's update included (:meth:`_step`; inductor fuses the elementwise passes and the
-    optimisers' arithmetic into the passes that produce the gradients; about 20 s on the first
-    update; random draws stay eager's, so the result is the same as without, to float rounding)."""
+class AnalyticUpdate:
+    """``update(batch)`` does one update of ``sac`` (critic, target, actor, omega) and returns the
+    metrics of :meth:`SAC.update`, with hand-derived gradients. ``dtype``: float32 or bfloat16 for
+    the wide products."""
 
-    def __init__(self, sac, dtype: torch.dtype = torch.float32, compile: bool = False):
+    name = "analytic"
+
+    def __init__(self, sac, dtype: torch.dtype = torch.float32):
         if not supported(sac):
-            raise ValueError("the fused SAC update supports vector observations only")
+            raise ValueError("the analytic SAC update supports vector observations only")
         self.sac = sac
         self.critic = _Chain.critic(sac.critic, dtype)
         self.target = _Chain.critic(sac.critic_target, dtype)
@@ -244,25 +232,15 @@ class FusedSACUpdate:
         self.tau = float(sac.cfg.tau)
         self.tune_omega = bool(sac.cfg.tune_omega)
         self.delta = float(sac.delta)
-        self.compiled = compile
-        for chain in (self.critic, self.target, self.actor):
-            chain.compiled = compile
-        self._compiled_once: set = set()
-        self._signature = None
-        self._adam = None  # (the optimisers' state dicts, their tensors): see _adam_tensors
-        if compile:
-            self._step_fn = torch.compile(self._step, dynamic=False)
 
-    def _policy(self, state: torch.Tensor, actor_w, parts: int = 1):
+    def _policy(self, state: torch.Tensor, actor_w, noise: torch.Tensor):
         """A reparameterised sample: (x, mu, logstd, std, noise, raw log-std, layer inputs); ``u``
-        is ``x`` (skills) or ``tanh(x)``. ``parts``: the rows are that many batches, each drawing
-        its noise in turn (the same numbers as one call per batch)."""
+        is ``x`` (skills) or ``tanh(x)``."""
         out, inputs = self.actor.forward(state, actor_w)
         out = out.squeeze(0)
         mu, raw = out[:, :self.out_dim], out[:, self.out_dim:]
         logstd = raw.clamp(LOGSTD_MIN, LOGSTD_MAX)
         std = logstd.exp()
-        noise = torch.cat([torch.randn_like(m) for m in mu.chunk(parts)]) if parts > 1 else torch.randn_like(mu)
         x = torch.addcmul(mu, std, noise)
         return x, mu, logstd, std, noise, raw, inputs
 
@@ -272,13 +250,13 @@ class FusedSACUpdate:
         return squashed_log_prob(mu, logstd, x)
 
     def _critic_grads(self, critic_p, target_p, actor_p, state, action, reward, k, done, next_state,
-                      next_prior_mu, next_prior_logstd, omega):
+                      next_prior_mu, next_prior_logstd, omega, noise):
         """The critic's gradients, its loss and mean Q; y from the target critic at (s', u' ~ pi(s')).
 
         The actor steps last, so its samples at s' (for y) and at s (for its own step) come from
         the same weights: one forward pass over both batches, the s half kept for the actor."""
         batch = state.shape[0]
-        pol = self._policy(torch.cat([next_state, state]), self.actor.weights(actor_p), parts=2)
+        pol = self._policy(torch.cat([next_state, state]), self.actor.weights(actor_p), noise)
         x_n, mu_n, ls_n = (t[:batch] for t in pol[:3])
         policy_at_s = ([t[batch:] for t in pol[:6]], [h[:, batch:] for h in pol[6]])
         d_next = self._divergence(x_n, mu_n, ls_n, next_prior_mu, next_prior_logstd)
@@ -323,18 +301,62 @@ class FusedSACUpdate:
                                        actor_w, actor_p)
         return grads, actor_loss, d.mean()
 
+    @torch.no_grad()
+    def __call__(self, b: dict) -> dict[str, float]:
+        sac = self.sac
+        omega = sac.log_omega.exp()
+        noise = _draw_noise(b["state"].shape[0], self.out_dim)
+        grads, critic_loss, q_mean, policy_at_s = self._critic_grads(
+            self.critic.params, self.target.params, self.actor.params, b["state"], b["action"], b["reward"],
+            b["k"], b["done"], b["next_state"], b.get("next_prior_mu"), b.get("next_prior_logstd"), omega, noise)
+        for p, g in zip(self.critic.params, grads):
+            p.grad = g
+        fused_adam_step(sac.critic_opt)
+
+        grads, actor_loss, d_mean = self._actor_grads(self.critic.params, self.actor.params, b["state"],
+                                                      b.get("prior_mu"), b.get("prior_logstd"), omega, policy_at_s)
+        for p, g in zip(self.actor.params, grads):
+            p.grad = g
+        fused_adam_step(sac.actor_opt)
+
+        if self.tune_omega:
+            sac.log_omega.grad = -(d_mean - self.delta).reshape(())
+            fused_adam_step(sac.omega_opt)
+        for target, source in zip(self.target.params, self.critic.params):
+            target.lerp_(source, self.tau)
+        sac.updates += 1
+        return {"critic_loss": float(critic_loss), "actor_loss": float(actor_loss),
+                "divergence": float(d_mean), "omega": float(omega), "q": float(q_mean)}
+
+
+class CompiledUpdate(AnalyticUpdate):
+    """:class:`AnalyticUpdate` as one ``torch.compile``'d graph (:meth:`_step`): inductor fuses
+    the elementwise passes and the optimisers' arithmetic into the passes that produce the
+    gradients. The first update compiles (needs a C++ compiler); every batch must then have the
+    first one's shapes."""
+
+    name = "compiled"
+
+    def __init__(self, sac, dtype: torch.dtype = torch.float32):
+        super().__init__(sac, dtype)
+        for chain in (self.critic, self.target, self.actor):
+            chain.compiled = True
+        self._signature = None
+        self._adam = None  # (the optimisers' state dicts, their tensors): see _adam_tensors
+        self._step_fn = torch.compile(self._step, dynamic=False)
+
     def _step(self, critic_p, target_p, actor_p, log_omega, critic_adam, actor_adam, omega_adam, hyper,
               state, action, reward, k, done, next_state, prior_mu, prior_logstd, next_prior_mu,
-              next_prior_logstd):
-        """The whole update, in place, for torch.compile: the critic's gradients and Adam step, the
-        target critic's step toward it, the actor's gradients (on the updated critic) and Adam
-        step, omega's. ``*_adam``: ``(exp_avgs, exp_avg_sqs, steps)``; ``hyper``: (3, 5), each
-        optimiser's :func:`_adam_hyper`. Returns (critic loss, actor loss, mean divergence,
-        omega, mean Q), omega's before its step."""
+              next_prior_logstd, noise):
+        """The whole update, in place: the critic's gradients and Adam step, the target critic's
+        step toward it, the actor's gradients (on the updated critic) and Adam step, omega's.
+        ``*_adam``: ``(exp_avgs, exp_avg_sqs, steps)``; ``hyper``: (3, 5), each optimiser's
+        :func:`_adam_hyper`. Returns (critic loss, actor loss, mean divergence, omega, mean Q),
+        omega's before its step."""
         omega = log_omega.exp()
         grads, critic_loss, q_mean, policy_at_s = self._critic_grads(
             critic_p, target_p, actor_p, state, action, reward, k, done, next_state, next_prior_mu,
-            next_prior_logstd, omega)
+            next_prior_logstd, omega, noise)
         _adam_inplace(critic_p, grads, *critic_adam, hyper[0])
         # the target follows the updated critic (the actor's step does not change the critic)
         for t, c in zip(target_p, critic_p):
@@ -355,23 +377,6 @@ class FusedSACUpdate:
             self._adam = ([o.state for o in opts], [_adam_state(o) for o in opts])
         return self._adam[1]
 
-    def _run(self, fn, *args):
-        """``fn(*args)``; compiled, with eager's random numbers, and, once compiled, without
-        re-checking dynamo's guards: the inputs' shapes and dtypes are the same at every update
-        (``__call__`` checks the batch's), and the guards cost ~0.1 ms per update here."""
-        if not self.compiled:
-            return fn(*args)
-        import torch._inductor.config as inductor_config
-
-        if fn not in self._compiled_once:  # the compiling call: random ops as eager's
-            self._compiled_once.add(fn)
-            with inductor_config.patch(fallback_random=True):
-                return fn(*args)
-        # fallback_random acts at code generation only, and no guard can trigger a recompile
-        # here: the compiled code runs without the config patch (~25 us per call)
-        with torch.compiler.set_stance("default", skip_guard_eval_unsafe=True):
-            return fn(*args)
-
     def _check_batch(self, b: dict) -> None:
         signature = tuple((k, tuple(t.shape), t.stride(), t.dtype) for k, t in b.items() if t is not None)
         if self._signature is None:
@@ -382,41 +387,16 @@ class FusedSACUpdate:
 
     @torch.no_grad()
     def __call__(self, b: dict) -> dict[str, float]:
-        if self.compiled:
-            return self._compiled_call(b)
-        sac = self.sac
-        omega = sac.log_omega.exp()
-        grads, critic_loss, q_mean, policy_at_s = self._run(
-            self._critic_grads, self.critic.params, self.target.params, self.actor.params, b["state"], b["action"],
-            b["reward"], b["k"], b["done"], b["next_state"], b.get("next_prior_mu"), b.get("next_prior_logstd"), omega)
-        for p, g in zip(self.critic.params, grads):
-            p.grad = g
-        _adam_step(sac.critic_opt)
-
-        grads, actor_loss, d_mean = self._run(self._actor_grads, self.critic.params, self.actor.params, b["state"],
-                                              b.get("prior_mu"), b.get("prior_logstd"), omega, policy_at_s)
-        for p, g in zip(self.actor.params, grads):
-            p.grad = g
-        _adam_step(sac.actor_opt)
-
-        if sac.cfg.tune_omega:
-            sac.log_omega.grad = -(d_mean - sac.delta).reshape(())
-            _adam_step(sac.omega_opt)
-        torch._foreach_lerp_(sac._target_params, sac._critic_params, sac.cfg.tau)
-        sac.updates += 1
-        return {"critic_loss": float(critic_loss), "actor_loss": float(actor_loss),
-                "divergence": float(d_mean), "omega": float(omega), "q": float(q_mean)}
-
-    def _compiled_call(self, b: dict) -> dict[str, float]:
         sac = self.sac
         self._check_batch(b)
         adam = self._adam_tensors()
         opts = (sac.critic_opt, sac.actor_opt, sac.omega_opt)
         # each optimiser's next step number, from its state (what a checkpoint restores)
         hyper = torch.tensor([_adam_hyper(o, int(a[2][0].item()) + 1) for o, a in zip(opts, adam)])
-        metrics = self._run(self._step_fn, self.critic.params, self.target.params, self.actor.params, sac.log_omega,
-                            *adam, hyper, b["state"], b["action"], b["reward"], b["k"], b["done"], b["next_state"],
-                            b.get("prior_mu"), b.get("prior_logstd"), b.get("next_prior_mu"),
-                            b.get("next_prior_logstd")).tolist()
+        noise = _draw_noise(b["state"].shape[0], self.out_dim)
+        metrics = self._step_fn(self.critic.params, self.target.params, self.actor.params, sac.log_omega, *adam,
+                                hyper, b["state"], b["action"], b["reward"], b["k"], b["done"], b["next_state"],
+                                b.get("prior_mu"), b.get("prior_logstd"), b.get("next_prior_mu"),
+                                b.get("next_prior_logstd"), noise).tolist()
         sac.updates += 1
         return dict(zip(("critic_loss", "actor_loss", "divergence", "omega", "q"), metrics))

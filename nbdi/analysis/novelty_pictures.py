@@ -77,7 +77,7 @@ def novelty_figures(model, ds, out_dir, seed: int = 0) -> list[Path]:
     obs = np.asarray(ds["observations"][...])
     pos = np.asarray(ds["positions"][...]) if "positions" in ds else obs[:, :2]
     if pos.ndim == 2 and pos.shape[1] >= 2:
-        from ..analysis.heatmaps import percentile_ranks
+        from .heatmaps import percentile_ranks
 
         pct = percentile_ranks(chi)
         fig, ax = plt.subplots(figsize=(6, 5.5))
@@ -96,7 +96,7 @@ def novelty_figures(model, ds, out_dir, seed: int = 0) -> list[Path]:
     # 4. nbdi maze data: mean novelty per cell of the most frequent layout
     seeds = [m.get("layout_seed") for m in ds.metadata]
     if any(s is not None for s in seeds):
-        from ..analysis.heatmaps import save_panels
+        from .heatmaps import save_panels
         from ..envs.maze_layouts import training_maze
         from ..envs.maze_view import xy_to_uv
 

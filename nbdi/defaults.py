@@ -1,0 +1,46 @@
+"""The paper's values that several stages share, in one place: the typed configs take their
+defaults from here, and the command line reads them from the configs.
+
+* ``MAX_SKILL_LENGTH``: H, the longest NBDI skill (SPEC: H = 30); ``SPIRL_SKILL_LENGTH``: SPiRL's
+  fixed skill length (10).
+* ``DECISION_PERCENTILE``: decision points are the transitions whose novelty reaches this
+  percentile of the training set's (the paper: about the 97th).
+* ``SKILL_GAMMA``: the per-step discount of skill SAC, 0.99 per 10 steps (SPEC).
+* ``FAMILIES``: the values that depend on the environment family: the skill model's KL weight
+  alpha (SPiRL's configs) and skill SAC's target divergence delta (SPEC).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+MAX_SKILL_LENGTH = 30
+SPIRL_SKILL_LENGTH = 10
+DECISION_PERCENTILE = 97.0
+SKILL_GAMMA = 0.99 ** 0.1
+
+
+@dataclass(frozen=True)
+class Family:
+    """Per-family values: ``alpha`` weighs the skill posterior's KL to N(0, I); ``target_divergence``
+    is skill SAC's delta, the KL to the prior that omega is tuned toward."""
+
+    alpha: float
+    target_divergence: float
+
+
+FAMILIES = {
+    "maze": Family(alpha=1e-2, target_divergence=1.0),
+    "kitchen": Family(alpha=5e-4, target_divergence=5.0),
+    "stacking": Family(alpha=1e-4, target_divergence=1.0),
+}
+
+
+def env_family(env_id: str) -> str:
+    """The family of a Gymnasium id: ``kitchen`` or ``stacking`` when the id names it, else
+    ``maze`` (the paper's default values)."""
+    name = env_id.lower()
+    for family in ("kitchen", "stacking"):
+        if family in name:
+            return family
+    return "maze"

@@ -1,0 +1,53 @@
+"""The one place that picks how a SAC update is computed (``sac.update`` in the config).
+
+* ``reference``: :meth:`nbdi.rl.sac.SAC.update`, autograd; any observations; always float32;
+* ``analytic``: :class:`nbdi.rl.sac_analytic.AnalyticUpdate`, hand-derived gradients, eager;
+  vector observations;
+* ``compiled``: :class:`nbdi.rl.sac_analytic.CompiledUpdate`, the analytic update as one
+  ``torch.compile``'d graph; vector observations and a C++ compiler;
+* ``auto`` (the default): the fastest of these that was measured to learn as the reference does
+  (docs/rl.md): ``AUTO_VECTOR`` on vector observations, the reference on image observations.
+
+All of them compute the reference's numbers (float32; tested); ``precision: bf16`` lowers the
+analytic updates' wide products to bfloat16.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+
+from ..precision import resolve_precision
+from . import sac_analytic
+from .sac import SAC
+
+Update = Callable[[dict], dict]
+AUTO_VECTOR = "analytic"
+
+
+def resolve_update(sac: SAC) -> str:
+    """The implementation ``sac.cfg.update`` names for this SAC (``auto`` resolved); a clear
+    error for one that cannot run it."""
+    name = sac.cfg.update
+    vector = sac_analytic.supported(sac)
+    if name == "auto":
+        return AUTO_VECTOR if vector else "reference"
+    if name in ("analytic", "compiled") and not vector:
+        raise ValueError(f"sac.update={name} needs vector observations (this agent reads image views); "
+                         "use sac.update=reference or auto")
+    if name == "reference" and resolve_precision(sac.cfg.precision) != "fp32":
+        raise ValueError("sac.update=reference runs in float32; sac.precision=bf16 applies to the analytic "
+                         "and compiled updates")
+    return name
+
+
+def make_update(sac: SAC) -> Update:
+    """``update(batch) -> metrics``: one SAC update, computed as ``sac.cfg.update`` says."""
+    name = resolve_update(sac)
+    if name == "reference":
+        return sac.update
+    dtype = torch.bfloat16 if resolve_precision(sac.cfg.precision) == "bf16" else torch.float32
+    if name == "compiled":
+        return sac_analytic.CompiledUpdate(sac, dtype)
+    return sac_analytic.AnalyticUpdate(sac, dtype)
