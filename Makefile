@@ -6,7 +6,7 @@ PYTHON ?= python3
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.nbdi-installed
 
-.PHONY: install demo test bench clean figures novelty-figures
+.PHONY: install demo test lint bench clean figures novelty-figures
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,6 +22,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest
+
+# ruff: pycodestyle, pyflakes, import order, bugbear (config in pyproject.toml)
+lint: $(STAMP)
+	$(VENV)/bin/ruff check nbdi tests benchmarks
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[bench]"

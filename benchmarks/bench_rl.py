@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from nbdi.defaults import MAX_SKILL_LENGTH, SKILL_GAMMA
-from nbdi.precision import cpu_has_native_bf16, flush_denormals
+from nbdi.precision import cpu_has_native_bf16, flush_denormals, resolve_precision
 from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig
 from nbdi.rl.sac_updates import make_update, resolve_update
@@ -250,13 +250,13 @@ def main() -> None:
           "(unless said otherwise)")
     print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256 (median of 8 interleaved rounds)")
     for name, (o, a) in {"Pendulum (obs 3, act 1)": (3, 1), "kitchen-sized (obs 60, act 9)": (60, 9)}.items():
-        default = resolve_update(SAC(SACConfig(), o, a)) + ", " + SACConfig().precision
+        default = resolve_update(SAC(SACConfig(), o, a)) + ", " + resolve_precision(SACConfig().precision)
         variants = {}
         precisions = ("fp32", "bf16") if cpu_has_native_bf16() else ("fp32",)
         for update in ("reference", "analytic", "compiled"):
             for precision in precisions if update != "reference" else ("fp32",):
-                name = f"{update}, {precision}" + (" (default)" if f"{update}, {precision}" == default else "")
-                variants[name] = ours(o, a, update, precision)
+                label = f"{update}, {precision}"
+                variants[label + (" (default)" if label == default else "")] = ours(o, a, update, precision)
         fastest = list(variants)[-1]
         variants[f"{fastest}, denormals kept"] = _denormals_kept(variants[fastest])
         try:

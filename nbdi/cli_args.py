@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 
-def add_group(sub, name: str, help: str, description: str, metavar: str = "SUBCOMMAND"):
+def add_group(sub: argparse._SubParsersAction, name: str, help: str, description: str,
+              metavar: str = "SUBCOMMAND") -> argparse._SubParsersAction:
     """A command group (``nbdi NAME ...``); without a subcommand it prints its own help."""
     group = sub.add_parser(name, help=help, description=description)
     group.set_defaults(group_parser=group)
@@ -27,7 +29,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--overwrite", action="store_true", help="replace the results in an existing run folder")
 
 
-def config_from_args(cls, args, flags: dict[str, str], extra: tuple[str, ...] = ()):
+def config_from_args(cls: type, args: argparse.Namespace, flags: dict[str, str], extra: tuple[str, ...] = ()) -> Any:
     """The typed config of a command: defaults, then ``--config FILE``, then ``--set k=v``, then
     ``extra`` and the command's own flags (``{attribute of args: config key}``) that were given."""
     from .config import load_config

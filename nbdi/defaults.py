@@ -6,6 +6,7 @@ defaults from here, and the command line reads them from the configs.
 * ``DECISION_PERCENTILE``: decision points are the transitions whose novelty reaches this
   percentile of the training set's (the paper: about the 97th).
 * ``SKILL_GAMMA``: the per-step discount of skill SAC, 0.99 per 10 steps (SPEC).
+* ``SKILL_LENGTH_TABLE``: the bins of the paper's executed-skill-length table.
 * ``FAMILIES``: the values that depend on the environment family: the skill model's KL weight
   alpha (SPiRL's configs) and skill SAC's target divergence delta (SPEC).
 """
@@ -18,6 +19,8 @@ MAX_SKILL_LENGTH = 30
 SPIRL_SKILL_LENGTH = 10
 DECISION_PERCENTILE = 97.0
 SKILL_GAMMA = 0.99 ** 0.1
+# the paper's table of executed skill lengths: 1-5, 6-10, 11-20, 21-(H-1), H
+SKILL_LENGTH_TABLE = ((1, 5), (6, 10), (11, 20), (21, MAX_SKILL_LENGTH - 1), (MAX_SKILL_LENGTH, MAX_SKILL_LENGTH))
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ not the paper's numbers; `docs/results/` has the real experiment and its command
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -27,7 +28,7 @@ DEMO_CONFIG = {
 }
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run a small maze pipeline end to end on built-in data",
                        description="Run NBDI end to end on built-in parts (no downloads): collect maze "
                                    "demonstrations, novelty, decision points, NBDI and SPiRL skills, then "
@@ -40,7 +41,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_demo)
 
 
-def cmd_demo(args) -> int:
+def cmd_demo(args: argparse.Namespace) -> int:
     from .config import apply_override, from_dict
     from .experiments.pipeline import PipelineConfig, run_pipeline
 

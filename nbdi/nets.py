@@ -4,7 +4,7 @@ encoder (state, optionally joined by conv features of the stacked views), diagon
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -12,6 +12,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from .images import image_to_nchw
+
+Array = torch.Tensor | np.ndarray
 
 # every diagonal Gaussian head (posterior, prior, SAC policy) clamps its log-std to this range
 LOGSTD_MIN, LOGSTD_MAX = -10.0, 2.0
@@ -23,7 +25,7 @@ def gaussian_head(out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return mu, logstd.clamp(LOGSTD_MIN, LOGSTD_MAX)
 
 
-def gaussian_sample(mu, logstd, noise):
+def gaussian_sample(mu: Array, logstd: Array, noise: Array) -> Array:
     """``mu + exp(logstd) * noise``: a draw of the Gaussian for standard-normal ``noise``
     (tensors, or NumPy arrays)."""
     std = np.exp(logstd) if isinstance(logstd, np.ndarray) else logstd.exp()
@@ -74,9 +76,10 @@ class DirectSequential(nn.Sequential):
             x = fn(x, *args)
         return x
 
-    def frozen(self):
+    def frozen(self) -> Callable[[torch.Tensor], torch.Tensor]:
         """The forward pass for inference without autograd, with the calls looked up once and
-        the weights detached (the rollouts' frozen decoder). It reads the parameters' current values, but not parameters replaced later."""
+        the weights detached (the rollouts' frozen decoder). It reads the parameters' current values,
+        but not parameters replaced later."""
         calls = [(fn, tuple(a.detach() if isinstance(a, torch.Tensor) else a for a in args))
                  for fn, args in self._calls(inplace=True)]
         return lambda x: self._run(calls, x)
@@ -121,7 +124,7 @@ class ObsEncoder(nn.Module):
         return torch.cat([state, feats], dim=-1)
 
 
-def gaussian_kl(mu_q, logstd_q, mu_p, logstd_p) -> torch.Tensor:
+def gaussian_kl(mu_q: torch.Tensor, logstd_q: torch.Tensor, mu_p: torch.Tensor, logstd_p: torch.Tensor) -> torch.Tensor:
     """KL(q || p) of diagonal Gaussians, summed over the last dimension."""
     var_q, var_p = (2 * logstd_q).exp(), (2 * logstd_p).exp()
     return (logstd_p - logstd_q + (var_q + (mu_q - mu_p) ** 2) / (2 * var_p) - 0.5).sum(-1)

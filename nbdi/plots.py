@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def plot_curves(path: str | Path, x: Sequence[float], curves: Mapping[str, Sequence[float]], *,
@@ -35,7 +38,7 @@ def plot_curves(path: str | Path, x: Sequence[float], curves: Mapping[str, Seque
     return save_figure(fig, path, dpi=110)
 
 
-def save_figure(fig, path: str | Path, dpi: int = 120) -> Path:
+def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
     """Write ``fig`` as a PNG atomically (temporary file, then rename) and close it."""
     import matplotlib.pyplot as plt
 

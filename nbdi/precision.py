@@ -43,9 +43,8 @@ def flush_denormals(on: bool = True) -> bool:
 
     Why: Adam's first moment of a weight that stops getting gradient (a dead ReLU unit) decays by
     0.9 per step and, after ~850 steps, is a denormal; x86 cores take ~100 cycles for each
-    operation on one. Measured on SAC's critic (134k parameters, ~30k such moments, Pendulum
-    shapes): one fused Adam step 640-790 us with denormals, 60-80 us flushed; the whole update
-    ~20 % faster. The values flushed are 1e-30 of anything they are added to, so the learning is
+    operation on one, and SAC's critics hold tens of thousands of such moments (docs/rl.md
+    gives the effect on the update). The values flushed are 1e-30 of anything they are added to, so the learning is
     unchanged (deep-learning frameworks commonly run so). Returns whether the CPU supports it.
 
     ``torch.set_flush_denormal`` sets the calling thread's MXCSR; threads started later inherit

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import sys
+from typing import Any, Iterable, Optional
 
 from tqdm.auto import tqdm
 
 
-def progress_bar(iterable=None, *, desc: str = "", total=None, unit: str = "it",
-                 disable: bool = False, **kwargs):
+def progress_bar(iterable: Optional[Iterable] = None, *, desc: str = "", total: Optional[int] = None, unit: str = "it",
+                 disable: bool = False, **kwargs: Any) -> tqdm:
     return tqdm(iterable, desc=desc, total=total, unit=unit, disable=disable,
                 file=sys.stderr, dynamic_ncols=True, leave=False, mininterval=1.0, **kwargs)

@@ -58,7 +58,7 @@ class Run:
         self._handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         self.logger.addHandler(self._handler)
 
-    def log(self, message: str, *args) -> None:
+    def log(self, message: str, *args: Any) -> None:
         self.logger.info(message, *args)
 
     def log_metrics(self, row: Mapping[str, Any]) -> None:

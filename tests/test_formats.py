@@ -153,7 +153,8 @@ def _make_minari(dataset_id, n_episodes, dict_obs=False):
         for _ in range(15):
             a = env.action_space.sample()
             obs, r, term, trunc, _ = env.step(a)
-            o_list.append(obs); a_list.append(a); r_list.append(r); te.append(term); tr.append(trunc)
+            for store, value in ((o_list, obs), (a_list, a), (r_list, r), (te, term), (tr, trunc)):
+                store.append(value)
             if term or trunc:
                 break
         if dict_obs:

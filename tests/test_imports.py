@@ -3,7 +3,8 @@ shared pieces, data, envs, collect, novelty, skills, rl, then experiments / anal
 
 Every ``import`` statement of every module counts, the ones inside functions included: a
 module may import only from its own stage or an earlier one, and no chain of imports between
-files comes back to where it started."""
+files comes back to where it started. Imports under ``if TYPE_CHECKING:`` (annotations only,
+never executed) obey the direction too, but do not make a cycle."""
 
 from __future__ import annotations
 
@@ -43,12 +44,26 @@ def modules() -> dict[str, Path]:
     return {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
 
 
-def imports_of(module: str, path: Path, known: set[str]) -> set[str]:
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    """The ids of the nodes inside ``if TYPE_CHECKING:`` blocks."""
+    inside = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", getattr(node.test, "attr", "")) == "TYPE_CHECKING":
+            inside.update(id(n) for stmt in node.body for n in ast.walk(stmt))
+    return inside
+
+
+def imports_of(module: str, path: Path, known: set[str], type_checking: bool = True) -> set[str]:
     """The nbdi modules that ``module`` imports (``from pkg import name`` counts as importing the
-    submodule ``pkg.name`` where that is a module, else ``pkg`` itself)."""
+    submodule ``pkg.name`` where that is a module, else ``pkg`` itself); ``type_checking``: also
+    those imported for annotations only."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    tree = ast.parse(path.read_text(), str(path))
+    skip = set() if type_checking else _type_checking_nodes(tree)
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
         if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "COMMAND_MODULES" for t in node.targets):
             found.update(ast.literal_eval(node.value))  # the command groups nbdi.cli imports by name
         elif isinstance(node, ast.Import):
@@ -68,10 +83,10 @@ def imports_of(module: str, path: Path, known: set[str]) -> set[str]:
     return {m for m in found if m in known}
 
 
-def import_graph() -> dict[str, set[str]]:
+def import_graph(type_checking: bool = True) -> dict[str, set[str]]:
     mods = modules()
     known = set(mods)
-    return {m: imports_of(m, p, known) for m, p in mods.items()}
+    return {m: imports_of(m, p, known, type_checking) for m, p in mods.items()}
 
 
 def test_the_walk_sees_relative_and_local_imports():
@@ -92,7 +107,7 @@ def test_no_import_from_a_later_stage():
 
 
 def test_no_import_cycle():
-    graph = import_graph()
+    graph = import_graph(type_checking=False)
     cycles, state = [], {}
 
     def visit(m: str, trail: list[str]) -> None:

@@ -64,7 +64,7 @@ def test_ordered_reward(env):
 def test_registered_and_time_limit():
     e = gym.make("nbdi/KitchenMKBL-v0", max_episode_steps=5)
     e.reset(seed=1)
-    for t in range(5):
+    for _ in range(5):
         _, _, term, trunc, _ = e.step(np.zeros(9))
     assert trunc and not term
     e.close()

@@ -186,3 +186,25 @@ def test_image_icm_trains_on_views(tmp_path):
     assert float(rows[-1]["train_loss"]) < float(rows[0]["train_loss"]) * 1.5
     chi = NoveltyModel.load(tmp_path / "run").score(load_dataset(data))
     assert np.isfinite(chi).sum() == 12 * 31
+
+
+def test_label_decision_points_follows_its_config():
+    """The library's labelling (what `nbdi novelty label` calls): the percentile threshold is the
+    data's percentile, an absolute threshold replaces it, H caps the skills; bad values fail."""
+    import numpy as np
+
+    from nbdi.novelty.labels import LabelConfig, label_decision_points
+
+    novelty = np.array([0.1, 0.2, 5.0, 0.1, 0.3, 0.2, 4.0, 0.1, 0.2, np.nan])
+    starts, lengths = np.array([0]), np.array([10])
+    seg, summary = label_decision_points(novelty, starts, lengths, LabelConfig(percentile=80.0))
+    assert summary["threshold"] == pytest.approx(float(np.nanpercentile(novelty, 80.0)))
+    assert summary["percentile"] == 80.0 and summary["max_skill_length"] == 30
+    assert seg.decision_points[0].nonzero()[0].tolist() == [2, 6]
+    assert seg.skill_starts[0].tolist() == [0, 2, 6]  # a skill ends just before each decision point
+    seg, summary = label_decision_points(novelty, starts, lengths, LabelConfig(threshold=4.5, max_skill_length=3))
+    assert summary["percentile"] is None and seg.decision_points[0].nonzero()[0].tolist() == [2]
+    assert seg.skill_lengths[0].tolist() == [2, 3, 3, 2]
+    for bad in ({"segmentation": "median"}, {"max_skill_length": 0}, {"percentile": 120.0}):
+        with pytest.raises(ValueError):
+            LabelConfig(**bad)

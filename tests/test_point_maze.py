@@ -10,8 +10,7 @@ from nbdi.cli import main
 from nbdi.collect.maze import MazeCollectConfig, collect_maze
 from nbdi.collect.maze_expert import MazeExpert
 from nbdi.envs.grid_maze import Layout
-from nbdi.envs.maze_layouts import (all_pairs_distances, downstream_maze, random_walls_layout,
-                                    training_maze)
+from nbdi.envs.maze_layouts import all_pairs_distances, downstream_maze, random_walls_layout, training_maze
 from nbdi.envs.maze_view import AGENT_RGB, FLOOR_RGB, WALL_RGB, MazeViewRenderer, uv_to_xy, xy_to_uv
 from nbdi.envs.point_maze import PointMazeNavEnv
 
@@ -80,7 +79,7 @@ def test_downstream_mazes_fixed_far_apart_and_solvable():
     assert info["start_cell"] == m.start and info["goal_cell"] == m.goal
     expert = MazeExpert(m.layout)
     expert.reset(env.unwrapped.goal_xy, m.goal)
-    for t in range(2000):
+    for t in range(2000):  # noqa: B007  (t: the steps taken, read after the loop)
         obs, r, term, trunc, info = env.step(expert.act(obs["state"]))
         if term or trunc:
             break
@@ -94,7 +93,7 @@ def test_env_observation_and_time_limit():
     assert obs["state"].shape == (4,) and obs["state"].dtype == np.float32
     assert obs["view"].shape == (32, 32, 6)
     np.testing.assert_array_equal(obs["view"][..., :3], obs["view"][..., 3:])  # first frame repeated
-    for t in range(20):
+    for _ in range(20):
         obs, r, term, trunc, info = env.step(np.zeros(2))
     assert trunc and not term and not info["success"]
     env.close()
@@ -107,7 +106,7 @@ def test_expert_solves_hand_made_maze():
         obs, info = env.reset(seed=seed)
         expert.reset(env.goal_xy, env.goal_rc)
         cells = set()
-        for t in range(500):
+        for _ in range(500):
             obs, r, term, trunc, info = env.step(expert.act(obs["state"]))
             cells.add(info["cell"])
             if term or trunc:
@@ -159,7 +158,8 @@ def test_collect_cli_json_and_render(tmp_path, capsys):
     from nbdi.data import load_dataset
 
     seed = load_dataset(out).metadata[0]["layout_seed"]
-    assert main(["maze", "render", "--maze", f"train:{seed}", "--data", str(out), "--out", str(tmp_path / "t.png")]) == 0
+    argv = ["maze", "render", "--maze", f"train:{seed}", "--data", str(out), "--out", str(tmp_path / "t.png")]
+    assert main(argv) == 0
     assert (tmp_path / "t.png").stat().st_size > 1000 and (tmp_path / "t_views.png").exists()
     assert main(["maze", "render", "--maze", "train:12345", "--data", str(out), "--out", str(tmp_path / "x.png")]) == 2
     assert main(["maze", "render", "--maze", "nonsense", "--out", str(tmp_path / "y.png")]) == 2

@@ -17,6 +17,7 @@ from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig, critic_target, squashed_log_prob
 from nbdi.runs import read_metrics
 from nbdi.tensorboard import read_scalars
+
 from conftest import random_batch
 
 
@@ -153,18 +154,15 @@ def test_replay_save_load_keeps_order(tmp_path):
         buf.add({"state": np.zeros((1, 2))})
 
 
-@pytest.mark.parametrize("update", ["auto", "bf16-compiled"])
+@pytest.mark.parametrize("update", ["auto", "analytic"])
 def test_flat_sac_learns_pendulum(tmp_path, update):
-    from nbdi.precision import cpu_has_native_bf16
+    """The default update (compiled, bf16 where native, when a C++ compiler is installed) and the
+    analytic float32 one both learn Pendulum."""
     from nbdi.rl.train import RLConfig, train_rl
 
-    fast = update == "bf16-compiled"
-    if fast and not cpu_has_native_bf16():
-        pytest.skip("bf16 is emulated on this CPU (slow)")
+    sac = SACConfig(omega_init=1.0) if update == "auto" else SACConfig(omega_init=1.0, update=update, precision="fp32")
     cfg = RLConfig(env="Pendulum-v1", method="sac", steps=10_000, envs=1, seed=0, learning_starts=1000,
-                   log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000,
-                   sac=SACConfig(omega_init=1.0, precision="bf16" if fast else "fp32",
-                                 update="compiled" if fast else "auto"))
+                   log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000, sac=sac)
     s = train_rl(cfg, tmp_path / "pend", progress=False)
     assert s["env_steps"] == 10_000 and s["final_eval_return"] > -300
     rows = read_metrics(tmp_path / "pend")
@@ -235,7 +233,8 @@ def _tiny_pipeline(out, methods=("nbdi", "spirl", "sac"), seeds=(0,)):
         novelty={"steps": 100, "eval_every": 50, "val_transitions": 256, "state_novelty_steps": 0},
         skills={"epochs": 1, "steps_per_epoch": 15, "val_segments": 64},
         envs=["nbdi/MazeRandom-v0"],
-        rl={"steps": 1200, "envs": 4, "sac": {"batch_size": 32}, "learning_starts": 400, "log_interval": 400, "eval_interval": 1200,
+        rl={"steps": 1200, "envs": 4, "sac": {"batch_size": 32}, "learning_starts": 400, "log_interval": 400,
+            "eval_interval": 1200,
             "eval_episodes": 2, "checkpoint_interval": 1200, "env_kwargs": {"max_episode_steps": 150,
                                                                              "max_goal_distance": 4}},
         rl_sac={"updates_per_choice": 0.25}, methods=list(methods), seeds=list(seeds), parallel=2)
@@ -438,7 +437,7 @@ def test_bf16_analytic_update_close_to_fp32(skills):
     from nbdi.rl.sac_updates import make_update
 
     make = _twin_sacs(skills, hidden=256)
-    ref, low = make(update="analytic"), make(update="analytic", precision="bf16")
+    ref, low = make(update="analytic", precision="fp32"), make(update="analytic", precision="bf16")
     ref_update, low_update = make_update(ref), make_update(low)
     b = random_batch(256, 6, 3, skills)
     torch.manual_seed(10)

@@ -78,7 +78,7 @@ def test_every_update_computes_the_reference_and_the_recorded_numbers(case):
     reference = run(case, update="reference")
     assert_same(reference, GOLDEN[f"{case}/reference"], rel=1e-5)
     for name in ("analytic", "compiled"):
-        fast = run(case, update=name)
+        fast = run(case, update=name, precision="fp32")
         assert resolve_update(fast["sac"]) == name
         assert_same(fast, reference, rel=1e-4)
         assert_same_parameters(fast["sac"], reference["sac"])

@@ -9,11 +9,11 @@ import torch
 
 from nbdi.cli import main
 from nbdi.data import TrajectoryDataset, save_dataset
+from nbdi.nets import gaussian_kl
 from nbdi.novelty.io import write_labels
 from nbdi.novelty.labels import segment, summarise
 from nbdi.runs import read_metrics
 from nbdi.skills.data import fixed_segments, nbdi_segments
-from nbdi.nets import gaussian_kl
 from nbdi.skills.model import SkillModel, SkillModelConfig
 from nbdi.skills.train import LoadedSkills, SkillFitConfig, fit_skills
 

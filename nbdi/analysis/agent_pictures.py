@@ -8,6 +8,7 @@ head (NBDI) or at the horizon H (SPiRL, and NBDI skills that ran the full H).
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -112,7 +113,7 @@ def draw_behaviour(results: list[dict], path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("behaviour", help="visitation and termination heatmaps of trained maze agents (Fig. 5)",
                        description="Sample trajectories of each rl run's final policy on its maze and draw "
                                    "where the agent goes and where its skills end (the paper's Figure 5). "
@@ -125,7 +126,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_behaviour)
 
 
-def cmd_behaviour(args) -> int:
+def cmd_behaviour(args: argparse.Namespace) -> int:
     from ..io import write_json_atomic
     from ..progress import progress_bar
 

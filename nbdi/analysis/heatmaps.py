@@ -5,11 +5,14 @@ where the measure is undefined light grey, start and goals lettered."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
 from ..io import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 WALL = (0.0, 0.0, 0.0)
 UNDEFINED = (0.85, 0.85, 0.85)
@@ -36,7 +39,7 @@ def percentile_ranks(values: np.ndarray) -> np.ndarray:
     return out
 
 
-def draw_map(ax, layout_rows: Sequence[str], values: np.ndarray, title: str, cmap: str = "YlOrRd"):
+def draw_map(ax: Axes, layout_rows: Sequence[str], values: np.ndarray, title: str, cmap: str = "YlOrRd") -> None:
     import matplotlib.pyplot as plt
 
     h, w = len(layout_rows), len(layout_rows[0])

@@ -11,15 +11,21 @@ too after ``apt-get install libosmesa6``).
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from ..data.dataset import TrajectoryDataset
+    from ..envs.kitchen import KitchenTaskEnv
+    from ..novelty.io import SkillLabels
 
-def record_expert(tasks: Sequence[str], *, seed: int = 0, max_steps: int = 500):
+
+def record_expert(tasks: Sequence[str], *, seed: int = 0, max_steps: int = 500) -> tuple[list[np.ndarray], dict]:
     """Run the expert through ``tasks`` without rendering: (env, physics states per step,
     {step: subtasks that counted at it}). The env stays open for :func:`render_states`."""
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -55,7 +61,7 @@ def record_expert(tasks: Sequence[str], *, seed: int = 0, max_steps: int = 500):
     return env, states, events
 
 
-def render_states(env, states: Sequence[np.ndarray]) -> list[np.ndarray]:
+def render_states(env: KitchenTaskEnv, states: Sequence[np.ndarray]) -> list[np.ndarray]:
     """Frames of recorded physics states. The episode is over: writing the simulator's state to
     draw a picture changes nothing the expert did."""
     import mujoco
@@ -111,7 +117,8 @@ def completion_steps(completed: np.ndarray) -> dict[int, int]:
     return {int(j): int(np.flatnonzero(on[:, j])[0]) for j in range(completed.shape[1]) if on[:, j].any()}
 
 
-def decision_points_near_subtask_ends(ds, labels, window: tuple[int, int] = (-10, 20)) -> dict:
+def decision_points_near_subtask_ends(ds: TrajectoryDataset, labels: SkillLabels,
+                                      window: tuple[int, int] = (-10, 20)) -> dict:
     """Decision points around subtask ends: of the steps from ``window[0]`` to ``window[1]``
     around each completion (the last motion, letting go, backing out), the fraction that are
     decision points, against the fraction over all steps (``enrichment`` = their ratio); and the
@@ -194,7 +201,7 @@ def timeline(data: str | Path, labels_path: str | Path, out: str | Path, *, epis
     return {"png": str(out), "episodes": chosen, **stats}
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_group
 
     gsub = add_group(sub, "kitchen", help="Franka kitchen pictures: expert filmstrip, decision-point timeline",
@@ -225,7 +232,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_timeline)
 
 
-def cmd_filmstrip(args) -> int:
+def cmd_filmstrip(args: argparse.Namespace) -> int:
     from ..envs.kitchen import ALL_TASKS
 
     bad = [t for t in args.tasks if t not in ALL_TASKS]
@@ -236,7 +243,7 @@ def cmd_filmstrip(args) -> int:
     return 0
 
 
-def cmd_timeline(args) -> int:
+def cmd_timeline(args: argparse.Namespace) -> int:
     r = timeline(args.data, args.labels, args.out, episodes=args.episodes, seed=args.seed)
     if args.json:
         print(json.dumps(r))

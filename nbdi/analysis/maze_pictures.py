@@ -6,6 +6,7 @@ recorded in it, and a montage of agent-centred views along one trajectory.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -20,7 +21,8 @@ def _episodes_in_maze(ds, spec: str) -> list[int]:
     return [e for e, m in enumerate(ds.metadata) if m.get("maze") == spec]
 
 
-def expert_rollout(spec: str, seed: int = 0, max_steps: int = 2000):
+def expert_rollout(spec: str, seed: int = 0, max_steps: int = 2000) -> tuple[np.ndarray, np.ndarray, tuple[int, int],
+                   tuple[int, int], bool]:
     """States and views of one expert episode in the maze (start/goal fixed or random)."""
     from ..collect.maze_expert import MazeExpert
     from ..envs.point_maze import PointMazeNavEnv
@@ -118,7 +120,7 @@ def render_maze(spec: str, out: str | Path, data: str | None = None, max_episode
             "trajectories": len(trajectories)}
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_group
 
     gsub = add_group(sub, "maze", help="PointMaze layouts: render them, print their facts",
@@ -156,7 +158,7 @@ def maze_info(spec: str) -> dict:
     return info
 
 
-def cmd_info(args) -> int:
+def cmd_info(args: argparse.Namespace) -> int:
     info = maze_info(args.maze)
     if args.json:
         print(json.dumps(info))
@@ -166,7 +168,7 @@ def cmd_info(args) -> int:
     return 0
 
 
-def cmd_render(args) -> int:
+def cmd_render(args: argparse.Namespace) -> int:
     result = render_maze(args.maze, args.out, args.data, args.episodes, args.seed)
     print(f"wrote {result['png']}" + (f" and {result['views_png']}" if result["views_png"] else ""),
           file=sys.stderr)

@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from ..defaults import DECISION_PERCENTILE
+
+if TYPE_CHECKING:
+    from ..data.dataset import TrajectoryDataset
+    from ..novelty.train import NoveltyModel
 
 
 def _save(fig, path: Path) -> Path:
@@ -18,7 +25,7 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def novelty_figures(model, ds, out_dir, seed: int = 0) -> list[Path]:
+def novelty_figures(model: NoveltyModel, ds: TrajectoryDataset, out_dir: str | Path, seed: int = 0) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,7 +68,7 @@ def novelty_figures(model, ds, out_dir, seed: int = 0) -> list[Path]:
     rng = np.random.default_rng(seed)
     eps = rng.choice(ds.num_episodes, size=min(25, ds.num_episodes), replace=False)
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    thr = float(np.nanpercentile(chi, 97))
+    thr = float(np.nanpercentile(chi, DECISION_PERCENTILE))
     for e in eps:
         s, n = int(ds.starts[e]), int(ds.lengths[e])
         ax.plot(np.arange(n), chi[s:s + n], lw=0.7, alpha=0.7)
@@ -96,9 +103,9 @@ def novelty_figures(model, ds, out_dir, seed: int = 0) -> list[Path]:
     # 4. nbdi maze data: mean novelty per cell of the most frequent layout
     seeds = [m.get("layout_seed") for m in ds.metadata]
     if any(s is not None for s in seeds):
-        from .heatmaps import save_panels
         from ..envs.maze_layouts import training_maze
         from ..envs.maze_view import xy_to_uv
+        from .heatmaps import save_panels
 
         vals, counts = np.unique([s for s in seeds if s is not None], return_counts=True)
         seed_best = int(vals[np.argmax(counts)])

@@ -51,7 +51,8 @@ class BPE:
 
 def _flat(sequences) -> tuple[np.ndarray, np.ndarray]:
     tokens = np.concatenate([np.asarray(s, dtype=np.int64) for s in sequences]) if sequences else np.zeros(0, np.int64)
-    seq_ids = np.concatenate([np.full(len(s), i) for i, s in enumerate(sequences)]) if sequences else np.zeros(0, np.int64)
+    seq_ids = (np.concatenate([np.full(len(s), i) for i, s in enumerate(sequences)]) if sequences
+               else np.zeros(0, np.int64))
     return tokens, seq_ids
 
 

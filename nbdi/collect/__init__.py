@@ -1,10 +1,17 @@
 """Data collection: scripted experts that write task-agnostic demonstration datasets."""
 
+from __future__ import annotations
+
 from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
+
+if TYPE_CHECKING:
+    from ..runs import Run
 
 
 @contextmanager
-def ordered_map(fn, items, workers: int):
+def ordered_map(fn: Callable, items: Iterable, workers: int) -> Iterator[Iterator]:
     """``fn`` over ``items`` in order: in ``workers`` spawned processes when more than one (results
     still in input order, so a dataset does not depend on the number of workers), else inline."""
     if workers <= 1:
@@ -20,7 +27,8 @@ def ordered_map(fn, items, workers: int):
         pool.join()
 
 
-def finish_collection(run, path, run_dir, lengths: list[int], n_success: int, seconds: float,
+def finish_collection(run: Run, path: str | Path, run_dir: str | Path, lengths: list[int], n_success: int,
+                      seconds: float,
                       extra: dict) -> dict:
     """The collection summary (counts, success, episode lengths, speed, size; ``extra`` after the
     failures), logged and written to ``run_dir/summary.json``."""

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_group
 
     gsub = add_group(sub, "collect", help="collect demonstration datasets with scripted experts",
@@ -48,7 +49,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_collect_kitchen)
 
 
-def cmd_collect_maze(args) -> int:
+def cmd_collect_maze(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..cli_args import config_from_args
@@ -68,7 +69,7 @@ def cmd_collect_maze(args) -> int:
     return 0
 
 
-def cmd_collect_kitchen(args) -> int:
+def cmd_collect_kitchen(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..cli_args import config_from_args

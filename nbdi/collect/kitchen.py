@@ -22,9 +22,13 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..envs.kitchen import KitchenTaskEnv
+    from .kitchen_expert import Style
 
 
 @dataclass
@@ -64,7 +68,8 @@ def sample_tasks(rng: np.random.Generator, min_tasks: int = 3, max_tasks: int = 
             return tasks
 
 
-def run_episode(env, tasks: Sequence[str], style, rng: np.random.Generator, *, seed: Optional[int] = None,
+def run_episode(env: KitchenTaskEnv, tasks: Sequence[str], style: Style, rng: np.random.Generator, *,
+                seed: Optional[int] = None,
                 max_steps: int = 500) -> tuple[dict, dict, dict]:
     """One expert episode on ``env`` (a :class:`~nbdi.envs.kitchen.KitchenTaskEnv` whose task list
     is ``tasks``): ``(steps, metadata, final)``. It ends when the expert's script does (or at
@@ -76,7 +81,8 @@ def run_episode(env, tasks: Sequence[str], style, rng: np.random.Generator, *, s
         raise ValueError(f"the env's tasks {list(env.tasks)} differ from the episode's {list(tasks)}")
     obs, info = env.reset(seed=seed)
     expert = KitchenExpert(env, tasks, style, rng)
-    states, full, actions, rewards, terms, truncs, done, counted = [obs], [info["observation59"]], [], [], [], [], [], []
+    states, full = [obs], [info["observation59"]]
+    actions, rewards, terms, truncs, done, counted = [], [], [], [], [], []
     term = False
     for _ in range(max_steps):
         a = expert.act(obs)
@@ -148,7 +154,8 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
     run_dir = Path(run_dir) if run_dir is not None else path.with_suffix(".collect")
     attrs = {"env": "nbdi/KitchenMKBL-v0", "generator": "nbdi collect kitchen", "config": asdict(cfg),
              "state": "30-d: robot joint positions (9) + object positions (21), from FrankaKitchen-v1",
-             "observations59": "FrankaKitchen-v1 observation: robot qpos 9, robot qvel 9, object qpos 21, object qvel 20",
+             "observations59": "FrankaKitchen-v1 observation: robot qpos 9, robot qvel 9, object qpos 21, "
+                               "object qvel 20",
              "tasks": list(ALL_TASKS)}
     t0 = time.perf_counter()
     n_success = n_episodes = 0

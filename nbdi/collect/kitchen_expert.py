@@ -26,10 +26,13 @@ kettle); :class:`KitchenExpert` runs them and reports when the subtask is done.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, Optional, Sequence
 
 import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..envs.kitchen import KitchenTaskEnv
 
 ARM = slice(0, 7)
 TOOL_OFFSET = 0.025  # m along the end-effector site's z (approach) axis
@@ -117,7 +120,7 @@ class Kinematics:
         mujoco.mj_jac(self.m, self.d, self._jacp, self._jacr, p, self.body)
         return np.vstack([self._jacp[:, ARM], self._jacr[:, ARM]])
 
-    def error(self, target_p, target_R, free_axis=None) -> np.ndarray:
+    def error(self, target_p: np.ndarray, target_R: np.ndarray, free_axis: Optional[np.ndarray] = None) -> np.ndarray:
         p, R = self.tool()
         e_rot = rotvec(target_R @ R.T) if target_R is not None else np.zeros(3)
         if free_axis is not None:
@@ -126,7 +129,8 @@ class Kinematics:
         return np.concatenate([target_p - p, e_rot])
 
     def dls_step(self, q: np.ndarray, err: np.ndarray, *, rot_weight: float = 1.0, lam: float = 0.05,
-                 home: Optional[np.ndarray] = None, home_gain: float = 0.02, free_axis=None) -> np.ndarray:
+                 home: Optional[np.ndarray] = None, home_gain: float = 0.02,
+                 free_axis: Optional[np.ndarray] = None) -> np.ndarray:
         """One damped-least-squares joint step toward ``err`` (the Jacobian at the scratch state).
         Joints at a limit that the step would push further are frozen and the step re-solved."""
         J = self.jacobian()
@@ -153,7 +157,8 @@ class Kinematics:
             active &= ~blocked
         return np.clip(q + dq, self.lo + 1e-4, self.hi - 1e-4) - q
 
-    def solve(self, qpos: np.ndarray, seed: np.ndarray, target_p, target_R, *, free_axis=None, iters: int = 300,
+    def solve(self, qpos: np.ndarray, seed: np.ndarray, target_p: np.ndarray, target_R: np.ndarray, *,
+              free_axis: Optional[np.ndarray] = None, iters: int = 300,
               home: Optional[np.ndarray] = None, tol: float = 2e-3) -> tuple[np.ndarray, float]:
         """Full IK from ``seed`` (the world's other joints from ``qpos``): (arm q, final error norm)."""
         q = np.array(seed, float)
@@ -211,7 +216,7 @@ class Controller:
     """Primitive motions as generators of actions; the driver steps the env with each yielded
     action and stores the new observation in ``self.obs`` before resuming the generator."""
 
-    def __init__(self, env, style: Style, rng: np.random.Generator):
+    def __init__(self, env: KitchenTaskEnv, style: Style, rng: np.random.Generator):
         self.env = env
         self.model, self.data = env.sim
         self.kin = Kinematics(self.model, env.controller_bounds[ARM])
@@ -252,12 +257,12 @@ class Controller:
         a[7:] = self.fingers
         return a
 
-    def hold(self, steps: int, fingers: Optional[float] = None):
+    def hold(self, steps: int, fingers: Optional[float] = None) -> Iterator[np.ndarray]:
         q_hold = self.q
         for _ in range(steps):
             yield self.action(0.5 * (q_hold - self.q), fingers)
 
-    def warmup(self, steps: int):
+    def warmup(self, steps: int) -> Iterator[np.ndarray]:
         """Random smooth joint motions (the dataset's warm-up): small, so nothing is touched."""
         dq = np.zeros(7)
         for _ in range(steps):
@@ -265,7 +270,7 @@ class Controller:
             yield self.action(dq, FINGER_OPEN)
 
     def joint_move(self, q_goal: np.ndarray, *, fingers: Optional[float] = None, max_step: float = 0.06,
-                   tol: float = 0.03, max_steps: int = 120):
+                   tol: float = 0.03, max_steps: int = 120) -> Iterator[np.ndarray]:
         q_goal = np.asarray(q_goal, float)
         for _ in range(max_steps):
             diff = q_goal - self.q
@@ -274,9 +279,10 @@ class Controller:
                 return
             yield self.action(diff * min(1.0, max_step * self.style.speed / n), fingers)
 
-    def move(self, p, R, *, fingers: Optional[float] = None, max_lin: float = 0.03, max_ang: float = 0.12,
-             tol: float = 0.006, rot_tol: float = 0.06, free_axis=None, max_steps: int = 100,
-             home: Optional[np.ndarray] = None):
+    def move(self, p: np.ndarray, R: np.ndarray, *, fingers: Optional[float] = None, max_lin: float = 0.03,
+             max_ang: float = 0.12,
+             tol: float = 0.006, rot_tol: float = 0.06, free_axis: Optional[np.ndarray] = None, max_steps: int = 100,
+             home: Optional[np.ndarray] = None) -> Iterator[np.ndarray]:
         """Cartesian move of the tool point to ``(p, R)`` by capped DLS steps. Gives up when the
         error has not shrunk by a millimetre in 10 steps (blocked by contact)."""
         p = np.asarray(p, float)
@@ -303,16 +309,18 @@ class Controller:
             err[3:] *= ang / n
         return self.kin.dls_step(self.q, err, home=home, free_axis=free_axis)
 
-    def retreat(self, distance: float, max_steps: int = 15):
+    def retreat(self, distance: float, max_steps: int = 15) -> Iterator[np.ndarray]:
         """Back the tool out along its approach axis, keeping its orientation."""
         tp, tR = self.tool()
         yield from self.move(tp - distance * tR[:, 2], tR, max_steps=max_steps)
 
-    def grip(self, fingers: float, steps: int = 8):
+    def grip(self, fingers: float, steps: int = 8) -> Iterator[np.ndarray]:
         yield from self.hold(steps, fingers)
 
-    def follow_joint(self, joint: str, site: str, goal: float, *, until, lead: float, rate: Optional[float] = None,
-                     max_lin: float = 0.02, max_steps: int = 120, free_axis=None, turn: float = 1.0):
+    def follow_joint(self, joint: str, site: str, goal: float, *, until: Callable[[float], bool], lead: float,
+                     rate: Optional[float] = None,
+                     max_lin: float = 0.02, max_steps: int = 120, free_axis: Optional[np.ndarray] = None,
+                     turn: float = 1.0) -> Iterator[np.ndarray]:
         """Move a grasped (or pushed) handle: the tool keeps its pose relative to ``site`` as at the
         start, aimed at where the site is when ``joint`` has the commanded value. The command
         advances toward ``goal`` by ``rate`` per step (default ``lead / 2``) but stays within ``lead``
@@ -349,7 +357,8 @@ _HOMES: dict[str, tuple[np.ndarray, bool]] = {}
 
 
 def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], *, near: np.ndarray,
-                 free_axis=None, tries: int = 40, margin: float = 0.1, seed: int = 0) -> tuple[np.ndarray, tuple]:
+                 free_axis: Optional[np.ndarray] = None, tries: int = 40, margin: float = 0.1,
+                 seed: int = 0) -> tuple[np.ndarray, tuple]:
     """The posture for the first of ``waypoints`` (tool poses ``(p, R)``) from which IK can follow
     all of them: chains solved from random seeds (each waypoint from the previous solution);
     among the chains that reach every waypoint staying ``margin`` inside the joint limits, the
@@ -375,7 +384,8 @@ def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], 
 FLIP = np.diag([-1.0, -1.0, 1.0])  # half a turn about the approach axis: the same parallel-jaw grasp
 
 
-def home(ctrl: Controller, task: str, waypoints: Sequence[tuple], free_axis=None) -> tuple[np.ndarray, bool]:
+def home(ctrl: Controller, task: str, waypoints: Sequence[tuple],
+         free_axis: Optional[np.ndarray] = None) -> tuple[np.ndarray, bool]:
     """The task's home posture (IK for its first waypoint, from which the rest can be followed)
     and whether the grasp is taken flipped (fingers swapped: a half turn about the approach axis,
     which can keep the wrist away from its limits). Solved once per process: the initial state
@@ -397,9 +407,10 @@ UP = np.array([0.0, 0.0, 1.0])
 
 
 def grasp_and_drag(c: Controller, task: str, site: str, joint: str, goal: float, *, stop: float, R: np.ndarray,
-                   arc: Sequence[float], offset=(0.0, 0.0, 0.0), free_axis=None, lead: float = 0.08,
+                   arc: Sequence[float], offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                   free_axis: Optional[np.ndarray] = None, lead: float = 0.08,
                    rate: Optional[float] = None, max_lin: float = 0.015, pre: float = 0.08, push: bool = False,
-                   turn: float = 1.0):
+                   turn: float = 1.0) -> Iterator[np.ndarray]:
     """Move an articulated object by its handle: to the task's home posture, approach the handle
     along the gripper's axis, close on it (or, ``push``, come with the fingers closed and push),
     follow the object's joint toward ``goal`` until it passes ``stop``, let go, back out.
@@ -429,19 +440,19 @@ def grasp_and_drag(c: Controller, task: str, site: str, joint: str, goal: float,
     yield from c.retreat(0.1)
 
 
-def microwave(c: Controller):
+def microwave(c: Controller) -> Iterator[np.ndarray]:
     # pull slowly (a friction grasp slips under a fast sideways pull); free rotation about the
     # vertical bar, so that the wrist need not turn with the door
     yield from grasp_and_drag(c, "microwave", "microhandle_site", "microwave", -0.75, stop=-0.6,
                               R=FACE_VERTICAL_BAR, arc=(-0.2, -0.4, -0.6, -0.7), free_axis=UP)
 
 
-def slide_cabinet(c: Controller):
+def slide_cabinet(c: Controller) -> Iterator[np.ndarray]:
     yield from grasp_and_drag(c, "slide cabinet", "slide_site", "slide_cabinet", 0.37, stop=0.25,
                               R=FACE_VERTICAL_BAR, arc=(0.1, 0.2, 0.3), lead=0.05, max_lin=0.02)
 
 
-def hinge_cabinet(c: Controller):
+def hinge_cabinet(c: Controller) -> Iterator[np.ndarray]:
     R = FACE_VERTICAL_BAR
     yield from grasp_and_drag(c, "hinge cabinet", "hinge_site2", "right_hinge_cabinet", 1.45, stop=1.35,
                               R=R, arc=(0.3, 0.6, 0.9, 1.2, 1.4), turn=0.3, lead=0.15, rate=0.07, max_lin=0.025)
@@ -455,22 +466,22 @@ def _burner(c: Controller, task: str, knob: str, site: str):
                               pre=0.07)
 
 
-def bottom_burner(c: Controller):
+def bottom_burner(c: Controller) -> Iterator[np.ndarray]:
     yield from _burner(c, "bottom burner", "knob_Joint_2", "knob2_site")
 
 
-def top_burner(c: Controller):
+def top_burner(c: Controller) -> Iterator[np.ndarray]:
     yield from _burner(c, "top burner", "knob_Joint_4", "knob4_site")
 
 
-def light_switch(c: Controller):
+def light_switch(c: Controller) -> Iterator[np.ndarray]:
     # push the lever toward -x from its +x side, the fingers closed
     yield from grasp_and_drag(c, "light switch", "light_site", "light_switch", -0.7, stop=-0.6,
                               R=FACE_VERTICAL_BAR, arc=(-0.2, -0.4, -0.6), offset=(0.04, -0.01, 0.0),
                               lead=0.1, push=True)
 
 
-def kettle(c: Controller):
+def kettle(c: Controller) -> Iterator[np.ndarray]:
     """Grasp the handle bar (fingers above and below it), lift, carry onto the top-left burner
     (the goal), put it down, let go."""
     h, _ = c.site("kettle_site")
@@ -509,7 +520,7 @@ class KitchenExpert:
     once the last subtask's script has finished.
     """
 
-    def __init__(self, env, tasks: Sequence[str], style: Optional[Style] = None,
+    def __init__(self, env: KitchenTaskEnv, tasks: Sequence[str], style: Optional[Style] = None,
                  rng: Optional[np.random.Generator] = None):
         unknown = [t for t in tasks if t not in TASK_SCRIPTS]
         if unknown:

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from dataclasses import dataclass
 from typing import Optional
+
+from ..defaults import MAX_SKILL_LENGTH
 
 FORMAT_HELP = ("input format; detected when omitted: native (nbdi .h5), d4rl (flat HDF5), "
                "spirl (rollout folder), minari (dataset folder or minari:<id>)")
@@ -17,13 +20,13 @@ class SampleConfig:
 
     data: str = ""
     batch_size: int = 128
-    length: int = 31  # SPiRL/NBDI skill horizon H = 30 plus the state after it
+    length: int = MAX_SKILL_LENGTH + 1  # the skill horizon H plus the state after it
     min_length: Optional[int] = None  # None: fixed-length windows; else variable, padded
     batches: int = 100
     seed: int = 0
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_group, add_run_arguments
 
     gsub = add_group(sub, "data", help="inspect, convert, sample and generate demonstration data",
@@ -99,7 +102,7 @@ def format_summary(info: dict) -> str:
     return "\n".join(lines)
 
 
-def cmd_inspect(args) -> int:
+def cmd_inspect(args: argparse.Namespace) -> int:
     from . import load_dataset
 
     ds = load_dataset(args.path, args.format, lazy=True)
@@ -112,7 +115,7 @@ def cmd_inspect(args) -> int:
     return 0
 
 
-def cmd_convert(args) -> int:
+def cmd_convert(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from . import convert
@@ -129,7 +132,7 @@ def cmd_convert(args) -> int:
     return 0
 
 
-def cmd_synthetic(args) -> int:
+def cmd_synthetic(args: argparse.Namespace) -> int:
     from .native import save_dataset
     from .synthetic import make_t_junction_dataset
 
@@ -139,7 +142,7 @@ def cmd_synthetic(args) -> int:
     return 0
 
 
-def cmd_sample(args) -> int:
+def cmd_sample(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..cli_args import config_from_args

@@ -242,13 +242,13 @@ class TrajectoryDataset:
         self.close()
 
     # ------------------------------------------------------------------ sampling
-    def sample_windows(self, rng: np.random.Generator, batch_size: int, length: int, **kwargs):
+    def sample_windows(self, rng: np.random.Generator, batch_size: int, length: int, **kwargs: Any) -> dict[str, Any]:
         """Random windows of consecutive steps; see :func:`nbdi.data.sampling.sample_windows`."""
         from .sampling import sample_windows
 
         return sample_windows(self, rng, batch_size, length, **kwargs)
 
-    def sample_transitions(self, rng: np.random.Generator, batch_size: int, **kwargs):
+    def sample_transitions(self, rng: np.random.Generator, batch_size: int, **kwargs: Any) -> dict[str, np.ndarray]:
         """Random ``(s, a, s')`` triples; see :func:`nbdi.data.sampling.sample_transitions`."""
         from .sampling import sample_transitions
 

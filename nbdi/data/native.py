@@ -205,7 +205,7 @@ def is_native(path: str | os.PathLike) -> bool:
         return False
 
 
-def open_hdf5(path: str | os.PathLike, **kwargs) -> h5py.File:
+def open_hdf5(path: str | os.PathLike, **kwargs: Any) -> h5py.File:
     """``h5py.File(path, 'r')`` with errors that name the file and say what went wrong."""
     p = Path(path)
     if not p.exists():

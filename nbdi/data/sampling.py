@@ -8,11 +8,14 @@ contiguous slice read per window.
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 import numpy as np
 
 from .errors import DatasetError
+
+if TYPE_CHECKING:
+    from .dataset import TrajectoryDataset
 
 
 def _draw_positions(
@@ -30,7 +33,7 @@ def _draw_positions(
 
 
 def gather_windows(
-    dataset,
+    dataset: TrajectoryDataset,
     starts: np.ndarray,
     window_lengths: np.ndarray,
     length: int,
@@ -65,7 +68,7 @@ def gather_windows(
 
 
 def sample_windows(
-    dataset,
+    dataset: TrajectoryDataset,
     rng: np.random.Generator,
     batch_size: int,
     length: int,
@@ -106,7 +109,7 @@ def sample_windows(
 
 
 def sample_transitions(
-    dataset,
+    dataset: TrajectoryDataset,
     rng: np.random.Generator,
     batch_size: int,
     *,

@@ -14,6 +14,8 @@ agent white) so image pipelines can be exercised without an environment.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .dataset import TrajectoryDataset
@@ -74,7 +76,7 @@ def render_views(positions: np.ndarray, *, stem: float = 10.0, arm: float = 6.0)
 
 
 def make_t_junction_dataset(n_episodes: int = 100, seed: int = 0, *, images: bool = False,
-                            **kwargs) -> TrajectoryDataset:
+                            **kwargs: Any) -> TrajectoryDataset:
     rng = np.random.default_rng(seed)
     episodes, metadata = [], []
     for _ in range(n_episodes):

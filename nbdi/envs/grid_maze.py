@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import gymnasium as gym
 import numpy as np
@@ -219,7 +220,7 @@ class GridMazeEnv(gym.Env):
         self.cell = self.goal = 0
         self._t = 0
 
-    def reset(self, *, seed=None, options=None):
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[int, dict]:
         super().reset(seed=seed)
         options = options or {}
         free = self.layout.free_cells
@@ -230,7 +231,7 @@ class GridMazeEnv(gym.Env):
         self._t = 0
         return self.cell, {"goal": self.goal, "position": self.layout.rc(self.cell)}
 
-    def step(self, action):
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict]:
         self.cell = int(self._next[self.cell, int(action)])
         self._t += 1
         terminated = self.cell == self.goal
@@ -238,7 +239,7 @@ class GridMazeEnv(gym.Env):
         info = {"goal": self.goal, "position": self.layout.rc(self.cell), "success": terminated}
         return self.cell, float(terminated), terminated, truncated, info
 
-    def render(self):
+    def render(self) -> list[str]:
         g = self.layout.grid.copy()
         g[g == "S"] = "."
         g.ravel()[self.goal] = "G"

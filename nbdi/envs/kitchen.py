@@ -16,7 +16,7 @@ their goal now, in any order.
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -62,7 +62,7 @@ class KitchenTaskEnv(gym.Env):
         return np.asarray(self._env.robot_env.robot_pos_bound[:9], float).copy()
 
     @property
-    def sim(self):
+    def sim(self) -> tuple[Any, Any]:
         """The MuJoCo ``(model, data)`` of the kitchen (read them; write nothing while acting)."""
         return self._env.model, self._env.data
 
@@ -76,14 +76,14 @@ class KitchenTaskEnv(gym.Env):
                 "tasks_to_complete": [t for t in self.tasks if t not in self.completed],
                 "observation59": obs59.copy()}
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         obs, _ = self._env.reset(seed=seed)
         self.completed, self._t = [], 0
         o59 = np.array(obs["observation"], copy=True)  # the env reuses its buffers
         return state30(o59), self._info(self.tasks_done(), o59)
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         obs, _, _, _, _ = self._env.step(np.clip(np.asarray(action, np.float64), -1.0, 1.0))
         self._t += 1
         done_now = self.tasks_done()
@@ -98,8 +98,8 @@ class KitchenTaskEnv(gym.Env):
         o59 = np.array(obs["observation"], copy=True)
         return state30(o59), reward, terminated, truncated, self._info(done_now, o59)
 
-    def render(self):
+    def render(self) -> Optional[np.ndarray]:
         return self._env.render()
 
-    def close(self):
+    def close(self) -> None:
         self._env.close()

@@ -36,7 +36,7 @@ class MazeViewRenderer:
         lut = np.array([FLOOR_RGB, WALL_RGB], dtype=np.uint8)
         self.lut = lut
         # the padded map in colour, one row per cell: a view is one np.take of flat cell indices
-        # (2.5x faster than gathering wall flags, then colours)
+        # (one gather instead of two: wall flags, then colours)
         self.cell_rgb = lut[self.walls.view(np.uint8)].reshape(-1, 3)
         self.wall_codes = self.walls.view(np.uint8).reshape(-1)
         self._padded_offsets = self.offsets + self.pad
@@ -50,7 +50,7 @@ class MazeViewRenderer:
         # sum is >= 0, and below 0 both clip to 0
         cols = (uv[:, 0:1] + self._padded_offsets).astype(np.intp)
         rows = (uv[:, 1:2] + self._padded_offsets).astype(np.intp)
-        # (np.maximum / np.minimum in place: np.clip's argument handling costs ~8 us a call)
+        # (np.maximum / np.minimum in place: np.clip's argument handling costs more than the arithmetic here)
         np.minimum(np.maximum(cols, 0, out=cols), w - 1, out=cols)
         np.minimum(np.maximum(rows, 0, out=rows), h - 1, out=rows)
         return (rows * w)[:, :, None] + cols[:, None, :]
@@ -67,7 +67,7 @@ class MazeViewRenderer:
     # floor or wall (its code, 0 or 1) but for the agent's disc, which is the same in every
     # frame. So the stack of k frames is one lookup of the k codes of each pixel in a table of
     # 2**k colour rows: one contiguous gather instead of shifting the older frames along the
-    # channels and writing the new one in (strided copies of 3 bytes, ~3x slower here).
+    # channels and writing the new one in (strided copies of 3 bytes).
     def codes(self, uv: np.ndarray) -> np.ndarray:
         """``uv (B, 2)`` -> ``(B, size, size)`` uint8: 1 where the pixel shows a wall."""
         return np.take(self.wall_codes, self._cells(np.asarray(uv, dtype=np.float64)))
@@ -113,7 +113,7 @@ def xy_to_uv(xy: np.ndarray, layout: Layout) -> np.ndarray:
     """gymnasium-robotics maze coordinates (centred, y up, 1 unit per cell) -> cell coordinates."""
     xy = np.asarray(xy, dtype=np.float64)
     h, w = layout.shape
-    uv = np.empty(xy.shape)  # (filled column by column: np.stack costs ~10 us per call of a batch)
+    uv = np.empty(xy.shape)  # (filled column by column: np.stack would allocate and copy again)
     np.add(xy[..., 0], w / 2.0, out=uv[..., 0])
     np.subtract(h / 2.0, xy[..., 1], out=uv[..., 1])
     return uv
@@ -125,6 +125,6 @@ def uv_to_xy(uv: np.ndarray, layout: Layout) -> np.ndarray:
     return np.stack([uv[..., 0] - w / 2.0, h / 2.0 - uv[..., 1]], axis=-1)
 
 
-def cell_centre_xy(cell_rc, layout: Layout) -> np.ndarray:
+def cell_centre_xy(cell_rc: np.ndarray, layout: Layout) -> np.ndarray:
     r, c = cell_rc
     return uv_to_xy(np.array([c + 0.5, r + 0.5]), layout)

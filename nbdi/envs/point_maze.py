@@ -145,7 +145,7 @@ class PointMazeNavEnv(gym.Env):
         return start, (int(goal[0]), int(goal[1]))
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[dict, dict]:
         super().reset(seed=seed)
         start, goal = self._pick_cells(dict(options or {}))
         inner_seed = int(self.np_random.integers(2**31))
@@ -161,7 +161,7 @@ class PointMazeNavEnv(gym.Env):
                 "goal": self.goal_xy.copy()}
         return self._obs(state), info
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         raw, _, _, _, _ = self._pm.step(action)
         self._t += 1
@@ -172,8 +172,8 @@ class PointMazeNavEnv(gym.Env):
                 "goal": self.goal_xy.copy()}
         return self._obs(state), float(success), success, truncated, info
 
-    def render(self):
+    def render(self) -> Optional[np.ndarray]:
         return self._pm.render()
 
-    def close(self):
+    def close(self) -> None:
         self._pm.close()

@@ -15,11 +15,16 @@ resets); resets go through each environment's own ``reset``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Sequence
+
 import mujoco
 import numpy as np
 
 from .maze_view import xy_to_uv
 from .point_maze import PointMazeNavEnv
+
+if TYPE_CHECKING:
+    import gymnasium as gym
 
 
 # wrappers that gym.make adds and whose effect the batched step reproduces
@@ -42,7 +47,7 @@ def _time_limit(env) -> float:
     return limit
 
 
-def batchable(envs) -> bool:
+def batchable(envs: Sequence[gym.Env]) -> bool:
     """All raster-view PointMazeNavEnv on the same layout (one renderer serves them all), with
     no wrappers but those of ``gym.make``."""
     if any(_time_limit(e) is None for e in envs):
@@ -58,7 +63,7 @@ def batchable(envs) -> bool:
 class PointMazeStepper:
     """The batched step of E maze environments (``envs``: the Gymnasium objects)."""
 
-    def __init__(self, envs):
+    def __init__(self, envs: Sequence[gym.Env]):
         self.raw: list[PointMazeNavEnv] = [e.unwrapped for e in envs]
         first = self.raw[0]
         self.layout, self.renderer, self.k = first.layout, first.renderer, first.frame_stack
@@ -71,7 +76,8 @@ class PointMazeStepper:
         self.limits = np.array([min(env.max_episode_steps, _time_limit(e)) for env, e in zip(self.raw, envs)])
         # each point mass's simulator (gymnasium-robotics PointMazeEnv.point_env), and views of
         # its qpos, qvel and ctrl: MjData's arrays keep their memory for the data's lifetime, and
-        # fetching them anew costs ~0.3 us per access, 5 accesses per environment and step
+        # fetching them anew is an attribute lookup and a new array view, several per environment
+        # and step
         self.sims = [(env._pm.point_env.model, env._pm.point_env.data, env._pm.point_env.frame_skip)
                      for env in self.raw]
         self.qpos = [data.qpos for _, data, _ in self.sims]
@@ -87,11 +93,13 @@ class PointMazeStepper:
             [self.renderer.codes_of(view[..., 3 * j:3 * j + 3]) for j in range(self.k)])
         self.goals[i] = self.raw[i].goal_xy
 
-    def step(self, actions: np.ndarray):
-        actions = np.minimum(np.maximum(np.asarray(actions, np.float64), -1.0), 1.0)  # = np.clip, ~8 us less
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+             list[dict]]:
+        # = np.clip, without its argument handling
+        actions = np.minimum(np.maximum(np.asarray(actions, np.float64), -1.0), 1.0)
         rows = []
         # per environment in Python floats: NumPy scalars, row views and slice assignments cost
-        # ~1 us each here, several per environment (a point mass: 2-d qpos, qvel and ctrl)
+        # more than the arithmetic of a point mass (2-d qpos, qvel and ctrl)
         for (model, data, frame_skip), qpos, qvel, ctrl, (a0, a1) in zip(
                 self.sims, self.qpos, self.qvel, self.ctrl, actions.tolist()):
             v0, v1 = qvel.tolist()  # PointEnv._clip_velocity (a no-op inside +-5)

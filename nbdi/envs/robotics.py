@@ -6,9 +6,10 @@ from __future__ import annotations
 import importlib
 import logging
 import warnings
+from types import ModuleType
 
 
-def import_robotics(module: str):
+def import_robotics(module: str) -> ModuleType:
     """``importlib.import_module(module)`` with gymnasium-robotics' import-time noise silenced."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

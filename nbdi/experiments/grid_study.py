@@ -20,13 +20,17 @@ and writes ``maps.json``, heatmaps in the paper's style, a text summary and a me
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..envs.grid_maze import Layout
 
 MAP_NAMES = ("state_novelty", "conditional_action_novelty", "state_action_novelty",
              "termination_improvement", "relative_novelty", "bpe_terminations", "nbdi_terminations")
@@ -68,7 +72,7 @@ class Demonstrations:
     goals: list[int]
 
 
-def resolve_layout(cfg: GridStudyConfig):
+def resolve_layout(cfg: GridStudyConfig) -> tuple[Layout, str]:
     from ..envs.grid_maze import GRID8, Layout, generate_layout
 
     if cfg.layout is not None and cfg.size is not None:
@@ -80,7 +84,7 @@ def resolve_layout(cfg: GridStudyConfig):
     return Layout.named(cfg.layout), str(cfg.layout)
 
 
-def resolve_regime(cfg: GridStudyConfig, layout) -> str:
+def resolve_regime(cfg: GridStudyConfig, layout: Layout) -> str:
     has_sg = bool(layout.starts) and bool(layout.goals)
     regime = cfg.regime or ("fixed" if has_sg else "random")
     if regime not in ("fixed", "random"):
@@ -90,7 +94,7 @@ def resolve_regime(cfg: GridStudyConfig, layout) -> str:
     return regime
 
 
-def collect(layout, regime: str, n: int, per_goal: int, rng: np.random.Generator) -> Demonstrations:
+def collect(layout: Layout, regime: str, n: int, per_goal: int, rng: np.random.Generator) -> Demonstrations:
     """Expert demonstrations: ``fixed`` = ``per_goal`` from S to every G; ``random`` = ``n`` with
     a random start and a different random goal each (reachable)."""
     from ..envs.grid_maze import ShortestPathExpert
@@ -115,13 +119,13 @@ def collect(layout, regime: str, n: int, per_goal: int, rng: np.random.Generator
     return Demonstrations(cells, actions, [p[0] for p in pairs], [p[1] for p in pairs])
 
 
-def cell_degrees(layout) -> np.ndarray:
+def cell_degrees(layout: Layout) -> np.ndarray:
     """Number of free 4-neighbours of each cell (1 dead end, 2 corridor, 3+ junction)."""
     nxt = layout.next_cells()
     return (nxt != np.arange(len(nxt))[:, None]).sum(axis=1)
 
 
-def compute_maps(layout, demos: Demonstrations, eval_demos: Demonstrations, cfg: GridStudyConfig,
+def compute_maps(layout: Layout, demos: Demonstrations, eval_demos: Demonstrations, cfg: GridStudyConfig,
                  rng: np.random.Generator) -> tuple[dict[str, np.ndarray], dict]:
     from ..analysis.termination_improvement import OptionTable, termination_improvement_map
     from ..baselines.bpe import learn_bpe
@@ -206,7 +210,7 @@ def top_cells(values: np.ndarray, k: int) -> list[int]:
     return [int(c) for c in order[:k]]
 
 
-def map_to_rows(layout, values: np.ndarray) -> list[list[Optional[float]]]:
+def map_to_rows(layout: Layout, values: np.ndarray) -> list[list[Optional[float]]]:
     h, w = layout.shape
     v = values.reshape(h, w)
     return [[None if not np.isfinite(x) else float(x) for x in row] for row in v]
@@ -228,7 +232,8 @@ def run_grid_study(cfg: GridStudyConfig, out: str | Path, *, resume: bool = Fals
         run.log(f"layout {layout_name} {layout.shape}, regime {regime}")
         demos = collect(layout, regime, cfg.trajectories, cfg.trajectories_per_goal, rng)
         eval_rng = np.random.default_rng(derive_seed(cfg.seed, "grid-study-eval"))
-        eval_demos = collect(layout, regime, cfg.eval_trajectories, max(1, cfg.eval_trajectories // max(1, len(layout.goals))), eval_rng)
+        per_goal = max(1, cfg.eval_trajectories // max(1, len(layout.goals)))
+        eval_demos = collect(layout, regime, cfg.eval_trajectories, per_goal, eval_rng)
         run.log(f"{len(demos.actions)} demonstrations, {sum(len(a) for a in demos.actions)} transitions")
         with NativeWriter(out / "demonstrations.h5", attrs={"env": "nbdi/GridMaze-v0", "layout": list(layout.rows),
                                                              "regime": regime}) as w:
@@ -290,7 +295,7 @@ def _kind(degree: int) -> str:
     return "dead end" if degree <= 1 else "corridor" if degree == 2 else "junction"
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_run_arguments
 
     p = sub.add_parser(
@@ -347,7 +352,7 @@ def compare_runs(run_a: str | Path, run_b: str | Path, top: int = 10) -> dict[st
     return out
 
 
-def cmd_grid_compare(args) -> int:
+def cmd_grid_compare(args: argparse.Namespace) -> int:
     result = compare_runs(*args.runs)
     if args.json:
         print(json.dumps(result))
@@ -358,7 +363,7 @@ def cmd_grid_compare(args) -> int:
     return 0
 
 
-def cmd_grid_study(args) -> int:
+def cmd_grid_study(args: argparse.Namespace) -> int:
     from ..cli_args import config_from_args
 
     cfg = config_from_args(GridStudyConfig, args, {k: k for k in ("layout", "size", "seed", "regime",

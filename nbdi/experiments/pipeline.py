@@ -19,6 +19,7 @@ Layout::
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -26,13 +27,13 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import yaml
 
 from ..config import to_dict
+from ..defaults import DECISION_PERCENTILE
 from ..io import write_json_atomic, write_text_atomic
-
 
 COLLECTORS = ("maze", "kitchen")
 
@@ -44,7 +45,7 @@ class PipelineConfig:
     collector: str = "maze"  # `nbdi collect COLLECTOR`: maze | kitchen
     collect: dict[str, Any] = field(default_factory=dict)  # its config values
     novelty: dict[str, Any] = field(default_factory=dict)  # `nbdi novelty fit` config values
-    label_percentile: float = 97.0
+    label_percentile: float = DECISION_PERCENTILE
     skills: dict[str, Any] = field(default_factory=dict)  # `nbdi skills fit`, both modes
     skills_nbdi: dict[str, Any] = field(default_factory=dict)  # nbdi mode only
     skills_spirl: dict[str, Any] = field(default_factory=dict)  # spirl mode only
@@ -196,7 +197,7 @@ def _run_stage(out: Path, st: Stage, argv: list[str]) -> dict:
     return rec
 
 
-def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo=print) -> dict:
+def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[str], None] = print) -> dict:
     out = Path(cfg.out)
     stages = plan(cfg)
     out.mkdir(parents=True, exist_ok=True)
@@ -250,7 +251,7 @@ def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo=print) -> d
     return summary
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pipeline", help="run collect -> novelty -> label -> skills -> rl for methods x seeds",
                        description="Run the whole NBDI pipeline from one YAML config (see "
                                    "configs/maze_results.yaml): collect demonstrations, fit the novelty "
@@ -266,7 +267,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_pipeline)
 
 
-def cmd_pipeline(args) -> int:
+def cmd_pipeline(args: argparse.Namespace) -> int:
     from ..config import load_config
 
     overrides = list(args.overrides) + ([f"out={args.out}"] if args.out else [])

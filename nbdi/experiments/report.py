@@ -12,6 +12,7 @@ steadier figure than the final evaluation's few episodes. The CI is
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import warnings
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..defaults import SKILL_LENGTH_TABLE
 from ..io import write_json_atomic, write_text_atomic
 from ..plots import save_figure
 from ..runs import read_metrics
@@ -186,8 +188,8 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
                          f"train {s['train_late_mean']:.2f}; n={s['seeds']}, {s['env_steps']:.0f} steps)")
         metric = next((table[f"{e}|{m}"]["metric"] for m in methods if f"{e}|{m}" in table), "")
         lines.append(f"| {e}, {metric.replace('eval_', '')} | " + " | ".join(cells) + " |")
-    bins = ["skill_len_1_5", "skill_len_6_10", "skill_len_11_20", "skill_len_21_29", "skill_len_30_30", "short"]
-    names = ["1-5", "6-10", "11-20", "21-29", "30", "< H"]
+    bins = [f"skill_len_{a}_{b}" for a, b in SKILL_LENGTH_TABLE] + ["short"]
+    names = [f"{a}-{b}" if a != b else f"{a}" for a, b in SKILL_LENGTH_TABLE] + ["< H"]
     sl = ["| task | method | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for e in envs:
         for m in methods:
@@ -213,7 +215,7 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
     return {"out": str(out), "results": results_md, "skill_lengths": skills_md, "plots": plots}
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="learning curves, results table and skill-length table from rl runs",
                        description="Summarise `nbdi rl` run folders: learning curves per environment (mean "
                                    "and 95%% CI over seeds), the results table in the paper's form "
@@ -223,7 +225,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_report)
 
 
-def cmd_report(args) -> int:
+def cmd_report(args: argparse.Namespace) -> int:
     paths = []
     for r in args.runs:
         p = Path(r)

@@ -3,13 +3,17 @@ points and segment skills, and draw the paper's Figure 2."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_group, add_run_arguments
+    from .labels import SEGMENTATIONS, LabelConfig
+
+    defaults = LabelConfig()  # the labelling defaults the help names
 
     gsub = add_group(sub, "novelty", help="state-action novelty (ICM): fit, score, label, show",
                      description="The state-action novelty module (ICM): its forward-prediction "
@@ -49,12 +53,13 @@ def add_commands(sub) -> None:
                                     "Writes per-step termination labels for the skill model.")
     _model_data_measure(p, measure_help)
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--percentile", type=float, help="threshold at this percentile of the novelty (default 97)")
+    g.add_argument("--percentile", type=float,
+                   help=f"threshold at this percentile of the novelty (default {defaults.percentile:g})")
     g.add_argument("--threshold", type=float, help="absolute threshold")
-    p.add_argument("--max-skill-length", type=int, default=30, help="H (default 30)")
-    p.add_argument("--segmentation", default="threshold", choices=["threshold", "cumsum"],
+    p.add_argument("--max-skill-length", type=int, help=f"H (default {defaults.max_skill_length})")
+    p.add_argument("--segmentation", choices=list(SEGMENTATIONS),
                    help="threshold: cut at decision points; cumsum: cut once the running novelty sum "
-                        "reaches the threshold")
+                        f"reaches the threshold (default {defaults.segmentation})")
     p.add_argument("--out", metavar="FILE", help="labels .h5 (default RUN/labels.h5)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=cmd_label)
@@ -78,7 +83,7 @@ def _model_data_measure(p, measure_help: str) -> None:
                    help=measure_help)
 
 
-def cmd_fit(args) -> int:
+def cmd_fit(args: argparse.Namespace) -> int:
     from ..cli_args import config_from_args
     from .train import NoveltyFitConfig, fit_novelty
 
@@ -99,44 +104,37 @@ def _score(args, measure):
     return model, ds, novelty
 
 
-def cmd_score(args) -> int:
+def cmd_score(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from ..defaults import DECISION_PERCENTILE
     from .io import write_scores
 
     model, ds, novelty = _score(args, args.measure)
     finite = novelty[np.isfinite(novelty)]
     summary = {"measure": args.measure, "transitions": int(len(novelty)), "scored": int(len(finite)),
-               "mean": float(finite.mean()), "percentiles": {str(p): float(np.percentile(finite, p))
-                                                             for p in (50, 90, 97, 99)}}
+               "mean": float(finite.mean()), "percentiles": {f"{p:g}": float(np.percentile(finite, p))
+                                                             for p in sorted({50, 90, DECISION_PERCENTILE, 99})}}
     out = Path(args.out) if args.out else Path(args.model) / "scores.h5"
     write_scores(out, novelty, ds.starts, ds.lengths, summary, args.data, args.model)
     summary["path"] = str(out)
     print(json.dumps(summary) if args.json else
           f"wrote {out}: {summary['scored']} of {summary['transitions']} transitions scored, "
-          f"median {summary['percentiles']['50']:.4g}, 97th percentile {summary['percentiles']['97']:.4g}")
+          f"median {summary['percentiles']['50']:.4g}, {DECISION_PERCENTILE:g}th percentile "
+          f"{summary['percentiles'][f'{DECISION_PERCENTILE:g}']:.4g}")
     return 0
 
 
-def cmd_label(args) -> int:
-    import numpy as np
-
+def cmd_label(args: argparse.Namespace) -> int:
     from .io import write_labels
-    from .labels import cumsum_threshold_from_percentile, segment, summarise
+    from .labels import LabelConfig, label_decision_points
 
+    given = {"percentile": args.percentile, "threshold": args.threshold, "max_skill_length": args.max_skill_length,
+             "segmentation": args.segmentation}
+    cfg = LabelConfig(**{k: v for k, v in given.items() if v is not None})
     model, ds, novelty = _score(args, args.measure)
-    h = args.max_skill_length
-    percentile = None
-    if args.threshold is not None:
-        threshold = args.threshold
-    else:
-        percentile = 97.0 if args.percentile is None else args.percentile
-        if args.segmentation == "cumsum":
-            threshold = cumsum_threshold_from_percentile(novelty, ds.starts, ds.lengths, percentile, h)
-        else:
-            threshold = float(np.nanpercentile(novelty, percentile))
-    seg = segment(novelty, ds.starts, ds.lengths, threshold, h, args.segmentation)
-    summary = summarise(seg, threshold, percentile, h, args.measure, args.segmentation)
+    seg, summary = label_decision_points(novelty, ds.starts, ds.lengths, cfg, args.measure)
+    threshold, percentile, h = summary["threshold"], summary["percentile"], cfg.max_skill_length
     out = Path(args.out) if args.out else Path(args.model) / "labels.h5"
     write_labels(out, novelty, ds.starts, ds.lengths, seg, summary, args.data, args.model)
     summary["path"] = str(out)
@@ -155,9 +153,9 @@ def cmd_label(args) -> int:
     return 0
 
 
-def cmd_show(args) -> int:
-    from ..data import load_dataset
+def cmd_show(args: argparse.Namespace) -> int:
     from ..analysis.novelty_pictures import novelty_figures
+    from ..data import load_dataset
     from .train import NoveltyModel
 
     model = NoveltyModel.load(args.model)

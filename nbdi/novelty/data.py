@@ -40,8 +40,8 @@ class Normaliser:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         z = (x - self.mean) / self.std
-        # np.maximum / np.minimum: np.clip's argument handling costs ~8 us (the rollouts call this
-        # at every step)
+        # np.maximum / np.minimum: np.clip's argument handling costs more than the arithmetic at
+        # these sizes (the rollouts call this at every step)
         return np.minimum(np.maximum(z, -self.CLIP, out=z), self.CLIP, out=z).astype(np.float32, copy=False)
 
     def state_dict(self) -> dict:

@@ -58,7 +58,7 @@ class ImageEncoder(nn.Module):
         h, w, c = image_shape
         layers, cin = [], c
         for cout in channels:
-            # ReLU rather than ELU here: the same accuracy, and 2x faster conv inference on a CPU
+            # ReLU rather than ELU here: the same accuracy, and faster conv inference on a CPU
             layers += [nn.Conv2d(cin, cout, kernel, stride=2, padding=1), nn.ReLU()]
             cin = cout
         self.conv = nn.Sequential(*layers)
@@ -100,10 +100,12 @@ class ICM(nn.Module):
             return F.one_hot(action.long().view(-1), self.discrete_actions).float()
         return action.float()
 
-    def encode(self, state, image=None) -> torch.Tensor:
+    def encode(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> torch.Tensor:
         return self.encoder(state, image)
 
-    def losses(self, state, action, next_state, image=None, next_image=None) -> dict[str, torch.Tensor]:
+    def losses(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor,
+               image: Optional[torch.Tensor] = None, next_image: Optional[torch.Tensor] = None) -> dict[str,
+               torch.Tensor]:
         phi, phi_next = self.encode(state, image), self.encode(next_state, next_image)
         logits = self.inverse_model(torch.cat([phi, phi_next], dim=1))
         if self.discrete_actions:
@@ -117,7 +119,8 @@ class ICM(nn.Module):
         return {"loss": total, "inverse": inv, "forward": fwd}
 
     @torch.no_grad()
-    def novelty(self, state, action, next_state, image=None, next_image=None) -> torch.Tensor:
+    def novelty(self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor,
+                image: Optional[torch.Tensor] = None, next_image: Optional[torch.Tensor] = None) -> torch.Tensor:
         phi, phi_next = self.encode(state, image), self.encode(next_state, next_image)
         pred = self.forward_model(torch.cat([phi, self._action_input(action)], dim=1))
         return self.cfg.eta * (pred - phi_next).pow(2).sum(dim=1)
@@ -138,5 +141,5 @@ class StateNovelty(nn.Module):
         self.head = nn.Sequential(nn.Linear(self.encoder.out_dim, cfg.forward_hidden), nn.ELU(),
                                   nn.Linear(cfg.forward_hidden, 1))
 
-    def log_novelty(self, state, image=None) -> torch.Tensor:
+    def log_novelty(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> torch.Tensor:
         return self.head(self.encoder(state, image)).squeeze(1)

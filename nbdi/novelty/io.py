@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import h5py
 import numpy as np
@@ -22,6 +22,10 @@ import numpy as np
 from ..data import DatasetError
 from ..data.native import open_hdf5
 from ..io import atomic_path
+
+if TYPE_CHECKING:
+    from ..data.dataset import TrajectoryDataset
+    from .labels import Segmentation
 
 
 @dataclass
@@ -38,7 +42,7 @@ class SkillLabels:
     summary: dict
     path: str = ""
 
-    def check_matches(self, ds) -> None:
+    def check_matches(self, ds: TrajectoryDataset) -> None:
         """Raise ``DatasetError`` unless these labels were made for ``ds``'s episodes."""
         if len(self.lengths) != ds.num_episodes or not np.array_equal(self.lengths, ds.lengths):
             raise DatasetError(f"labels are for {len(self.lengths)} episodes of lengths "
@@ -57,14 +61,16 @@ def _write_common(f, novelty, starts, lengths, fmt, summary, data, model):
     f.create_dataset("episodes/lengths", data=np.asarray(lengths, dtype=np.int64))
 
 
-def write_scores(path, novelty, starts, lengths, summary: dict, data="", model="") -> Path:
+def write_scores(path: str | Path, novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, summary: dict,
+                 data: str = "", model: str = "") -> Path:
     with atomic_path(path, suffix=".h5.tmp") as tmp:
         with h5py.File(tmp, "w") as f:
             _write_common(f, novelty, starts, lengths, "novelty-scores", summary, data, model)
     return Path(path)
 
 
-def write_labels(path, novelty, starts, lengths, seg, summary: dict, data="", model="") -> Path:
+def write_labels(path: str | Path, novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, seg: Segmentation,
+                 summary: dict, data: str = "", model: str = "") -> Path:
     ep = np.concatenate([np.full(len(s), e) for e, s in enumerate(seg.skill_starts)])
     with atomic_path(path, suffix=".h5.tmp") as tmp:
         with h5py.File(tmp, "w") as f:
@@ -78,7 +84,7 @@ def write_labels(path, novelty, starts, lengths, seg, summary: dict, data="", mo
     return Path(path)
 
 
-def read_labels(path) -> SkillLabels:
+def read_labels(path: str | Path) -> SkillLabels:
     with open_hdf5(path) as f:
         if f.attrs.get("nbdi_format") != "skill-labels":
             raise DatasetError(f"not an nbdi skill-labels file (nbdi_format = {f.attrs.get('nbdi_format')!r}; "
@@ -95,7 +101,7 @@ def read_labels(path) -> SkillLabels:
             raise DatasetError(f"missing {exc} (incomplete labels file)", path=path) from None
 
 
-def read_scores(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, Optional[dict]]:
+def read_scores(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, Optional[dict]]:
     with open_hdf5(path) as f:
         if f.attrs.get("nbdi_format") not in ("novelty-scores", "skill-labels"):
             raise DatasetError("not an nbdi novelty scores file", path=path)

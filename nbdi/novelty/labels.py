@@ -18,11 +18,32 @@ nothing to a running sum.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
+from ..defaults import DECISION_PERCENTILE, MAX_SKILL_LENGTH
+
 SEGMENTATIONS = ("threshold", "cumsum")
-LENGTH_BINS = ((1, 10), (11, 20), (21, 30))
+LENGTH_BINS = tuple((a, a + 9) for a in range(1, MAX_SKILL_LENGTH, 10))  # (1, 10), (11, 20), (21, 30)
+
+
+@dataclass
+class LabelConfig:
+    """How ``nbdi novelty label`` turns novelty into decision points and skills."""
+
+    percentile: float = DECISION_PERCENTILE  # the threshold: this percentile of the data's novelty
+    threshold: Optional[float] = None  # an absolute threshold instead of the percentile
+    max_skill_length: int = MAX_SKILL_LENGTH  # H
+    segmentation: str = "threshold"  # threshold | cumsum (see the module's docstring)
+
+    def __post_init__(self) -> None:
+        if self.segmentation not in SEGMENTATIONS:
+            raise ValueError(f"segmentation must be one of {', '.join(SEGMENTATIONS)}, got '{self.segmentation}'")
+        if self.max_skill_length < 1:
+            raise ValueError(f"max_skill_length (H) must be >= 1, got {self.max_skill_length}")
+        if self.threshold is None and not 0.0 <= self.percentile <= 100.0:
+            raise ValueError(f"percentile must be in [0, 100], got {self.percentile}")
 
 
 @dataclass
@@ -34,7 +55,7 @@ class Segmentation:
     ended_by_rule: list[np.ndarray]  # per episode, per skill: ended by the novelty rule (k < H)
 
 
-def segment_episode(novelty: np.ndarray, threshold: float, max_skill_length: int = 30,
+def segment_episode(novelty: np.ndarray, threshold: float, max_skill_length: int = MAX_SKILL_LENGTH,
                     rule: str = "threshold") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Segment one episode. Returns ``(starts, lengths, beta (T,), decision_points (T,), by_rule)``."""
     if rule not in SEGMENTATIONS:
@@ -79,7 +100,7 @@ def segment_episode(novelty: np.ndarray, threshold: float, max_skill_length: int
 
 
 def segment(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, threshold: float,
-            max_skill_length: int = 30, rule: str = "threshold") -> Segmentation:
+            max_skill_length: int = MAX_SKILL_LENGTH, rule: str = "threshold") -> Segmentation:
     """Segment every episode of a flat per-step novelty array."""
     out = Segmentation([], [], [], [], [])
     for s, n in zip(np.asarray(starts).tolist(), np.asarray(lengths).tolist()):
@@ -92,7 +113,8 @@ def segment(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, thresh
     return out
 
 
-def cumsum_threshold_from_percentile(novelty: np.ndarray, starts, lengths, percentile: float, h: int) -> float:
+def cumsum_threshold_from_percentile(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, percentile: float,
+                                     h: int) -> float:
     """For the cumulative-sum rule a percentile means: the ``percentile``-th percentile of the
     sum of novelty over windows of ``H`` consecutive steps (so a skill ends early only where
     novelty is unusually concentrated)."""
@@ -126,3 +148,22 @@ def summarise(seg: Segmentation, threshold: float, percentile: float | None, h: 
         "skills_ended_at_decision_point": float(by_rule.sum() / n),
         "skill_length_bins": bins,
     }
+
+
+def label_decision_points(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, cfg: LabelConfig,
+                          measure: str = "state_action") -> tuple[Segmentation, dict]:
+    """Decision points and skills of every episode of a flat per-step ``novelty`` array, as
+    ``cfg`` says: the threshold (absolute, or the percentile of the novelty; for the cumsum rule,
+    of the novelty summed over H-step windows), the segmentation, and its summary."""
+    h = cfg.max_skill_length
+    percentile = None
+    if cfg.threshold is not None:
+        threshold = float(cfg.threshold)
+    else:
+        percentile = float(cfg.percentile)
+        if cfg.segmentation == "cumsum":
+            threshold = cumsum_threshold_from_percentile(novelty, starts, lengths, percentile, h)
+        else:
+            threshold = float(np.nanpercentile(novelty, percentile))
+    seg = segment(novelty, starts, lengths, threshold, h, cfg.segmentation)
+    return seg, summarise(seg, threshold, percentile, h, measure, cfg.segmentation)

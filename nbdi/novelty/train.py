@@ -232,7 +232,8 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
         with atomic_path(best_path, suffix=".pt") as tmp:
             torch.save({"icm": best_icm, "icm_cfg": dataclasses.asdict(icm_cfg), "dims": dims,
                         "normaliser": normaliser.state_dict(),
-                        "state_net": state_net.state_dict() if (state_net is not None and state["phase"] == "done") else None,
+                        "state_net": (state_net.state_dict() if (state_net is not None and state["phase"] == "done")
+                                      else None),
                         "meta": meta}, tmp)
 
     @torch.no_grad()

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_run_arguments
 
     p = sub.add_parser(
@@ -31,7 +32,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_rl)
 
 
-def cmd_rl(args) -> int:
+def cmd_rl(args: argparse.Namespace) -> int:
     from ..cli_args import config_from_args
     from .train import RLConfig, train_rl
 

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 
-def split_obs(obs, where: str = "observation") -> tuple[np.ndarray, Optional[np.ndarray]]:
+def split_obs(obs: np.ndarray | dict, where: str = "observation") -> tuple[np.ndarray, Optional[np.ndarray]]:
     """``(state, view)`` from a Box observation or a Dict with ``state`` (and ``view``)."""
     if isinstance(obs, dict):
         if "state" not in obs:
@@ -56,7 +56,7 @@ class EnvBatch:
         view = np.stack([p[1] for p in parts]) if parts[0][1] is not None else None
         return state, view
 
-    def reset(self, episode_offset: int = 0):
+    def reset(self, episode_offset: int = 0) -> tuple[np.ndarray, Optional[np.ndarray]]:
         """Reset all; episode ``j`` of the run is seeded ``seed + j`` (reproducible, resumable)."""
         self._episode = int(episode_offset)
         obs = []
@@ -73,7 +73,8 @@ class EnvBatch:
         """``[-1, 1]`` -> the action space's box."""
         return self.action_low + (np.asarray(u, np.float64) + 1.0) * 0.5 * (self.action_high - self.action_low)
 
-    def step(self, actions: np.ndarray):
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, Optional[np.ndarray], np.ndarray, np.ndarray, np.ndarray,
+             list[dict]]:
         """Step every environment. Returns ``reward, terminated, truncated, final_state,
         final_view, infos``; ``self.state`` / ``self.view`` become the next observations (a reset
         one where an episode ended), ``final_*`` hold the true last observations."""
@@ -127,7 +128,7 @@ class SMDPCollector:
     ``horizon``: H (1 for flat SAC). ``sample_termination``: Bernoulli instead of ``p > 0.5``.
     """
 
-    def __init__(self, envs: EnvBatch, executor, *, horizon: int, gamma: float, choice_dim: int,
+    def __init__(self, envs: EnvBatch, executor: Callable, *, horizon: int, gamma: float, choice_dim: int,
                  preprocess: Callable[[np.ndarray], np.ndarray] = lambda s: s,
                  sample_termination: bool = False, rng: Optional[np.random.Generator] = None):
         self.envs, self.executor, self.horizon, self.gamma = envs, executor, int(horizon), float(gamma)
@@ -185,7 +186,7 @@ class SMDPCollector:
         state = self.state
         actions, p_end = self.executor(self.choice, state, self.envs.view)
         reward, terminated, truncated, final_state, final_view, infos = self.envs.step(
-            self.envs.scale_action(np.minimum(np.maximum(actions, -1.0), 1.0)))  # = np.clip, ~8 us less
+            self.envs.scale_action(np.minimum(np.maximum(actions, -1.0), 1.0)))  # = np.clip, minus its overhead
         self.ret += (self.gamma ** self.k) * reward
         self.k += 1
         self.ep_return += reward

@@ -1,28 +1,33 @@
 """The frozen skill decoder as the rollouts' executor: actions and termination probabilities for
 all environments of a lock-step in one batched call (SPEC stage 5).
 
-At the rollouts' batch of 8 every call is overhead-bound (a 4x4 conv on 8 views costs ~50 us of
-setup for ~10 us of arithmetic). Two backends:
+At the rollouts' batch of 8 every call is overhead-bound (a small conv's fixed setup costs more
+than its arithmetic). Two backends:
 
 - ``torch``: the decoder's layers as plain calls on their weights (``DirectSequential.frozen``:
   no module dispatch, ReLUs in place), with one concatenation of ``[z, state, view features]``
   where :meth:`SkillModel.decode` makes two. Exactly ``decode``'s numbers (the same kernels on
   the same weights, in the same order; tested).
 - ``onnxruntime``: the whole decoder as one ONNX Runtime graph (:mod:`nbdi.rl.onnx_nets`),
-  ~2.5x faster per call; ``decode``'s numbers up to float rounding (~1e-6 in the actions, tested).
+  faster per call (docs/rl.md); ``decode``'s numbers up to float rounding (~1e-6 in the actions,
+  tested).
 
 ``make_skill_executor(model, "auto")`` takes onnxruntime when it is installed.
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 import torch
 
 from ..images import image_to_nchw
 from ..nets import gaussian_sample
+
+if TYPE_CHECKING:
+    from ..skills.model import SkillModel
+    from .sac import SAC
 
 BACKENDS = ("auto", "torch", "onnxruntime")
 
@@ -38,14 +43,15 @@ class SkillExecutor:
 
     backend = "torch"
 
-    def __init__(self, model):
+    def __init__(self, model: SkillModel):
         self.model = model.eval()
         self.uses_images = model.dec_obs.conv is not None
         if self.uses_images:
             self.conv, self.proj = model.dec_obs.conv.frozen(), model.dec_obs.proj.frozen()
         self.mlp = model.decoder.frozen()
 
-    def decode(self, z: torch.Tensor, state: torch.Tensor, image: Optional[torch.Tensor]):
+    def decode(self, z: torch.Tensor, state: torch.Tensor, image: Optional[torch.Tensor]) -> tuple[torch.Tensor,
+               Optional[torch.Tensor]]:
         """Tensors in, ``(actions, termination logits or None)`` out."""
         model = self.model
         parts = [z, state]
@@ -57,7 +63,7 @@ class SkillExecutor:
         return out, None
 
     @torch.inference_mode()
-    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]):
+    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         img = torch.from_numpy(view) if self.uses_images else None
         a, logit = self.decode(torch.from_numpy(z), torch.from_numpy(state), img)
         p = torch.sigmoid(logit).numpy() if logit is not None else np.zeros(len(z), np.float32)
@@ -69,14 +75,14 @@ class OnnxSkillExecutor:
 
     backend = "onnxruntime"
 
-    def __init__(self, model):
+    def __init__(self, model: SkillModel):
         from .onnx_nets import OnnxDecoder
 
         self.model = model.eval()
         self.decoder = OnnxDecoder(model)
         self.action_dim, self.termination = model.action_dim, model.termination
 
-    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]):
+    def __call__(self, z: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         out = self.decoder(z, state, view)
         if not self.termination:
             return out, np.zeros(len(out), np.float32)
@@ -105,7 +111,7 @@ def _onnx(backend: str, what) -> bool:
     return True
 
 
-def make_skill_executor(model, backend: str = "auto"):
+def make_skill_executor(model: SkillModel, backend: str = "auto") -> SkillExecutor | OnnxSkillExecutor:
     """The executor of ``model`` on ``backend``: ``torch``, ``onnxruntime`` or ``auto``
     (onnxruntime if it is installed and can express the decoder, else torch)."""
     if not _onnx(backend, "the skill decoder"):
@@ -125,7 +131,7 @@ class RolloutPolicy:
     update); the random draws are PyTorch's (:meth:`SAC.sample`), so the random draws are
     those of the torch backend. Gradients never flow through here: training uses the modules."""
 
-    def __init__(self, sac, image_shape=None, backend: str = "auto"):
+    def __init__(self, sac: SAC, image_shape: Optional[tuple[int, int, int]] = None, backend: str = "auto"):
         self.sac = sac
         self.uses_images = image_shape is not None
         self.policy = self.prior = None

@@ -9,12 +9,15 @@ trained by the critic loss (as in DrQ); the actor has its own.
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import torch
 from torch import nn
 
 from ..nets import ObsEncoder, gaussian_head, mlp
+
+if TYPE_CHECKING:
+    from ..skills.model import SkillModel
 
 
 class EnsembleLinear(nn.Module):
@@ -32,7 +35,8 @@ class TwinCritic(nn.Module):
     """``Q_j(s, u)`` for j = 1, 2; ``forward`` returns ``(2, B)``."""
 
     def __init__(self, state_dim: int, action_dim: int, image_shape: Optional[tuple[int, int, int]],
-                 hidden: int = 256, layers: int = 2, conv_channels=(8, 16, 32), image_features: int = 64,
+                 hidden: int = 256, layers: int = 2, conv_channels: Sequence[int] = (8, 16, 32),
+                 image_features: int = 64,
                  n: int = 2):
         super().__init__()
         self.n = n
@@ -43,7 +47,7 @@ class TwinCritic(nn.Module):
         self.hidden = nn.ModuleList(EnsembleLinear(n, hidden, hidden) for _ in range(layers - 1))
         self.out = EnsembleLinear(n, hidden, 1)
 
-    def forward(self, state, image, action) -> torch.Tensor:
+    def forward(self, state: torch.Tensor, image: Optional[torch.Tensor], action: torch.Tensor) -> torch.Tensor:
         return self.head(self.obs(state, image), action)
 
     def head(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -60,16 +64,16 @@ class GaussianActor(nn.Module):
     policy can start as a copy of the prior), or a smaller MLP for flat SAC."""
 
     def __init__(self, state_dim: int, out_dim: int, image_shape: Optional[tuple[int, int, int]],
-                 hidden: int, layers: int, conv_channels=(8, 16, 32), image_features: int = 64):
+                 hidden: int, layers: int, conv_channels: Sequence[int] = (8, 16, 32), image_features: int = 64):
         super().__init__()
         self.obs = ObsEncoder(state_dim, image_shape, list(conv_channels), image_features)
         self.net = mlp(self.obs.out_dim, hidden, layers, 2 * out_dim)
 
-    def forward(self, state, image=None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> tuple[torch.Tensor, torch.Tensor]:
         return gaussian_head(self.net(self.obs(state, image)))
 
     @classmethod
-    def from_skill_prior(cls, skill_model) -> "GaussianActor":
+    def from_skill_prior(cls, skill_model: SkillModel) -> "GaussianActor":
         """A copy of the skill model's prior ``p(z | s)``: the policy starts where the prior is."""
         cfg = skill_model.cfg
         image_shape = None

@@ -1,10 +1,10 @@
 """Networks run by ONNX Runtime, for the rollouts' small batches (one call per lock-step).
 
-At the rollouts' batch of 8 PyTorch's eager ops cost far more in dispatch than in arithmetic: a
-4x4 conv on 8 views has ~45 us of fixed cost for ~10 us of work, and the frozen skill decoder
-(three convs, a projection, seven linear layers) is ~13 such calls. ONNX Runtime runs the whole
-graph in one call, with a few us per node and its own conv and GEMM kernels: the same decoder
-runs ~2.5x faster here. The graphs are built directly from the layers (no exporter):
+At the rollouts' batch of 8 PyTorch's eager ops cost far more in dispatch than in arithmetic (a
+small conv's fixed cost exceeds its work), and the frozen skill decoder (three convs, a
+projection, seven linear layers) is ~13 such calls. ONNX Runtime runs the whole graph in one
+call, with a small cost per node and its own conv and GEMM kernels (docs/rl.md gives the speed).
+The graphs are built directly from the layers (no exporter):
 Linear -> Gemm, Conv2d -> Conv, ReLU -> Relu, Flatten -> Flatten, and the views' scaling of
 :func:`nbdi.images.image_to_nchw` (uint8 NHWC -> float NCHW in [-0.5, 0.5]).
 
@@ -20,13 +20,17 @@ tensor is replaced), for a network that training keeps changing (the policy).
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 import torch
 from torch import nn
 
 from ..nets import LOGSTD_MAX, LOGSTD_MIN
+
+if TYPE_CHECKING:
+    from ..nets import ObsEncoder
+    from ..skills.model import SkillModel
 
 
 def available() -> bool:
@@ -91,8 +95,7 @@ class _Graph:
         """``conv(image(view))`` for constant weights, with the scaling folded into the conv:
         ``conv(x / 255 - 0.5) = conv_{W / 255, no bias}(x) + (b - 0.5 conv_{W, no bias}(1))``,
         where ``1`` is an image of ones, zero-padded as the scaled image is, so the second term is
-        a constant map. It saves two passes over the float image (decoder: 198 -> 179 us per call
-        of 8)."""
+        a constant map. It saves two passes over the float image."""
         from onnx import TensorProto
 
         self._check_conv(conv, name)
@@ -185,7 +188,7 @@ class OnnxDecoder:
     ``decoder(z, state, view) -> (E, action_dim [+ 1 termination logit])`` float32, NumPy in
     and out (``view`` ignored when the model reads none)."""
 
-    def __init__(self, model):
+    def __init__(self, model: SkillModel):
         g = _Graph("constant")
         image_shape = model.image_shape if model.dec_obs.conv is not None else None
         z, state, view = _io(g, model.state_dim, image_shape, model.cfg.latent_dim)
@@ -209,7 +212,8 @@ class OnnxGaussian:
     clamped to [-10, 2] as both modules do. ``weights="inputs"`` (a policy in training): every call
     reads the parameters' current values."""
 
-    def __init__(self, obs_encoder, net: nn.Sequential, image_shape=None, *, weights: str = "constant"):
+    def __init__(self, obs_encoder: ObsEncoder, net: nn.Sequential, image_shape: Optional[tuple[int, int, int]] = None,
+                 *, weights: str = "constant"):
         g = _Graph(weights)
         image_shape = image_shape if obs_encoder.conv is not None else None
         _, state, view = _io(g, obs_encoder.state_dim, image_shape, None)
@@ -222,7 +226,7 @@ class OnnxGaussian:
         self.session = g.session([(out, width)])
         # weight inputs are bound once (IOBinding) as OrtValues over the parameters' memory, so
         # a call hands ONNX Runtime just the state and view: feeding the ~20 weights anew at
-        # every run cost ~50 us of a ~130 us call of one observation
+        # every run would cost more than the small network itself
         self._binding = self.session.io_binding()
 
     def _bind_weights(self) -> None:
@@ -250,5 +254,5 @@ class OnnxGaussian:
         self.session.run_with_iobinding(self._binding)
         # (state and view are bound by reference; every call binds its own before running)
         out = self._binding.get_outputs()[0].numpy()
-        # np.minimum / np.maximum: np.clip's argument handling costs ~8 us here
+        # np.minimum / np.maximum: np.clip's argument handling costs more than the arithmetic here
         return out[:, :self.dim], np.minimum(np.maximum(out[:, self.dim:], LOGSTD_MIN), LOGSTD_MAX)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import torch
 from torch.nn import functional as F
@@ -36,6 +36,9 @@ from ..defaults import FAMILIES, SKILL_GAMMA
 from ..nets import gaussian_kl, gaussian_sample
 from ..precision import flush_denormals, resolve_precision
 from .networks import GaussianActor, TwinCritic
+
+if TYPE_CHECKING:
+    from ..skills.model import SkillModel
 
 UPDATES = ("auto", "reference", "analytic", "compiled")
 
@@ -60,8 +63,9 @@ class SACConfig:
     # one measured to learn as the reference does: see docs/rl.md)
     update: str = "auto"
     # the analytic updates' wide (256 x 256) products: fp32, or bf16 (mixed precision: weights,
-    # gradients, Q and the losses stay float32), or auto (bf16 where the CPU computes it natively)
-    precision: str = "fp32"
+    # gradients, Q and the losses stay float32), or auto (bf16 where the CPU computes it natively;
+    # the reference update always runs in float32)
+    precision: str = "auto"
     # flush denormal floats to zero in this process (nbdi.precision.flush_denormals): Adam's
     # moments of dead ReLU units decay into denormals, which slow every update down
     flush_denormals: bool = True
@@ -98,7 +102,8 @@ class SAC:
     applies when the config leaves it unset (skill SAC)."""
 
     def __init__(self, cfg: SACConfig, state_dim: int, action_dim: int,
-                 image_shape: Optional[tuple[int, int, int]] = None, *, skill_model=None, family: str = "maze"):
+                 image_shape: Optional[tuple[int, int, int]] = None, *, skill_model: Optional[SkillModel] = None,
+                 family: str = "maze"):
         if cfg.update not in UPDATES:
             raise ValueError(f"sac.update must be one of {', '.join(UPDATES)}, got '{cfg.update}'")
         resolve_precision(cfg.precision)  # a bad value fails here, not at the first update
@@ -129,11 +134,13 @@ class SAC:
         self.updates = 0
 
     # ------------------------------------------------------------------ policy
-    def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None):
+    def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> tuple[torch.Tensor,
+                   torch.Tensor]:
         """The frozen skill prior's ``(mu, logstd)`` (skill SAC)."""
         return self.prior.prior_dist(state, image)
 
-    def sample(self, state: torch.Tensor, image: Optional[torch.Tensor] = None, *, deterministic: bool = False):
+    def sample(self, state: torch.Tensor, image: Optional[torch.Tensor] = None, *,
+               deterministic: bool = False) -> tuple[torch.Tensor, ...]:
         """A choice ``u`` from the policy (the mean when ``deterministic``) with what its
         divergence needs: ``(u, mu, logstd)`` for skills, ``(tanh(x), mu, logstd, x)`` flat."""
         mu, logstd = self.actor(state, image)

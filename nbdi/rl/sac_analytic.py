@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
@@ -45,13 +46,16 @@ from ..nets import LOGSTD_MAX, LOGSTD_MIN, gaussian_kl
 from .sac import critic_target, squashed_log_prob
 from .torch_private import fused_adam_step, relu_backward
 
+if TYPE_CHECKING:
+    from .sac import SAC
+
 # a product runs in the low precision only if both its weight's sides are at least this wide:
 # bf16 pays off on the 256 x 256 layers, while thin products (a 4-wide input, a 1-wide Q) are
 # slower in bf16 than in float32 here and carry the precision that matters (Q, the actions)
 WIDE = 128
 
 
-def supported(sac) -> bool:
+def supported(sac: SAC) -> bool:
     """Vector observations only (the image encoders keep the reference update)."""
     return sac.actor.obs.conv is None and sac.critic.obs.conv is None
 
@@ -219,7 +223,7 @@ class AnalyticUpdate:
 
     name = "analytic"
 
-    def __init__(self, sac, dtype: torch.dtype = torch.float32):
+    def __init__(self, sac: SAC, dtype: torch.dtype = torch.float32):
         if not supported(sac):
             raise ValueError("the analytic SAC update supports vector observations only")
         self.sac = sac
@@ -337,7 +341,7 @@ class CompiledUpdate(AnalyticUpdate):
 
     name = "compiled"
 
-    def __init__(self, sac, dtype: torch.dtype = torch.float32):
+    def __init__(self, sac: SAC, dtype: torch.dtype = torch.float32):
         super().__init__(sac, dtype)
         for chain in (self.critic, self.target, self.actor):
             chain.compiled = True

@@ -6,7 +6,8 @@
 * ``compiled``: :class:`nbdi.rl.sac_analytic.CompiledUpdate`, the analytic update as one
   ``torch.compile``'d graph; vector observations and a C++ compiler;
 * ``auto`` (the default): the fastest of these that was measured to learn as the reference does
-  (docs/rl.md): ``AUTO_VECTOR`` on vector observations, the reference on image observations.
+  (docs/rl.md): on vector observations the compiled update where a C++ compiler is installed,
+  else the analytic one; on image observations the reference.
 
 All of them compute the reference's numbers (float32; tested); ``precision: bf16`` lowers the
 analytic updates' wide products to bfloat16.
@@ -14,6 +15,8 @@ analytic updates' wide products to bfloat16.
 
 from __future__ import annotations
 
+import os
+import shutil
 from typing import Callable
 
 import torch
@@ -23,7 +26,13 @@ from . import sac_analytic
 from .sac import SAC
 
 Update = Callable[[dict], dict]
-AUTO_VECTOR = "analytic"
+
+
+def cpp_compiler() -> str | None:
+    """The C++ compiler torch.compile would build with (``$CXX``, else ``g++``, ``c++`` or
+    ``clang++`` on the PATH), or None."""
+    names = [os.environ["CXX"]] if os.environ.get("CXX") else ["g++", "c++", "clang++"]
+    return next((path for path in map(shutil.which, names) if path), None)
 
 
 def resolve_update(sac: SAC) -> str:
@@ -32,11 +41,13 @@ def resolve_update(sac: SAC) -> str:
     name = sac.cfg.update
     vector = sac_analytic.supported(sac)
     if name == "auto":
-        return AUTO_VECTOR if vector else "reference"
+        if not vector:
+            return "reference"
+        return "compiled" if cpp_compiler() else "analytic"
     if name in ("analytic", "compiled") and not vector:
         raise ValueError(f"sac.update={name} needs vector observations (this agent reads image views); "
                          "use sac.update=reference or auto")
-    if name == "reference" and resolve_precision(sac.cfg.precision) != "fp32":
+    if name == "reference" and sac.cfg.precision == "bf16":
         raise ValueError("sac.update=reference runs in float32; sac.precision=bf16 applies to the analytic "
                          "and compiled updates")
     return name

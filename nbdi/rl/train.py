@@ -18,20 +18,25 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional
 
 import numpy as np
 import torch
 
-from ..defaults import env_family
+from ..defaults import SKILL_LENGTH_TABLE, env_family
 from .collector import EnvBatch, SMDPCollector, split_obs
 from .executor import RolloutPolicy, check_backend, make_skill_executor
 from .replay import ReplayBuffer
 from .sac import SAC, SACConfig
 from .sac_updates import make_update, resolve_update
 
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from ..skills.train import LoadedSkills
+
 METHODS = ("sac", "spirl", "nbdi")
-LENGTH_BINS = ((1, 5), (6, 10), (11, 20), (21, 29), (30, 30))  # the paper's skill-length table
+LENGTH_BINS = SKILL_LENGTH_TABLE
 
 
 @dataclass
@@ -58,16 +63,16 @@ class RLConfig:
     checkpoint_interval: int = 50_000
     threads: int = 0
     # the rollouts' forward passes (skill decoder, policy, prior): "torch" (exactly
-    # SkillModel.decode), "onnxruntime" (~2.5x faster decoder calls at 8 environments; equal up
+    # SkillModel.decode), "onnxruntime" (faster decoder calls at 8 environments, docs/rl.md; equal up
     # to float rounding) or "auto" (onnxruntime where installed)
     executor: str = "auto"
 
 
-def flat_executor(u: np.ndarray, state, view):
+def flat_executor(u: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return u, np.ones(len(u), np.float32)
 
 
-def make_env_fn(cfg: RLConfig):
+def make_env_fn(cfg: RLConfig) -> Callable[[int], gym.Env]:
     import gymnasium as gym
 
     import nbdi.envs  # noqa: F401  (registers nbdi/...)
@@ -80,7 +85,7 @@ def make_env_fn(cfg: RLConfig):
     return make
 
 
-def check_skills_fit_env(skills, where: str, state0: np.ndarray, view0: Optional[np.ndarray],
+def check_skills_fit_env(skills: LoadedSkills, where: str, state0: np.ndarray, view0: Optional[np.ndarray],
                          action_dim: int) -> None:
     """A clear error when a skill model (:class:`~nbdi.skills.train.LoadedSkills`) and an
     environment's observation and action shapes do not match; ``where`` names both."""
@@ -160,7 +165,8 @@ class Learner:
         self.episode_offset = 0
 
     # ------------------------------------------------------------------ acting
-    def choose(self, idx: np.ndarray, state, view, *, deterministic=False, random_actions=False) -> np.ndarray:
+    def choose(self, idx: np.ndarray, state: np.ndarray, view: Optional[np.ndarray], *, deterministic: bool = False,
+               random_actions: bool = False) -> np.ndarray:
         if random_actions:
             return self.rng.uniform(-1, 1, (len(idx), self.collector.choice.shape[1])).astype(np.float32)
         return self.policy.choose(state[idx], view[idx] if view is not None else None, deterministic=deterministic)

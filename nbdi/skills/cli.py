@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 
 
-def add_commands(sub) -> None:
+def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_group, add_run_arguments
+    from ..defaults import MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
+    from .train import SkillFitConfig
 
     gsub = add_group(sub, "skills", help="skill models: fit NBDI or SPiRL skills with a learned prior",
                      description="Skill models: a posterior q(z | s, a, beta), a closed-loop decoder "
@@ -14,8 +17,9 @@ def add_commands(sub) -> None:
                                  "prior p(z | s).")
     p = gsub.add_parser("fit", help="train a skill model on a dataset (and its decision-point labels)",
                         description="Train the skill model. --mode nbdi (default): variable-length skills "
-                                    "that end at decision points (H = 30), from LABELS of `nbdi novelty "
-                                    "label`; --mode spirl: fixed-length skills (H = 10), no termination "
+                                    f"that end at decision points (H = {MAX_SKILL_LENGTH}), from LABELS of "
+                                    "`nbdi novelty label`; --mode spirl: fixed-length skills "
+                                    f"(H = {SPIRL_SKILL_LENGTH}), no termination "
                                     "head, labels ignored. Validation on held-out episodes every epoch: "
                                     "action MSE, termination precision/recall/F1, KL, prior NLL "
                                     "(RUN/metrics.csv, RUN/plots/loss.png). Resumable with --resume.")
@@ -23,8 +27,9 @@ def add_commands(sub) -> None:
     p.add_argument("--labels", metavar="LABELS", help="labels.h5 from `nbdi novelty label` (nbdi mode)")
     p.add_argument("--out", required=True, metavar="RUN")
     p.add_argument("--mode", choices=["nbdi", "spirl"])
-    p.add_argument("--epochs", type=int, help="epochs (default 20)")
-    p.add_argument("--max-skill-length", type=int, help="H (default: 30 nbdi, 10 spirl)")
+    p.add_argument("--epochs", type=int, help=f"epochs (default {SkillFitConfig.epochs})")
+    p.add_argument("--max-skill-length", type=int,
+                   help=f"H (default: {MAX_SKILL_LENGTH} nbdi, {SPIRL_SKILL_LENGTH} spirl)")
     p.add_argument("--seed", type=int)
     add_config_arguments(p)
     add_run_arguments(p)
@@ -52,7 +57,7 @@ def add_commands(sub) -> None:
     p.set_defaults(func=cmd_probe)
 
 
-def cmd_fit(args) -> int:
+def cmd_fit(args: argparse.Namespace) -> int:
     from ..cli_args import config_from_args
     from .train import SkillFitConfig, fit_skills
 
@@ -63,9 +68,9 @@ def cmd_fit(args) -> int:
     return 0
 
 
-def cmd_probe(args) -> int:
-    from ..cli_args import config_from_args
+def cmd_probe(args: argparse.Namespace) -> int:
     from ..analysis.skill_probe import ProbeConfig, probe_skills
+    from ..cli_args import config_from_args
 
     cfg = config_from_args(ProbeConfig, args, {k: k for k in ("env", "episodes", "envs", "z", "termination", "seed")},
                            extra=(f"skills={args.skills}",))

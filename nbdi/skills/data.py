@@ -12,7 +12,6 @@ SPiRL mode: every window of exactly ``H`` steps inside an episode; no terminatio
 
 from __future__ import annotations
 
-
 import numpy as np
 import torch
 

@@ -24,10 +24,11 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..defaults import FAMILIES
 from ..nets import ObsEncoder, gaussian_head, gaussian_kl, mlp
 from ..precision import resolve_precision
 
-DEFAULT_ALPHA = 1e-2  # the maze's KL weight (SPiRL)
+DEFAULT_ALPHA = FAMILIES["maze"].alpha  # a model built without a family's value
 
 
 @dataclass
@@ -47,7 +48,7 @@ class SkillModelConfig:
     termination_weight: float = 1.0
     termination_pos_weight: float = 1.0  # BCE weight of beta = 1 steps (they are rare)
     # "bf16": run the networks' training forward pass under bfloat16 autocast (weights, optimiser
-    # state and losses stay float32); ~1.6x faster training on CPUs with AMX / AVX512-BF16.
+    # state and losses stay float32); faster training on CPUs with AMX / AVX512-BF16 (docs/skills.md).
     # "auto" picks bf16 where the CPU has it natively (see nbdi.precision). Inference is float32.
     precision: str = "auto"
 
@@ -96,7 +97,8 @@ class SkillModel(nn.Module):
             h_last[idx] = out[torch.arange(len(idx)), lengths[idx] - 1]
         return gaussian_head(self.post_head(h_last))
 
-    def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None):
+    def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> tuple[torch.Tensor,
+                   torch.Tensor]:
         return gaussian_head(self.prior(self.prior_obs(state, image)))
 
     def decode(self, z: torch.Tensor, state: torch.Tensor, image: Optional[torch.Tensor] = None,

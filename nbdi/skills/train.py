@@ -21,13 +21,13 @@ import numpy as np
 import torch
 
 from ..data import DatasetError, load_dataset
+from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
 from ..novelty.data import Normaliser
-from .data import SkillData, fixed_segments, nbdi_segments
 from ..precision import resolve_precision
+from .data import SkillData, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
-ALPHA_PRESETS = {"maze": 1e-2, "kitchen": 5e-4, "stacking": 1e-4}  # SPiRL configs
 
 
 @dataclass
@@ -35,9 +35,9 @@ class SkillFitConfig:
     data: str = ""
     labels: str = ""  # nbdi mode: labels.h5 from `nbdi novelty label`
     mode: str = "nbdi"  # nbdi (variable length, termination head) | spirl (fixed length)
-    max_skill_length: Optional[int] = None  # H: nbdi 30, spirl 10 when unset
+    max_skill_length: Optional[int] = None  # H; unset: MAX_SKILL_LENGTH (nbdi), SPIRL_SKILL_LENGTH (spirl)
     model: SkillModelConfig = field(default_factory=SkillModelConfig)
-    preset: str = "auto"  # auto | maze | kitchen | stacking | none: alpha per env family
+    preset: str = "auto"  # auto | maze | kitchen | stacking | none: alpha per env family (nbdi.defaults)
     obs: str = "auto"  # state | both (state + views) | auto (both when the data has views)
     frame_stack: int = 2
     epochs: int = 20
@@ -51,7 +51,7 @@ class SkillFitConfig:
 
 
 def horizon(cfg: SkillFitConfig) -> int:
-    return cfg.max_skill_length or (30 if cfg.mode == "nbdi" else 10)
+    return cfg.max_skill_length or (MAX_SKILL_LENGTH if cfg.mode == "nbdi" else SPIRL_SKILL_LENGTH)
 
 
 class LoadedSkills:
@@ -129,10 +129,10 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     ds = load_dataset(cfg.data)
     model_cfg = dataclasses.replace(cfg.model)
     preset = cfg.preset if cfg.preset != "auto" else ("maze" if "images" in ds else "kitchen")
-    if preset not in ("none", *ALPHA_PRESETS):
+    if preset not in ("none", *FAMILIES):
         raise ValueError(f"unknown preset '{cfg.preset}'")
     if model_cfg.alpha is None:  # a value the user set is kept, whatever the preset
-        model_cfg.alpha = ALPHA_PRESETS[preset] if preset != "none" else DEFAULT_ALPHA
+        model_cfg.alpha = FAMILIES[preset].alpha if preset != "none" else DEFAULT_ALPHA
     model_cfg.precision = resolve_precision(model_cfg.precision)  # the run folder says which was used
     obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
     if obs_kind not in ("state", "both"):
@@ -170,7 +170,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         image_shape = (hh, ww, cc * cfg.frame_stack)
     state_dim, action_dim = data.states.shape[1], data.actions.shape[1]
     model = SkillModel(model_cfg, state_dim, action_dim, termination=cfg.mode == "nbdi", image_shape=image_shape)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)  # fused: ~1 ms less per step
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)  # fused: one kernel for all parameters
     steps_per_epoch = cfg.steps_per_epoch or max(1, len(train_seg[0]) // cfg.batch_size)
     saved = dataclasses.replace(cfg, model=model_cfg, obs=obs_kind, max_skill_length=h)
     run = Run(run_dir, saved, resume=resume, overwrite=overwrite)

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..dataset import TrajectoryDataset
 from ..errors import DatasetError
 from .registry import FORMATS, EpisodeSource, Format, register_format  # noqa: F401  (the package's API)
+
 
 def detect_format(path: str | os.PathLike) -> str:
     """Name of the first registered format that recognises ``path``."""
@@ -42,7 +44,7 @@ def _resolve(path, format: str | None) -> tuple[str, Format]:
     return p, FORMATS[name]
 
 
-def open_source(path, format: str | None = None, **kwargs) -> EpisodeSource:
+def open_source(path: str | os.PathLike, format: str | None = None, **kwargs: Any) -> EpisodeSource:
     p, fmt = _resolve(path, format)
     src = fmt.read(p, **kwargs)
     src.attrs.setdefault("format", fmt.name)
@@ -51,7 +53,7 @@ def open_source(path, format: str | None = None, **kwargs) -> EpisodeSource:
 
 
 def load_dataset(path: str | os.PathLike, format: str | None = None, *, lazy: bool = True,
-                 validate: bool = True, **kwargs) -> TrajectoryDataset:
+                 validate: bool = True, **kwargs: Any) -> TrajectoryDataset:
     """Read any supported format into a :class:`TrajectoryDataset`.
 
     Native files open lazily (``lazy=True``); other formats are read into memory (convert them
@@ -97,8 +99,9 @@ def _map_state(state: str, ep: dict, final: dict, where: str) -> tuple[dict, dic
     return ep, final
 
 
-def convert(src_path, dst_path, format: str | None = None, *, compression: str | None = "lzf",
-            progress: bool = False, state: str | None = None, **kwargs) -> TrajectoryDataset:
+def convert(src_path: str | os.PathLike, dst_path: str | os.PathLike, format: str | None = None, *,
+            compression: str | None = "lzf",
+            progress: bool = False, state: str | None = None, **kwargs: Any) -> TrajectoryDataset:
     """Stream any supported format into a native file at ``dst_path`` (atomic), validate the
     result and return it (opened lazily). ``state="kitchen30"`` maps kitchen observations (D4RL's
     60-d, FrankaKitchen-v1 / Minari's 59-d) to the 30-d state on the way."""
