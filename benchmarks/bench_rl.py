@@ -185,7 +185,7 @@ def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: in
     import gymnasium as gym
 
     import nbdi.envs  # noqa: F401
-    from nbdi.novelty.data import Normaliser
+    from nbdi.data.preprocess import Normaliser
     from nbdi.rl.collector import EnvBatch, SMDPCollector
     from nbdi.rl.executor import RolloutPolicy, make_skill_executor
     from nbdi.skills.model import SkillModel, SkillModelConfig

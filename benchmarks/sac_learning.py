@@ -5,6 +5,14 @@ intervals over seeds. The runs reuse their folders (``--resume``), so a rerun on
 
   python benchmarks/sac_learning.py pendulum                  # flat SAC on Pendulum-v1, 15k steps
   python benchmarks/sac_learning.py kitchen --skills RUN      # skill SAC on nbdi/KitchenMKBL-v0
+  python benchmarks/sac_learning.py pendulum-skills --skills RUN   # skill SAC on Pendulum-v1
+
+Pendulum skills: demonstrations from a trained flat policy, then a SPiRL skill model on them:
+
+  python benchmarks/sac_learning.py demos --policy runs/sac_learning/pendulum/reference_fp32/seed0 \
+      --out runs/sac_learning/pendulum_demos.h5
+  nbdi skills fit --data runs/sac_learning/pendulum_demos.h5 --mode spirl --epochs 5 \
+      --set preset=none --out runs/sac_learning/pendulum_skills
 
 Variants: ``--variants reference,analytic:fp32,compiled:auto`` (``update:precision``; the
 default compares the analytic float32 update with the compiled update at ``precision=auto``).
@@ -27,6 +35,9 @@ TASKS = {
     "pendulum": ["--env", "Pendulum-v1", "--method", "sac", "--steps", "15000", "--envs", "1",
                  "--set", "learning_starts=1000", "--set", "log_interval=1000", "--set", "eval_interval=2500",
                  "--set", "eval_episodes=5", "--set", "checkpoint_interval=15000", "--set", "sac.omega_init=1.0"],
+    "pendulum-skills": ["--env", "Pendulum-v1", "--method", "spirl", "--steps", "20000", "--envs", "4",
+                        "--set", "learning_starts=1000", "--set", "log_interval=1000", "--set", "eval_interval=2500",
+                        "--set", "eval_episodes=5", "--set", "checkpoint_interval=20000"],
     "kitchen": ["--env", "nbdi/KitchenMKBL-v0", "--method", "spirl", "--steps", "40000", "--envs", "8",
                 "--set", "learning_starts=2000", "--set", "log_interval=2000", "--set", "eval_interval=8000",
                 "--set", "eval_episodes=8", "--set", "checkpoint_interval=40000"],
@@ -51,14 +62,50 @@ def summarise(run: Path) -> dict[str, float]:
     return out
 
 
+def write_demos(policy_run: str, out: str, episodes: int = 100, seed: int = 0) -> None:
+    """Pendulum episodes of a trained flat SAC policy (sampled actions, in [-1, 1]) as a native dataset."""
+    import gymnasium as gym
+    import torch
+
+    from nbdi.data.native import NativeWriter
+    from nbdi.rl.networks import GaussianActor
+
+    ck = torch.load(Path(policy_run) / "checkpoints" / "policy.pt", weights_only=False)
+    sac_cfg = ck["config"]["sac"]
+    actor = GaussianActor(3, 1, None, sac_cfg["actor_hidden"], sac_cfg["actor_layers"])
+    actor.load_state_dict(ck["actor"])
+    env = gym.make("Pendulum-v1")
+    torch.manual_seed(seed)
+    with NativeWriter(out, attrs={"source": f"Pendulum-v1, sampled actions of {policy_run}"}) as writer:
+        for e in range(episodes):
+            obs, _ = env.reset(seed=seed + e)
+            states, actions = [], []
+            done = False
+            while not done:
+                with torch.no_grad():
+                    mu, logstd = actor(torch.as_tensor(obs, dtype=torch.float32)[None])
+                    u = torch.tanh(mu + logstd.exp() * torch.randn_like(mu))[0].numpy()
+                states.append(obs)
+                actions.append(u)
+                obs, _, term, trunc, _ = env.step(2.0 * u)
+                done = term or trunc
+            writer.append({"observations": np.asarray(states, np.float32), "actions": np.asarray(actions, np.float32)},
+                          final={"observations": np.asarray(obs, np.float32)})
+    print(f"wrote {out}: {episodes} episodes", file=sys.stderr)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("task", choices=sorted(TASKS))
+    ap.add_argument("task", choices=sorted(TASKS) + ["demos"])
+    ap.add_argument("--policy", help="demos: a flat SAC run on Pendulum-v1")
     ap.add_argument("--skills", help="skill run folder (kitchen)")
     ap.add_argument("--variants", default="analytic:fp32,compiled:auto")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--out", default="runs/sac_learning")
     args = ap.parse_args()
+    if args.task == "demos":
+        write_demos(args.policy, args.out)
+        return
     seeds = [int(s) for s in args.seeds.split(",")]
     table: dict[str, list[dict]] = {}
     for variant in args.variants.split(","):

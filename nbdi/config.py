@@ -92,7 +92,11 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
 
 
 def from_dict(cls: type[C], data: dict[str, Any], where: str = "") -> C:
-    """Build ``cls`` from a (nested) dict; unknown keys and wrong types raise ``ConfigError``."""
+    """Build ``cls`` from a (nested) dict; unknown keys and wrong types raise ``ConfigError``.
+    A config class may translate keys of its earlier releases with a ``from_old_keys(data)``
+    classmethod (so that the config.yaml of an older run still loads)."""
+    if hasattr(cls, "from_old_keys"):
+        data = cls.from_old_keys(dict(data))
     hints = _hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)

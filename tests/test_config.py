@@ -59,3 +59,13 @@ def test_bad_yaml_files(tmp_path):
         load_config(Outer, p)
     with pytest.raises(ConfigError, match="config file not found"):
         load_config(Outer, tmp_path / "none.yaml")
+
+
+def test_old_sac_config_keys_load_as_the_update_they_ran():
+    from nbdi.config import from_dict
+    from nbdi.rl.sac import SACConfig
+
+    assert from_dict(SACConfig, {"fused": False, "compile": False}).update == "reference"
+    assert from_dict(SACConfig, {"fused": True, "compile": False, "precision": "fp32"}).update == "analytic"
+    assert from_dict(SACConfig, {"fused": True, "compile": True}).update == "compiled"
+    assert from_dict(SACConfig, {}).update == "auto"

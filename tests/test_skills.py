@@ -195,7 +195,7 @@ def test_fit_command_and_errors(primitives, tmp_path, capsys):
 def _skill_run_for_pendulum(path, termination_bias: float, mode: str = "nbdi"):
     """A skill run folder as `nbdi skills fit` writes it, for Pendulum-v1 (3-d state, 1-d action),
     whose termination head's output is pinned by its last bias (weights zeroed)."""
-    from nbdi.novelty.data import Normaliser
+    from nbdi.data.preprocess import Normaliser
 
     h = 30 if mode == "nbdi" else 10
     model = SkillModel(SkillModelConfig(), 3, 1, termination=mode == "nbdi")

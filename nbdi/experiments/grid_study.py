@@ -314,7 +314,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="fixed: S to each G; random: random start and goal per trajectory "
                         "(default: fixed when the layout has S and G)")
     p.add_argument("--trajectories", type=int, help="random regime: number of demonstrations (default 100)")
-    p.add_argument("--percentile", type=float, help="NBDI decision-point percentile (default 90)")
+    p.add_argument("--percentile", type=float,
+                   help=f"NBDI decision-point percentile (default {GridStudyConfig.percentile:g})")
     p.add_argument("--out", required=True, metavar="DIR", help="run folder")
     add_config_arguments(p)
     add_run_arguments(p)

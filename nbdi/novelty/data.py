@@ -8,48 +8,13 @@ The last step of an episode pairs with the dataset's final observation when it h
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 import torch
 
 from ..data import DatasetError, TrajectoryDataset
-
-
-@dataclass
-class Normaliser:
-    mean: np.ndarray
-    std: np.ndarray
-
-    CLIP = 10.0  # normalised values are clipped to +-CLIP
-
-    @classmethod
-    def fit(cls, x: np.ndarray) -> "Normaliser":
-        """Per-dimension mean and std, the std floored at a tenth of the median dimension's.
-
-        Kitchen data has dimensions that the demonstrations (nearly) never move: untouched
-        joints, the kettle's orientation while it is carried upright. Standardised, a 0.4 rad
-        knock of such a joint by an RL agent became a 400-sigma input, the prior's output there
-        was meaningless (log-std -10), and the KL to it wrecked the critic. The floor keeps
-        such dimensions at their physical scale, and ``__call__`` clips what is still extreme.
-        """
-        std = x.std(0)
-        floor = max(1e-6, 0.1 * float(np.median(std))) if std.size else 1e-6
-        return cls(x.mean(0).astype(np.float32), np.maximum(std, floor).astype(np.float32))
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        z = (x - self.mean) / self.std
-        # np.maximum / np.minimum: np.clip's argument handling costs more than the arithmetic at
-        # these sizes (the rollouts call this at every step)
-        return np.minimum(np.maximum(z, -self.CLIP, out=z), self.CLIP, out=z).astype(np.float32, copy=False)
-
-    def state_dict(self) -> dict:
-        return {"mean": self.mean.tolist(), "std": self.std.tolist()}
-
-    @classmethod
-    def from_state_dict(cls, d: dict) -> "Normaliser":
-        return cls(np.asarray(d["mean"], np.float32), np.asarray(d["std"], np.float32))
+from ..data.preprocess import Normaliser
 
 
 def discrete_action_count(actions: np.ndarray) -> int:

@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from ..data import DatasetError, TrajectoryDataset, load_dataset
-from .data import Normaliser, TransitionData, discrete_action_count
+from ..data.preprocess import Normaliser, split_episodes
+from .data import TransitionData, discrete_action_count
 from .icm import ICM, ICMConfig, StateNovelty
 
 MEASURES = ("state_action", "state", "conditional_action")
@@ -64,14 +65,6 @@ def resolve_icm_config(cfg: NoveltyFitConfig, ds: TrajectoryDataset) -> ICMConfi
     if icm.obs not in ("state", "image", "both"):
         raise ValueError(f"obs must be state, image, both or auto, got '{icm.obs}'")
     return icm
-
-
-def split_episodes(n_episodes: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(n_episodes)
-    n_val = int(round(val_fraction * n_episodes)) if n_episodes > 1 else 0
-    n_val = min(max(n_val, 1 if n_episodes > 1 and val_fraction > 0 else 0), n_episodes - 1)
-    return np.sort(order[n_val:]), np.sort(order[:n_val])
 
 
 class NoveltyModel:

@@ -70,6 +70,15 @@ class SACConfig:
     # moments of dead ReLU units decay into denormals, which slow every update down
     flush_denormals: bool = True
 
+    @classmethod
+    def from_old_keys(cls, data: dict) -> dict:
+        """The config.yaml of runs before ``update`` existed: ``fused: false`` ran the reference,
+        ``fused`` (the default) the analytic update, ``compile: true`` with it the compiled one."""
+        fused, compiled = data.pop("fused", None), data.pop("compile", None)
+        if (fused is not None or compiled is not None) and "update" not in data:
+            data["update"] = "reference" if fused is False else ("compiled" if compiled else "analytic")
+        return data
+
 
 def critic_target(reward: torch.Tensor, k: torch.Tensor, done: torch.Tensor, gamma: float,
                   next_q_min: torch.Tensor, next_divergence: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..data import DatasetError, TrajectoryDataset
-from ..novelty.data import Normaliser
+from ..data.preprocess import Normaliser
 
 
 def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.ndarray, h: int

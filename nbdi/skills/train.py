@@ -21,8 +21,8 @@ import numpy as np
 import torch
 
 from ..data import DatasetError, load_dataset
+from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
-from ..novelty.data import Normaliser
 from ..precision import resolve_precision
 from .data import SkillData, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
@@ -114,8 +114,8 @@ def _prf(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
 
 def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
                progress: bool = True) -> dict:
+    from ..data.preprocess import split_episodes
     from ..novelty.io import read_labels
-    from ..novelty.train import split_episodes
     from ..plots import plot_curves
     from ..progress import progress_bar
     from ..runs import Run, read_metrics
