@@ -14,6 +14,9 @@ skills:
   epochs: 10                     # alpha 5e-4 (kitchen preset); H = 30 (nbdi), 10 (spirl)
 envs: [nbdi/KitchenMKBL-v0]      # 280 steps, +1 per subtask in order
 rl:
+  # the implementation the committed numbers ran (sac.update=auto now picks the compiled bf16 update,
+  # measured to learn alike, docs/rl.md; drop this line to use it)
+  sac: {update: analytic, precision: fp32}
   steps: 100000
   envs: 8
   learning_starts: 5000

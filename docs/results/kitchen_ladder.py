@@ -1,0 +1,103 @@
+"""The kitchen equivalence ladder: skill models that differ in one thing at a time, each fitted
+on the same dataset and probed in closed loop (the prior alone picks the skills) on
+nbdi/KitchenMKBL-v0. Prints the table of docs/skills.md. Every step is an `nbdi` command, run
+one at a time; finished steps are reused, so a rerun only prints.
+
+  python docs/results/kitchen_ladder.py [--out runs/kitchen_ladder] [--episodes 200] [--seeds 0,1]
+
+Rungs (SPiRL's model and NBDI's differ in the termination input and head, and in the segments):
+  1. spirl H10                      fixed 10-step windows, no termination head
+  2. nbdi H10, no decision points   every label 0 (threshold above every novelty): segments cut
+                                    only by H and the episode end; probed with the head ignored
+  3. nbdi H10, decision points      the data's p97 decision points
+  4. nbdi H30, decision points      the paper's setting
+  5. spirl H30
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+RUNGS = {
+    "1 spirl H10": {"mode": "spirl", "h": 10, "labels": None, "termination": "threshold"},
+    "2 nbdi H10, no decision points, head ignored": {"mode": "nbdi", "h": 10, "labels": "none", "termination": "never"},
+    "3 nbdi H10, decision points": {"mode": "nbdi", "h": 10, "labels": "p97", "termination": "threshold"},
+    "4 nbdi H30, decision points": {"mode": "nbdi", "h": 30, "labels": "p97", "termination": "threshold"},
+    "5 spirl H30": {"mode": "spirl", "h": 30, "labels": None, "termination": "threshold"},
+}
+
+
+def nbdi(*argv: str) -> None:
+    print("nbdi " + " ".join(argv), file=sys.stderr)
+    subprocess.run([sys.executable, "-m", "nbdi", *argv], check=True, stdout=subprocess.DEVNULL)
+
+
+def bootstrap_interval(x: np.ndarray, n: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    means = np.random.default_rng(seed).choice(x, (n, len(x))).mean(1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="runs/kitchen_ladder")
+    ap.add_argument("--episodes", type=int, default=200, help="demonstrations (nbdi collect kitchen)")
+    ap.add_argument("--epochs", type=int, default=10)
+    ap.add_argument("--probe-episodes", type=int, default=64)
+    ap.add_argument("--seeds", default="0", help="training seeds of every skill model")
+    ap.add_argument("--rungs", default="1,2,3,4,5")
+    args = ap.parse_args()
+    out = Path(args.out)
+    data, novelty = out / "kitchen.h5", out / "novelty"
+    if not data.exists():
+        nbdi("collect", "kitchen", "--episodes", str(args.episodes), "--workers", "2", "--out", str(data))
+    if not (novelty / "checkpoints" / "best.pt").exists():
+        nbdi("novelty", "fit", "--data", str(data), "--out", str(novelty), "--set", "preset=kitchen")
+    labels = {"p97": out / "labels_p97.h5", "none": out / "labels_none.h5"}
+    if not labels["p97"].exists():
+        nbdi("novelty", "label", "--model", str(novelty), "--data", str(data), "--out", str(labels["p97"]))
+    if not labels["none"].exists():  # a threshold above every novelty: no decision point at all
+        nbdi("novelty", "label", "--model", str(novelty), "--data", str(data), "--threshold", "1e30",
+             "--out", str(labels["none"]))
+    rows = []
+    chosen = [r for r in RUNGS if r.split()[0] in args.rungs.split(",")]
+    for rung in chosen:
+        spec = RUNGS[rung]
+        returns = []
+        for seed in [int(s) for s in args.seeds.split(",")]:
+            name = f"rung{rung.split()[0]}_s{seed}"
+            skills, probe = out / f"skills_{name}", out / f"probe_{name}"
+            if not (skills / "checkpoints" / "best.pt").exists():
+                argv = ["skills", "fit", "--data", str(data), "--mode", spec["mode"], "--max-skill-length",
+                        str(spec["h"]), "--epochs", str(args.epochs), "--seed", str(seed), "--out", str(skills)]
+                if spec["labels"]:
+                    argv += ["--labels", str(labels[spec["labels"]])]
+                if (skills / "config.yaml").exists():
+                    argv.append("--resume")
+                nbdi(*argv)
+            if not (probe / "probe.json").exists():
+                nbdi("skills", "probe", "--skills", str(skills), "--env", "nbdi/KitchenMKBL-v0", "--episodes",
+                     str(args.probe_episodes), "--termination", spec["termination"], "--out", str(probe))
+            with open(probe / "metrics.csv", newline="") as f:
+                returns += [float(r["return"]) for r in csv.DictReader(f)]
+        x = np.asarray(returns)
+        lo, hi = bootstrap_interval(x)
+        rows.append((rung, len(x), x.mean(), lo, hi, float((x >= 1).mean())))
+    print(f"{args.episodes} demonstrations, {args.epochs} epochs, seeds {args.seeds}, "
+          f"{args.probe_episodes} probe episodes per model (95 % bootstrap intervals)")
+    print("| rung | probe episodes | subtasks per episode, mean [95 %] | episodes with >= 1 subtask |")
+    print("|---|---|---|---|")
+    for rung, n, mean, lo, hi, frac in rows:
+        print(f"| {rung} | {n} | {mean:.3f} [{lo:.3f}, {hi:.3f}] | {frac:.1%} |")
+    if math.isnan(rows[0][2]):
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
