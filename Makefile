@@ -25,7 +25,7 @@ test: $(STAMP)
 
 # ruff: pycodestyle, pyflakes, import order, bugbear (config in pyproject.toml)
 lint: $(STAMP)
-	$(VENV)/bin/ruff check nbdi tests benchmarks
+	$(VENV)/bin/ruff check nbdi tests benchmarks docs
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[bench]"

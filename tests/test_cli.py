@@ -137,3 +137,15 @@ def test_threads_option_sets_torch_threads_and_rejects_nonsense(native_file, cap
         with pytest.raises(SystemExit):
             build_parser().parse_args(["--threads", bad, "data", "inspect", "x"])
         assert "expected a whole number >= 1" in capsys.readouterr().err
+
+
+def test_help_does_not_import_torch():
+    """The command line builds its parser without the heavy libraries (they load in the handlers),
+    so that `nbdi --help` answers at once."""
+    import subprocess
+    import sys
+
+    code = ("import sys, nbdi.cli; nbdi.cli.build_parser(); "
+            "heavy = [m for m in ('torch', 'mujoco', 'gymnasium_robotics') if m in sys.modules]; "
+            "assert not heavy, heavy")
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -13,10 +13,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 
 def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed: int = 12345) -> dict:
+    import torch
+
     from ..config import load_config
     from ..envs.maze_view import xy_to_uv
     from ..rl.collector import EnvBatch, SMDPCollector

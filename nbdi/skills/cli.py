@@ -9,7 +9,6 @@ import json
 def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_group, add_run_arguments
     from ..defaults import MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
-    from .train import SkillFitConfig
 
     gsub = add_group(sub, "skills", help="skill models: fit NBDI or SPiRL skills with a learned prior",
                      description="Skill models: a posterior q(z | s, a, beta), a closed-loop decoder "
@@ -27,7 +26,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--labels", metavar="LABELS", help="labels.h5 from `nbdi novelty label` (nbdi mode)")
     p.add_argument("--out", required=True, metavar="RUN")
     p.add_argument("--mode", choices=["nbdi", "spirl"])
-    p.add_argument("--epochs", type=int, help=f"epochs (default {SkillFitConfig.epochs})")
+    p.add_argument("--epochs", type=int, help="epochs (default: the config's, 20)")
     p.add_argument("--max-skill-length", type=int,
                    help=f"H (default: {MAX_SKILL_LENGTH} nbdi, {SPIRL_SKILL_LENGTH} spirl)")
     p.add_argument("--seed", type=int)
