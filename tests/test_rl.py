@@ -499,3 +499,33 @@ def test_onnx_rollout_policy_follows_the_live_weights(skills):
     if skills:
         for x, y in zip(fast.prior_outputs(state, view), ref.prior_outputs(state, view)):
             np.testing.assert_allclose(x, y, rtol=0, atol=1e-5)
+
+
+def test_auto_falls_back_to_the_analytic_update_when_compiling_fails():
+    """sac.update=auto picks the compiled update where a compiler is found; if the graph cannot be
+    built, the first update warns and the eager analytic update runs (the same numbers). Asked
+    for by name, the compiled update raises instead."""
+    from nbdi.rl.sac_updates import make_update
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no working C++ compiler")
+
+    make = _twin_sacs(False, hidden=32)
+    b = random_batch(16, 6, 3, False)
+    ref_sac = make(update="analytic", precision="fp32")
+    ref = make_update(ref_sac)
+    auto_sac = make(update="auto", precision="fp32")
+    auto = make_update(auto_sac)
+    if auto.name != "compiled":
+        pytest.skip("no C++ compiler here: auto is the analytic update already")
+    auto._step_fn = broken
+    with pytest.warns(UserWarning, match="could not be built"):
+        torch.manual_seed(5)
+        got = auto(b)
+    torch.manual_seed(5)
+    want = ref(b)
+    assert got == pytest.approx(want, rel=1e-5) and auto.fell_back
+    named = make_update(make(update="compiled", precision="fp32"))
+    named._step_fn = broken
+    with pytest.raises(RuntimeError, match="C\\+\\+"):
+        named(b)

@@ -307,9 +307,11 @@ class AnalyticUpdate:
 
     @torch.no_grad()
     def __call__(self, b: dict) -> dict[str, float]:
+        return self._eager(b, _draw_noise(b["state"].shape[0], self.out_dim))
+
+    def _eager(self, b: dict, noise: torch.Tensor) -> dict[str, float]:
         sac = self.sac
         omega = sac.log_omega.exp()
-        noise = _draw_noise(b["state"].shape[0], self.out_dim)
         grads, critic_loss, q_mean, policy_at_s = self._critic_grads(
             self.critic.params, self.target.params, self.actor.params, b["state"], b["action"], b["reward"],
             b["k"], b["done"], b["next_state"], b.get("next_prior_mu"), b.get("next_prior_logstd"), omega, noise)
@@ -341,10 +343,13 @@ class CompiledUpdate(AnalyticUpdate):
 
     name = "compiled"
 
-    def __init__(self, sac: SAC, dtype: torch.dtype = torch.float32):
+    def __init__(self, sac: SAC, dtype: torch.dtype = torch.float32, *, fall_back: bool = False):
         super().__init__(sac, dtype)
         for chain in (self.critic, self.target, self.actor):
             chain.compiled = True
+        # fall_back: if the first update cannot be compiled (no working C++ toolchain), warn and
+        # run the eager analytic update instead (the same numbers); else the error is raised
+        self.fall_back, self.fell_back, self._ran = fall_back, False, False
         self._signature = None
         self._adam = None  # (the optimisers' state dicts, their tensors): see _adam_tensors
         self._step_fn = torch.compile(self._step, dynamic=False)
@@ -391,13 +396,32 @@ class CompiledUpdate(AnalyticUpdate):
 
     @torch.no_grad()
     def __call__(self, b: dict) -> dict[str, float]:
+        noise = _draw_noise(b["state"].shape[0], self.out_dim)
+        if self.fell_back:
+            return self._eager(b, noise)
+        try:
+            metrics = self._compiled_call(b, noise)
+        except Exception as exc:
+            if not self.fall_back or self._ran:
+                raise
+            import warnings
+
+            warnings.warn(f"the compiled SAC update could not be built ({type(exc).__name__}: {exc}); "
+                          "running the eager analytic update, which computes the same numbers", stacklevel=2)
+            self.fell_back = True
+            for chain in (self.critic, self.target, self.actor):
+                chain.compiled = False
+            return self._eager(b, noise)
+        self._ran = True
+        return metrics
+
+    def _compiled_call(self, b: dict, noise: torch.Tensor) -> dict[str, float]:
         sac = self.sac
         self._check_batch(b)
         adam = self._adam_tensors()
         opts = (sac.critic_opt, sac.actor_opt, sac.omega_opt)
         # each optimiser's next step number, from its state (what a checkpoint restores)
         hyper = torch.tensor([_adam_hyper(o, int(a[2][0].item()) + 1) for o, a in zip(opts, adam)])
-        noise = _draw_noise(b["state"].shape[0], self.out_dim)
         metrics = self._step_fn(self.critic.params, self.target.params, self.actor.params, sac.log_omega, *adam,
                                 hyper, b["state"], b["action"], b["reward"], b["k"], b["done"], b["next_state"],
                                 b.get("prior_mu"), b.get("prior_logstd"), b.get("next_prior_mu"),

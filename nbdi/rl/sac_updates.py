@@ -60,5 +60,6 @@ def make_update(sac: SAC) -> Update:
         return sac.update
     dtype = torch.bfloat16 if resolve_precision(sac.cfg.precision) == "bf16" else torch.float32
     if name == "compiled":
-        return sac_analytic.CompiledUpdate(sac, dtype)
+        # chosen by auto: a toolchain that cannot build the graph falls back to the analytic update
+        return sac_analytic.CompiledUpdate(sac, dtype, fall_back=sac.cfg.update == "auto")
     return sac_analytic.AnalyticUpdate(sac, dtype)
