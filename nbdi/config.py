@@ -8,6 +8,7 @@ repeated from that file alone: ``nbdi <command> --config RUN/config.yaml``.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from pathlib import Path
@@ -22,6 +23,18 @@ C = TypeVar("C")
 
 class ConfigError(ValueError):
     """A config file or override that does not fit the config's fields or types."""
+
+
+def require(ok: bool, key: str, expected: str, found: Any) -> None:
+    """A config value's range check, for a config's ``__post_init__``: ``ConfigError`` naming the
+    key, what was expected and what was found."""
+    if not ok:
+        raise ConfigError(f"{key}: expected {expected}, found {found!r}")
+
+
+def positive(value: Any) -> bool:
+    """A finite number above 0."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:
@@ -103,7 +116,10 @@ def from_dict(cls: type[C], data: dict[str, Any], where: str = "") -> C:
     if unknown:
         raise ConfigError(f"{where or cls.__name__}: unknown key(s) {unknown}; known: {sorted(names)}")
     kwargs = {k: _coerce(v, hints[k], f"{where}.{k}" if where else k) for k, v in data.items()}
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:  # a range check of the config: name the section
+        raise ConfigError(f"{where}.{exc}" if where else str(exc)) from None
 
 
 def apply_override(cfg: C, override: str) -> C:

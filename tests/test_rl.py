@@ -370,7 +370,7 @@ def test_bad_update_names_and_combinations():
     from nbdi.rl.sac_updates import make_update
 
     make = _twin_sacs(False, hidden=32)
-    with pytest.raises(ValueError, match="sac.update must be one of"):
+    with pytest.raises(ValueError, match="update: expected one of"):
         make(update="fused")
     with pytest.raises(ValueError, match="float32"):
         make_update(make(update="reference", precision="bf16"))
@@ -529,3 +529,18 @@ def test_auto_falls_back_to_the_analytic_update_when_compiling_fails():
     named._step_fn = broken
     with pytest.raises(RuntimeError, match="C\\+\\+"):
         named(b)
+
+
+@pytest.mark.parametrize("bad, key", [(["--envs", "0"], "envs"), (["--steps", "0"], "steps"),
+                                      (["--set", "sac.batch_size=0"], "sac.batch_size"),
+                                      (["--set", "buffer_size=0"], "buffer_size"),
+                                      (["--set", "sac.gamma=5"], "sac.gamma"),
+                                      (["--set", "sac.lr=nan"], "sac.lr"),
+                                      (["--set", "updates_per_choice=-1"], "updates_per_choice")])
+def test_rl_config_out_of_range_is_one_line_and_writes_nothing(tmp_path, capsys, bad, key):
+    from nbdi.cli import main
+
+    out = tmp_path / "run"
+    assert main(["rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(out), *bad]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"nbdi: error: {key}: expected") and not out.exists()

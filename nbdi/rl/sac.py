@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Optional
 import torch
 from torch.nn import functional as F
 
+from ..config import positive, require
 from ..defaults import FAMILIES, SKILL_GAMMA
 from ..nets import gaussian_kl, gaussian_sample
 from ..precision import flush_denormals, resolve_precision
@@ -69,6 +70,19 @@ class SACConfig:
     # flush denormal floats to zero in this process (nbdi.precision.flush_denormals): Adam's
     # moments of dead ReLU units decay into denormals, which slow every update down
     flush_denormals: bool = True
+
+    def __post_init__(self) -> None:
+        for key in ("batch_size", "critic_hidden", "critic_layers", "actor_hidden", "actor_layers"):
+            value = getattr(self, key)
+            require(isinstance(value, int) and value >= 1, key, "a whole number >= 1", value)
+        require(positive(self.lr), "lr", "a positive finite learning rate", self.lr)
+        require(positive(self.tau) and self.tau <= 1, "tau", "a number in (0, 1]", self.tau)
+        require(self.gamma is None or (positive(self.gamma) and self.gamma <= 1), "gamma",
+                "a discount in (0, 1] (or null for the default)", self.gamma)
+        require(positive(self.omega_init), "omega_init", "a positive finite number", self.omega_init)
+        require(self.target_divergence is None or math.isfinite(self.target_divergence), "target_divergence",
+                "a finite number (or null for the default)", self.target_divergence)
+        require(self.update in UPDATES, "update", f"one of {', '.join(UPDATES)}", self.update)
 
     @classmethod
     def from_old_keys(cls, data: dict) -> dict:
@@ -113,8 +127,6 @@ class SAC:
     def __init__(self, cfg: SACConfig, state_dim: int, action_dim: int,
                  image_shape: Optional[tuple[int, int, int]] = None, *, skill_model: Optional[SkillModel] = None,
                  family: str = "maze"):
-        if cfg.update not in UPDATES:
-            raise ValueError(f"sac.update must be one of {', '.join(UPDATES)}, got '{cfg.update}'")
         resolve_precision(cfg.precision)  # a bad value fails here, not at the first update
         self.cfg = cfg
         if cfg.flush_denormals:
