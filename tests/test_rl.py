@@ -544,3 +544,18 @@ def test_rl_config_out_of_range_is_one_line_and_writes_nothing(tmp_path, capsys,
     assert main(["rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(out), *bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"nbdi: error: {key}: expected") and not out.exists()
+
+
+@pytest.mark.parametrize("text, message", [("", "empty pipeline config"), ("methods: []\n", "'methods' is empty"),
+                                           ("rl:\n  stepz: 10\n", "unknown key"),
+                                           ("rl_sac:\n  sac: {gamma: 5}\n", "sac.gamma: expected")])
+def test_bad_pipeline_configs_fail_before_any_stage(tmp_path, capsys, text, message):
+    """An empty or stage-less pipeline config, or a stage section that does not build its typed
+    config, is one error line before anything runs (the dry run included)."""
+    from nbdi.cli import main
+
+    config = tmp_path / "pipeline.yaml"
+    config.write_text(text + f"out: {tmp_path / 'out'}\n" if text else "")
+    assert main(["pipeline", str(config), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and not (tmp_path / "out").exists()

@@ -83,9 +83,52 @@ def _env_slug(env: str) -> str:
     return env.split("/")[-1].replace("-", "_").lower()
 
 
+def _stage_config_class(name: str, cfg: PipelineConfig) -> type:
+    """The typed config a stage's section must fit (imported here: they pull in torch)."""
+    if name == "collect":
+        if cfg.collector == "kitchen":
+            from ..collect.kitchen import KitchenCollectConfig
+
+            return KitchenCollectConfig
+        from ..collect.maze import MazeCollectConfig
+
+        return MazeCollectConfig
+    if name == "novelty":
+        from ..novelty.train import NoveltyFitConfig
+
+        return NoveltyFitConfig
+    if name.startswith("skills_"):
+        from ..skills.train import SkillFitConfig
+
+        return SkillFitConfig
+    from ..rl.train import RLConfig
+
+    return RLConfig
+
+
+def check_stage_configs(cfg: PipelineConfig, stages: list[Stage]) -> None:
+    """Every stage's config section builds its typed config (known keys, types, ranges), before
+    any stage runs: a typo in ``rl:`` fails at once, not after the collect stage."""
+    from ..config import ConfigError, from_dict, to_dict
+
+    for st in stages:
+        if not st.config:
+            continue
+        cls = _stage_config_class(st.name, cfg)
+        try:
+            from_dict(cls, {**to_dict(cls()), **st.config})
+        except ConfigError as exc:
+            kind = st.name.split("_")[0]
+            sections = f"'{kind}' + '{kind}_{st.name.split('_')[1]}'" if kind in ("rl", "skills") else f"'{kind}'"
+            raise ConfigError(f"pipeline: {sections} (stage {st.name}): {exc}") from None
+
+
 def plan(cfg: PipelineConfig) -> list[Stage]:
     out = Path(cfg.out)
     stages: list[Stage] = []
+    for key in ("methods", "seeds", "envs"):
+        if not getattr(cfg, key):
+            raise ValueError(f"pipeline: '{key}' is empty; list at least one")
     bad = set(cfg.methods) - {"sac", "spirl", "nbdi"}
     if bad:
         raise ValueError(f"pipeline: unknown method(s) {sorted(bad)}; known: nbdi, spirl, sac")
@@ -129,6 +172,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
                 stages.append(Stage(f"rl_{m}_{_env_slug(env)}_s{seed}", argv,
                                     _deep_merge(cfg.rl, getattr(cfg, f"rl_{m}")), [run / "checkpoints" / "policy.pt"],
                                     deps, True, True))
+    check_stage_configs(cfg, stages)
     return stages
 
 
@@ -268,8 +312,16 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_pipeline(args: argparse.Namespace) -> int:
-    from ..config import load_config
+    from ..config import ConfigError, load_config
 
+    try:
+        content = yaml.safe_load(Path(args.config).read_text())
+    except (OSError, yaml.YAMLError):
+        content = None  # load_config names the problem
+    else:
+        if not content:
+            raise ConfigError(f"{args.config}: an empty pipeline config; give at least its stages' sections "
+                              "(see configs/maze_results.yaml)")
     overrides = list(args.overrides) + ([f"out={args.out}"] if args.out else [])
     cfg = load_config(PipelineConfig, args.config, overrides)
     summary = run_pipeline(cfg, dry_run=args.dry_run, echo=lambda m: print(m, file=sys.stderr))
