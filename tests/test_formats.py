@@ -197,3 +197,24 @@ def test_minari_dict_observations(minari_root):
 def test_minari_missing_dataset_never_downloads(minari_root):
     with pytest.raises(DatasetError, match="not found under MINARI_DATASETS_PATH.*never downloads"):
         load_dataset("minari:nope/nothing-v0")
+
+
+def test_a_failed_convert_leaves_the_destination_as_it_was(tmp_path, episodes):
+    """Convert validates the converted file before it replaces anything: with --force over a good
+    file, a source that fails the checks (NaN observations) leaves the good file, no temporary
+    file, and an error naming the source."""
+    from nbdi.cli import main
+
+    good, bad, dst = tmp_path / "good.h5", tmp_path / "bad.hdf5", tmp_path / "out.h5"
+    write_d4rl(good, episodes)
+    convert(good, dst)
+    before = dst.read_bytes()
+    broken = [dict(e) for e in episodes]
+    broken[1]["observations"] = broken[1]["observations"].copy()
+    broken[1]["observations"][2, 0] = np.nan
+    write_d4rl(bad, broken)
+    with pytest.raises(DatasetError, match="bad.hdf5.*left as it was"):
+        convert(bad, dst)
+    assert main(["data", "convert", str(bad), str(dst), "--force"]) == 2
+    assert dst.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.hdf5", "good.h5", "out.h5"]

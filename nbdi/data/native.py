@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping
 
 import h5py
 import numpy as np
@@ -55,7 +55,10 @@ class NativeWriter:
     """Append episodes one at a time; the file appears at ``path`` only on a clean ``close``."""
 
     def __init__(self, path: str | os.PathLike, attrs: Mapping[str, Any] | None = None,
-                 compression: str | None = "lzf"):
+                 compression: str | None = "lzf", validate: Callable[[Path], None] | None = None):
+        # validate(tmp): called on the complete temporary file before it is moved into place; an
+        # exception there removes it and leaves ``path`` as it was
+        self.validate = validate
         self.path = Path(path)
         self.attrs = dict(attrs or {})
         self.compression = compression
@@ -133,6 +136,8 @@ class NativeWriter:
                 for k, parts in self._finals.items():
                     fg.create_dataset(k, data=np.stack(parts))
             f.close()
+            if self.validate is not None:
+                self.validate(self._tmp)
         except BaseException as exc:
             self.abort(exc)
             raise

@@ -119,13 +119,25 @@ def convert(src_path: str | os.PathLike, dst_path: str | os.PathLike, format: st
         if state not in STATE_MAPS:
             raise ValueError(f"unknown state map '{state}'; known: {', '.join(STATE_MAPS)}")
         attrs["state"] = state
-    with NativeWriter(dst_path, attrs=attrs, compression=compression) as w:
+    def check(tmp: Path) -> None:
+        """The converted file passes every check before it replaces anything at ``dst_path``."""
+        try:
+            converted = read_native(tmp, lazy=True)
+            try:
+                _validate(converted)
+            finally:
+                converted.close()
+        except DatasetError as exc:
+            raise DatasetError(f"{exc.problem} (after conversion; {dst_path} was left as it was)", path=p,
+                               key=exc.key, episode=exc.episode) from None
+
+    with NativeWriter(dst_path, attrs=attrs, compression=compression, validate=check) as w:
         for ep, meta, final in progress_bar(src.episodes, desc="converting", unit="ep",
                                             total=src.num_episodes, disable=not progress):
             if state is not None:
                 ep, final = _map_state(state, ep, final, str(p))
             w.append(ep, meta, final)
-    return _validate(read_native(dst_path, lazy=True))
+    return read_native(dst_path, lazy=True)
 
 
 # the built-in formats register themselves on import; order is detection order
