@@ -218,3 +218,25 @@ def test_a_failed_convert_leaves_the_destination_as_it_was(tmp_path, episodes):
     assert main(["data", "convert", str(bad), str(dst), "--force"]) == 2
     assert dst.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.hdf5", "good.h5", "out.h5"]
+
+
+def test_convert_checks_a_native_index_as_inspect_does(tmp_path, episodes, capsys):
+    """A native file whose episode index is inconsistent (starts that overlap) is refused by
+    convert with the same message as inspect, and nothing is written."""
+    from nbdi.cli import main
+    from nbdi.data import save_dataset
+    from nbdi.data.dataset import TrajectoryDataset
+
+    src, dst = tmp_path / "src.h5", tmp_path / "dst.h5"
+    save_dataset(TrajectoryDataset.from_episodes(episodes), src)
+    with h5py.File(src, "r+") as f:
+        starts = f["episodes/starts"][...]
+        starts[2] -= 1  # overlaps episode 1: rows duplicated, the last row lost
+        f["episodes/starts"][...] = starts
+    with pytest.raises(DatasetError, match="episode 2: episode start .* does not follow"):
+        load_dataset(src)
+    messages = []
+    for argv in (["data", "inspect", str(src)], ["data", "convert", str(src), str(dst)]):
+        assert main(argv) == 2
+        messages.append(capsys.readouterr().err.strip())
+    assert messages[0] == messages[1] and "does not follow" in messages[0] and not dst.exists()

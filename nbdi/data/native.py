@@ -27,6 +27,7 @@ import numpy as np
 from ..io import atomic_path
 from .dataset import TrajectoryDataset
 from .errors import DatasetError
+from .validation import validate
 
 FORMAT_NAME = "trajectories"
 FORMAT_VERSION = 1
@@ -259,4 +260,11 @@ def read_native(path: str | os.PathLike, *, lazy: bool = True) -> TrajectoryData
                            final=final, attrs=attrs, source=str(path), _handle=f if lazy else None)
     if not lazy:
         f.close()
+    try:
+        # the episode index (and keys, dtypes, counts) as inspect checks it, for every reader of
+        # the file; the scan for NaN / Inf is left to load_dataset's validation
+        validate(ds, check_finite=False)
+    except DatasetError:
+        ds.close()
+        raise
     return ds
