@@ -84,6 +84,14 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"nbdi: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # the file system refused (a folder where a file goes, no permission, no space): the path
+        # the user gave (a rename's target, not its temporary source) and the reason
+        if os.environ.get("NBDI_DEBUG"):
+            raise
+        where = exc.filename2 if exc.filename2 is not None else exc.filename
+        print(f"nbdi: error: {where}: {exc.strerror or exc}" if where else f"nbdi: error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("nbdi: interrupted", file=sys.stderr)
         return 130

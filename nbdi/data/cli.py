@@ -121,6 +121,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
     from . import convert
     from .errors import DatasetError
 
+    if Path(args.dst).is_dir():
+        raise DatasetError("is a folder; the output is a file (e.g. DST/data.h5)", path=args.dst)
     if Path(args.dst).exists() and not args.force:
         raise DatasetError("output exists; pass --force to replace it", path=args.dst)
     ds = convert(args.src, args.dst, args.format,

@@ -240,6 +240,12 @@ def read_native(path: str | os.PathLike, *, lazy: bool = True) -> TrajectoryData
             if key not in f:
                 raise DatasetError("missing (the file is incomplete or not written by nbdi)",
                                    path=path, key=key)
+        for key in ("steps", "final"):
+            if key in f and not isinstance(f[key], h5py.Group):
+                raise DatasetError("expected a group of per-step arrays, found a dataset", path=path, key=key)
+            for name in f[key] if key in f else ():
+                if not isinstance(f[key][name], h5py.Dataset):
+                    raise DatasetError("expected an array, found a group", path=path, key=f"{key}/{name}")
         try:
             fields = {k: f["steps"][k] for k in f["steps"]}
             if not lazy:

@@ -24,6 +24,14 @@ def detect_format(path: str | os.PathLike) -> str:
     """Name of the first registered format that recognises ``path``."""
     p = str(path)
     if not p.startswith("minari:") and not Path(p).exists():
+        if os.path.islink(p):
+            try:
+                Path(p).resolve(strict=True)
+            except RuntimeError:
+                raise DatasetError("a symbolic link that loops back on itself", path=p) from None
+            except OSError:
+                pass
+            raise DatasetError(f"a symbolic link to a missing target ({os.readlink(p)})", path=p)
         raise DatasetError("no such file or folder", path=p)
     if Path(p).is_file() and Path(p).suffix.lower() in (".h5", ".hdf5"):
         from ..native import open_hdf5
@@ -32,6 +40,10 @@ def detect_format(path: str | os.PathLike) -> str:
     for fmt in FORMATS.values():
         if fmt.detect(p):
             return fmt.name
+    for fmt in FORMATS.values():
+        problem = fmt.diagnose(p) if fmt.diagnose is not None else None
+        if problem:
+            raise DatasetError(f"not readable as {fmt.name} ({fmt.description}): {problem}", path=p)
     known = ", ".join(f"{f.name} ({f.description})" for f in FORMATS.values())
     raise DatasetError(f"format not recognised; supported formats: {known}", path=p)
 

@@ -33,6 +33,21 @@ def detect(path: str) -> bool:
         return False
 
 
+def diagnose(path: str) -> str | None:
+    """A flat HDF5 file with D4RL's ``observations`` but without another key it needs."""
+    p = Path(path)
+    if not (p.is_file() and p.suffix in (".h5", ".hdf5")):
+        return None
+    try:
+        with open_hdf5(p) as f:
+            if "observations" not in f or not isinstance(f["observations"], h5py.Dataset):
+                return None
+            missing = [k for k in ("actions",) if k not in f]
+            return f"key '{missing[0]}' is missing (found {sorted(f.keys())})" if missing else None
+    except DatasetError:
+        return None
+
+
 def episode_bounds(terminals: np.ndarray, timeouts: np.ndarray) -> list[tuple[int, int, bool]]:
     """``(start, stop, ends_at_file_end)`` for each episode of a flat D4RL buffer."""
     n = len(terminals)
@@ -104,4 +119,4 @@ def read(path: str) -> EpisodeSource:
 
 
 register_format(Format("d4rl", "D4RL-style flat HDF5 (observations, actions, terminals, timeouts)",
-                       detect, read))
+                       detect, read, diagnose=diagnose))

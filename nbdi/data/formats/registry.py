@@ -26,6 +26,9 @@ class Format:
     detect: Callable[[str], bool]
     read: Callable[..., EpisodeSource]
     aliases: tuple[str, ...] = field(default_factory=tuple)
+    # diagnose(path): for a file ``detect`` refused, the problem if it resembles this format (a
+    # missing key), else None; named in "format not recognised"
+    diagnose: Callable[[str], str | None] | None = None
 
 
 FORMATS: dict[str, Format] = {}

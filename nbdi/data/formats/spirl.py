@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from ..errors import DatasetError
@@ -65,6 +66,9 @@ def read(path: str) -> EpisodeSource:
                     if name not in f:
                         raise DatasetError(f"missing group (traj_per_file says {n})", path=file, key=name)
                     g = f[name]
+                    if not isinstance(g, h5py.Group):
+                        raise DatasetError("expected a group of per-step arrays (states, actions, ...), found "
+                                           "a dataset", path=file, key=name)
                     for required in ("states", "actions"):
                         if required not in g:
                             raise DatasetError(f"missing (found {sorted(g.keys())})", path=file,

@@ -1,0 +1,165 @@
+"""Fault injection: malformed inputs through the command line, as a user runs it (subprocesses).
+
+Each case of the table is a broken dataset; `nbdi data inspect` and `nbdi data convert` (with
+--force over a good file) must exit 2 with one line that names the problem, print no traceback,
+and leave the destination byte for byte as it was, with no temporary file beside it.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from nbdi.data import save_dataset
+from nbdi.data.dataset import TrajectoryDataset
+
+from conftest import make_episodes
+
+
+def _native(path: Path) -> Path:
+    save_dataset(TrajectoryDataset.from_episodes(make_episodes(4, seed=1)), path)
+    return path
+
+
+def _patch(path: Path, edit) -> Path:
+    _native(path)
+    with h5py.File(path, "r+") as f:
+        edit(f)
+    return path
+
+
+def _replace(f: h5py.File, key: str, value) -> None:
+    del f[key]
+    f[key] = value
+
+
+def missing_actions_d4rl(d: Path) -> Path:
+    p = d / "noact.hdf5"
+    with h5py.File(p, "w") as f:
+        f["observations"] = np.zeros((10, 3), np.float32)
+        f["terminals"] = np.zeros(10, bool)
+    return p
+
+
+def mismatched_lengths(d: Path) -> Path:
+    return _patch(d / "rows.h5", lambda f: _replace(f, "steps/actions", f["steps/actions"][:-2]))
+
+
+def nan_observations(d: Path) -> Path:
+    def edit(f):
+        obs = f["steps/observations"][...]
+        obs[3, 1] = np.nan
+        _replace(f, "steps/observations", obs)
+    return _patch(d / "nan.h5", edit)
+
+
+def empty_episode(d: Path) -> Path:
+    def edit(f):
+        lengths = f["episodes/lengths"][...]
+        lengths[1] = 0
+        _replace(f, "episodes/lengths", lengths)
+    return _patch(d / "empty.h5", edit)
+
+
+def inconsistent_index(d: Path) -> Path:
+    def edit(f):
+        starts = f["episodes/starts"][...]
+        starts[2] -= 1
+        _replace(f, "episodes/starts", starts)
+    return _patch(d / "index.h5", edit)
+
+
+def steps_is_a_dataset(d: Path) -> Path:
+    return _patch(d / "steps.h5", lambda f: _replace(f, "steps", np.zeros(3)))
+
+
+def spirl_traj_is_a_dataset(d: Path) -> Path:
+    folder = d / "spirl" / "batch0"
+    folder.mkdir(parents=True)
+    with h5py.File(folder / "rollout_0.h5", "w") as f:
+        f["traj0"] = np.zeros(3)
+    return d / "spirl"
+
+
+def zero_bytes(d: Path) -> Path:
+    p = d / "zero.h5"
+    p.write_bytes(b"")
+    return p
+
+
+def truncated(d: Path) -> Path:
+    p = _native(d / "cut.h5")
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    return p
+
+
+def not_hdf5(d: Path) -> Path:
+    p = d / "text.h5"
+    p.write_text("observations,actions\n1,2\n")
+    return p
+
+
+def symlink_loop(d: Path) -> Path:
+    os.symlink(d / "loop_b", d / "loop_a")
+    os.symlink(d / "loop_a", d / "loop_b")
+    return d / "loop_a"
+
+
+CASES = {  # name: (builder, a fragment the one-line message must contain)
+    "missing key (D4RL actions)": (missing_actions_d4rl, "key 'actions' is missing"),
+    "mismatched lengths": (mismatched_lengths, "mismatched lengths"),
+    "NaN observations": (nan_observations, "key 'observations'"),
+    "empty episode": (empty_episode, "empty: 0 steps"),
+    "inconsistent native index": (inconsistent_index, "does not follow the previous episode"),
+    "group vs dataset (native steps)": (steps_is_a_dataset, "expected a group of per-step arrays"),
+    "group vs dataset (SPiRL traj0)": (spirl_traj_is_a_dataset, "expected a group of per-step arrays"),
+    "zero-byte file": (zero_bytes, "cannot open"),
+    "truncated file": (truncated, "truncated"),
+    "not HDF5": (not_hdf5, "not a readable HDF5 file"),
+    "symlink loop": (symlink_loop, "loops back on itself"),
+}
+
+
+def nbdi(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "nbdi", *map(str, argv)], capture_output=True, text=True,
+                          env={**os.environ, "MPLBACKEND": "Agg"})
+
+
+def error_lines(r: subprocess.CompletedProcess) -> list[str]:
+    """stderr without the progress bars' lines."""
+    return [line for line in r.stderr.replace("\r", "\n").splitlines() if line.strip() and "it/s" not in line
+            and "ep/s" not in line and "%|" not in line]
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_malformed_input_is_one_clear_line_and_changes_nothing(tmp_path, case):
+    build, fragment = CASES[case]
+    src = build(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    dst = _native(out / "good.h5")
+    before = dst.read_bytes()
+    for argv in (["data", "inspect", src], ["data", "convert", src, dst, "--force"]):
+        r = nbdi(*argv)
+        lines = error_lines(r)
+        assert r.returncode == 2, (argv, r.stderr[-2000:])
+        assert "Traceback" not in r.stderr, r.stderr[-2000:]
+        assert len(lines) == 1 and lines[0].startswith("nbdi: error: ") and fragment in lines[0], lines
+    assert dst.read_bytes() == before
+    assert [p.name for p in out.iterdir()] == ["good.h5"]
+
+
+def test_unusable_output_paths_are_one_line(tmp_path):
+    src = _native(tmp_path / "good.h5")
+    (tmp_path / "folder").mkdir()
+    for dst, fragment in ((tmp_path / "folder", "is a folder"), (src / "x.h5", "a file is in the way")):
+        r = nbdi("data", "convert", src, dst, "--force")
+        lines = error_lines(r)
+        assert r.returncode == 2 and "Traceback" not in r.stderr and len(lines) == 1 and fragment in lines[0], lines
