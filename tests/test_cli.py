@@ -54,7 +54,7 @@ def test_convert_and_refuse_overwrite(native_file, tmp_path):
     dst = tmp_path / "copy.h5"
     assert run_cli("data", "convert", native_file, dst).returncode == 0
     r = run_cli("data", "convert", native_file, dst)
-    assert r.returncode == 2 and "exists; pass --force" in r.stderr
+    assert r.returncode == 2 and "exists; pass --overwrite" in r.stderr
     assert run_cli("data", "convert", native_file, dst, "--force").returncode == 0
 
 

@@ -163,3 +163,35 @@ def test_unusable_output_paths_are_one_line(tmp_path):
         r = nbdi("data", "convert", src, dst, "--force")
         lines = error_lines(r)
         assert r.returncode == 2 and "Traceback" not in r.stderr and len(lines) == 1 and fragment in lines[0], lines
+
+
+def test_a_killed_collect_restarts_with_the_flag_its_refusal_names(tmp_path):
+    """kill -9 in the middle of `nbdi collect maze`: the refusal to rerun names a flag collect
+    accepts (--resume), the rerun with it removes the killed writer's temporary file and writes the
+    same dataset as an uninterrupted collection; --resume over a finished one keeps it."""
+    import signal
+    import time
+
+    out, ref = tmp_path / "demos.h5", tmp_path / "ref.h5"
+    argv = ["collect", "maze", "--episodes", "30", "--seed", "3", "--json"]
+    proc = subprocess.Popen([sys.executable, "-m", "nbdi", *argv, "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while not list(tmp_path.glob(".demos.h5.*")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    leftovers = list(tmp_path.glob(".demos.h5.*"))
+    if out.exists() or not leftovers:
+        pytest.skip("the collection finished before it could be killed")
+    r = nbdi(*argv, "--out", out)
+    assert r.returncode == 2 and "--resume" in error_lines(r)[0]
+    r = nbdi(*argv, "--out", out, "--resume")
+    assert r.returncode == 0, r.stderr[-1500:]
+    assert not any(p.exists() for p in leftovers)
+    assert nbdi(*argv, "--out", ref).returncode == 0
+    with h5py.File(out) as a, h5py.File(ref) as b:
+        for key in ("steps/observations", "steps/actions", "episodes/lengths"):
+            np.testing.assert_array_equal(a[key][...], b[key][...])
+    before = out.stat().st_mtime_ns
+    assert nbdi(*argv, "--out", out, "--resume").returncode == 0 and out.stat().st_mtime_ns == before

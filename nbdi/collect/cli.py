@@ -26,7 +26,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, help="parallel processes (default 1)")
     p.add_argument("--noise", type=float, help="std of Gaussian action noise (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.add_argument("--force", action="store_true", help="replace PATH (and its run folder) if they exist")
+    _write_flags(p)
     add_config_arguments(p)
     p.set_defaults(func=cmd_collect_maze)
 
@@ -44,22 +44,50 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--workers", type=int, help="parallel processes (default 1)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    p.add_argument("--force", action="store_true", help="replace PATH (and its run folder) if they exist")
+    _write_flags(p)
     add_config_arguments(p)
     p.set_defaults(func=cmd_collect_kitchen)
 
 
-def cmd_collect_maze(args: argparse.Namespace) -> int:
+def _write_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--resume", action="store_true",
+                   help="keep PATH if its collection finished; else collect it again from the first episode "
+                        "(a collection is deterministic per seed)")
+    g.add_argument("--overwrite", "--force", dest="overwrite", action="store_true",
+                   help="replace PATH and its run folder if they exist (--force: the same)")
+
+
+def _finished(out: str) -> dict | None:
+    """The summary of a finished collection at ``out`` (its run folder's summary.json), or None."""
     from pathlib import Path
 
-    from ..cli_args import config_from_args
+    summary = Path(out).with_suffix(".collect") / "summary.json"
+    if Path(out).is_file() and summary.is_file():
+        return json.loads(summary.read_text())
+    return None
+
+
+def _check_output(args: argparse.Namespace) -> dict | None:
+    """None: collect (into a fresh or replaced output); a summary: --resume keeps a finished one."""
+    from pathlib import Path
+
     from ..data.errors import DatasetError
+
+    if args.resume:
+        return _finished(args.out)
+    if Path(args.out).exists() and not args.overwrite:
+        raise DatasetError("output exists; pass --overwrite to replace it or --resume to keep it", path=args.out)
+    return None
+
+
+def cmd_collect_maze(args: argparse.Namespace) -> int:
+
+    from ..cli_args import config_from_args
     from .maze import MazeCollectConfig, collect_maze
 
     cfg = config_from_args(MazeCollectConfig, args, {k: k for k in ("episodes", "seed", "workers", "noise")})
-    if Path(args.out).exists() and not args.force:
-        raise DatasetError("output exists; pass --force to replace it", path=args.out)
-    summary = collect_maze(cfg, args.out, overwrite=args.force)
+    summary = _check_output(args) or collect_maze(cfg, args.out, overwrite=args.overwrite or args.resume)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -70,16 +98,12 @@ def cmd_collect_maze(args: argparse.Namespace) -> int:
 
 
 def cmd_collect_kitchen(args: argparse.Namespace) -> int:
-    from pathlib import Path
 
     from ..cli_args import config_from_args
-    from ..data.errors import DatasetError
     from .kitchen import KitchenCollectConfig, collect_kitchen
 
     cfg = config_from_args(KitchenCollectConfig, args, {k: k for k in ("episodes", "seed", "workers")})
-    if Path(args.out).exists() and not args.force:
-        raise DatasetError("output exists; pass --force to replace it", path=args.out)
-    summary = collect_kitchen(cfg, args.out, overwrite=args.force)
+    summary = _check_output(args) or collect_kitchen(cfg, args.out, overwrite=args.overwrite or args.resume)
     if args.json:
         print(json.dumps(summary))
     else:

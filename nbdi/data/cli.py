@@ -55,7 +55,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                    help="map the observations on the way: kitchen30 = the paper's 30-d kitchen state (robot "
                         "and object joint positions) from D4RL kitchen files (60-d) or FrankaKitchen-v1 / "
                         "Minari D4RL/kitchen data (59-d); the originals stay as observations_original")
-    p.add_argument("--force", action="store_true", help="replace DST if it exists")
+    p.add_argument("--overwrite", "--force", dest="overwrite", action="store_true",
+                   help="replace DST if it exists (--force: the same)")
     p.set_defaults(func=cmd_convert)
 
     p = gsub.add_parser("sample", help="draw window batches and log their statistics to a run folder",
@@ -123,8 +124,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
     if Path(args.dst).is_dir():
         raise DatasetError("is a folder; the output is a file (e.g. DST/data.h5)", path=args.dst)
-    if Path(args.dst).exists() and not args.force:
-        raise DatasetError("output exists; pass --force to replace it", path=args.dst)
+    if Path(args.dst).exists() and not args.overwrite:
+        raise DatasetError("output exists; pass --overwrite to replace it", path=args.dst)
     ds = convert(args.src, args.dst, args.format,
                  compression=None if args.compression == "none" else args.compression, progress=True,
                  state=args.state)

@@ -208,7 +208,7 @@ def _command(out: Path, st: Stage, threads_one: bool) -> list[str]:
     if st.resumable and started and not finished_before:
         argv.append("--resume")
     elif st.name == "collect":
-        argv.append("--force")
+        argv.append("--overwrite")
     elif st.resumable:
         argv.append("--overwrite")
     return argv
