@@ -75,8 +75,13 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
+    from . import interrupts
+
+    interrupts.install()
     try:
-        return int(args.func(args) or 0)
+        rc = int(args.func(args) or 0)
+        interrupts.raise_if_interrupted()  # an interrupt that a library swallowed
+        return rc
     except (DatasetError, ConfigError, RunFolderError, ValueError) as exc:
         # bad input (data, config, layout, arguments): one line naming the problem; a
         # programming error raises something else and keeps its traceback. NBDI_DEBUG=1 shows all.
@@ -93,8 +98,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"nbdi: error: {where}: {exc.strerror or exc}" if where else f"nbdi: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("nbdi: interrupted", file=sys.stderr)
-        return 130
+        print("nbdi: interrupted; nothing partial was written (rerun with --resume where the command takes it)",
+              file=sys.stderr)
+        return interrupts.EXIT_CODES.get(interrupts.received(), 130)
 
 
 if __name__ == "__main__":  # pragma: no cover

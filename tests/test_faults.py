@@ -195,3 +195,35 @@ def test_a_killed_collect_restarts_with_the_flag_its_refusal_names(tmp_path):
             np.testing.assert_array_equal(a[key][...], b[key][...])
     before = out.stat().st_mtime_ns
     assert nbdi(*argv, "--out", out, "--resume").returncode == 0 and out.stat().st_mtime_ns == before
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_convert_stops_and_leaves_nothing(tmp_path, sig):
+    """SIGINT or SIGTERM in the middle of `nbdi data convert`: the command stops within a second,
+    exits non-zero, and leaves neither the output nor a temporary file."""
+    import signal
+    import time
+
+    src, dst = tmp_path / "big.hdf5", tmp_path / "out.h5"
+    rng = np.random.default_rng(0)
+    n, length = 4000, 50
+    with h5py.File(src, "w") as f:
+        f["observations"] = rng.standard_normal((n * length, 60)).astype(np.float32)
+        f["actions"] = rng.standard_normal((n * length, 9)).astype(np.float32)
+        timeouts = np.zeros(n * length, bool)
+        timeouts[length - 1::length] = True
+        f["timeouts"] = timeouts
+    proc = subprocess.Popen([sys.executable, "-m", "nbdi", "data", "convert", str(src), str(dst)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not list(tmp_path.glob(".out.h5.*")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    if proc.poll() is not None:
+        pytest.skip("the conversion finished before it could be interrupted")
+    time.sleep(0.2)
+    sent = time.time()
+    proc.send_signal(getattr(signal, sig))
+    err = proc.communicate(timeout=30)[1]
+    assert time.time() - sent < 1.5, "the command took more than a second to stop"
+    assert proc.returncode != 0 and "interrupted" in err and "Traceback" not in err
+    assert not dst.exists() and not list(tmp_path.glob(".out.h5.*"))

@@ -24,6 +24,7 @@ from typing import Any, Callable, Iterable, Mapping
 import h5py
 import numpy as np
 
+from ..interrupts import raise_if_interrupted
 from ..io import atomic_path
 from .dataset import TrajectoryDataset
 from .errors import DatasetError
@@ -76,6 +77,7 @@ class NativeWriter:
 
     def append(self, episode: Mapping[str, Any], metadata: Mapping | None = None,
                final: Mapping[str, Any] | None = None) -> None:
+        raise_if_interrupted()  # an interrupt that h5py's callbacks swallowed stops the write here
         e = len(self._lengths)
         arrays = {k: np.asarray(v) for k, v in episode.items()}
         for k in arrays:

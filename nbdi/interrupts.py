@@ -1,0 +1,62 @@
+"""SIGINT and SIGTERM as one exception, seen even where a library swallows it.
+
+``install()`` (the command line does it) makes both signals raise :class:`Interrupted`, a
+``KeyboardInterrupt``, so that every ``atomic_path`` and writer removes its temporary file and
+nothing partial is published. An interrupt raised inside a callback that a library catches
+(h5py's weakref callbacks print it and go on) is recorded too: long loops call
+:func:`raise_if_interrupted`, and the command line reports an interrupted command even when the
+command returned.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from types import FrameType
+from typing import Callable
+
+EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+_received: list[int] = []
+
+
+class Interrupted(KeyboardInterrupt):
+    """The process received SIGINT or SIGTERM."""
+
+
+def _handler(signum: int, frame: FrameType | None) -> None:
+    _received.append(signum)
+    raise Interrupted(signal.Signals(signum).name)
+
+
+def _quiet_unraisable(previous: Callable) -> Callable:
+    """An interrupt raised inside a callback that Python cannot propagate (a weakref callback)
+    is recorded already and raised again at the next check: print nothing for it."""
+    def hook(unraisable: object) -> None:
+        if not isinstance(getattr(unraisable, "exc_value", None), KeyboardInterrupt):
+            previous(unraisable)
+
+    hook.nbdi_interrupts = True
+    return hook
+
+
+def install() -> None:
+    """Raise :class:`Interrupted` on SIGINT and SIGTERM in this process (main thread only)."""
+    _received.clear()
+    if not getattr(sys.unraisablehook, "nbdi_interrupts", False):
+        sys.unraisablehook = _quiet_unraisable(sys.unraisablehook)
+    for sig in EXIT_CODES:
+        try:
+            signal.signal(sig, _handler)
+        except ValueError:  # not the main thread: signals stay as they are
+            return
+
+
+def received() -> int | None:
+    """The first signal received since :func:`install`, or None."""
+    return _received[0] if _received else None
+
+
+def raise_if_interrupted() -> None:
+    """Raise :class:`Interrupted` if a signal arrived (also one whose exception was swallowed)."""
+    if _received:
+        raise Interrupted(signal.Signals(_received[0]).name)
