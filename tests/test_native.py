@@ -69,3 +69,16 @@ def test_subset_and_select():
     assert sub.metadata == [{"i": 3}, {"i": 1}]
     np.testing.assert_array_equal(sub.episode(0)["actions"], ds.episode(3)["actions"])
     assert ds.select(["observations", "actions"]).keys == ["observations", "actions"]
+
+
+def test_every_writer_validates_before_it_publishes(tmp_path):
+    """NativeWriter checks the complete file before moving it into place: a NaN leaves no file,
+    no temporary, and an error naming the destination."""
+    from nbdi.data import DatasetError
+    from nbdi.data.native import NativeWriter
+
+    out = tmp_path / "x.h5"
+    with pytest.raises(DatasetError, match="x.h5: episode 0: key 'observations': non-finite.*was not written"):
+        with NativeWriter(out) as w:
+            w.append({"observations": np.array([[np.nan, 1.0]], np.float32), "actions": np.zeros((1, 2), np.float32)})
+    assert list(tmp_path.iterdir()) == []

@@ -58,9 +58,10 @@ class NativeWriter:
 
     def __init__(self, path: str | os.PathLike, attrs: Mapping[str, Any] | None = None,
                  compression: str | None = "lzf", validate: Callable[[Path], None] | None = None):
-        # validate(tmp): called on the complete temporary file before it is moved into place; an
-        # exception there removes it and leaves ``path`` as it was
-        self.validate = validate
+        # validate(tmp): called on the complete temporary file before it is moved into place (by
+        # default every check of nbdi.data.validation); an exception there removes it and leaves
+        # ``path`` as it was
+        self.validate = validate if validate is not None else check_written
         self.path = Path(path)
         self.attrs = dict(attrs or {})
         self.compression = compression
@@ -139,8 +140,13 @@ class NativeWriter:
                 for k, parts in self._finals.items():
                     fg.create_dataset(k, data=np.stack(parts))
             f.close()
-            if self.validate is not None:
+            try:
                 self.validate(self._tmp)
+            except DatasetError as exc:
+                if exc.path is None or Path(exc.path) != self._tmp:
+                    raise
+                raise DatasetError(f"{exc.problem} ({self.path} was not written)", path=self.path, key=exc.key,
+                                   episode=exc.episode) from None
         except BaseException as exc:
             self.abort(exc)
             raise
@@ -200,6 +206,15 @@ def write_episodes(episodes: Iterable[tuple[Mapping, Mapping | None, Mapping | N
         for ep, meta, final in episodes:
             w.append(ep, meta, final)
     return Path(path)
+
+
+def check_written(path: Path) -> None:
+    """Every check of :func:`nbdi.data.validation.validate` on a written native file."""
+    ds = read_native(path, lazy=True)
+    try:
+        validate(ds)
+    finally:
+        ds.close()
 
 
 def is_native(path: str | os.PathLike) -> bool:
