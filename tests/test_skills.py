@@ -155,6 +155,9 @@ def test_segments_by_hand():
     rows, k, ended = nbdi_segments(dp, np.array([0, 10]), np.array([10, 4]), 3)
     assert k.tolist() == [2, 1, 3, 3, 2, 1, 3, 3, 2, 1, 1, 3, 2, 1]
     assert ended.astype(int).tolist() == [1, 1, 0, 0, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0]
+    # without the segments the episode's end cuts short (rows 8, 9, 12, 13)
+    rows, k, ended = nbdi_segments(dp, np.array([0, 10]), np.array([10, 4]), 3, end_cut=False)
+    assert rows.tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 10, 11] and k.tolist() == [2, 1, 3, 3, 2, 1, 3, 3, 1, 3]
     rows, k, ended = fixed_segments(np.array([0, 10]), np.array([10, 4]), 5)
     assert rows.tolist() == [0, 1, 2, 3, 4, 5] and (k == 5).all() and not ended.any()
 

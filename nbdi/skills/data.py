@@ -19,9 +19,11 @@ from ..data import DatasetError, TrajectoryDataset
 from ..data.preprocess import Normaliser
 
 
-def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.ndarray, h: int
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For every row: ``(start row, length, ended_at_decision_point)`` of the segment starting there."""
+def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.ndarray, h: int,
+                  end_cut: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every row: ``(start row, length, ended_at_decision_point)`` of the segment starting there.
+    ``end_cut=False`` drops the segments that the episode's end cuts short (fewer than ``H`` steps
+    left and no decision point before the end): the data stops there, the skill does not end."""
     n = int(lengths.sum())
     ep_end = np.repeat(starts + lengths, lengths)  # first row after each row's episode
     # next decision point strictly after each row, within the episode (else the episode end)
@@ -38,6 +40,9 @@ def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.nd
     k_rule = nxt - rows
     k = np.minimum(np.minimum(h, k_rule), ep_end - rows)
     ended = (nxt < ep_end) & (k == k_rule) & (k < h)
+    if not end_cut:
+        keep = ended | (k == h)
+        return rows[keep], k[keep], ended[keep]
     return rows, k, ended
 
 

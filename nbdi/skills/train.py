@@ -36,6 +36,9 @@ class SkillFitConfig:
     labels: str = ""  # nbdi mode: labels.h5 from `nbdi novelty label`
     mode: str = "nbdi"  # nbdi (variable length, termination head) | spirl (fixed length)
     max_skill_length: Optional[int] = None  # H; unset: MAX_SKILL_LENGTH (nbdi), SPIRL_SKILL_LENGTH (spirl)
+    # nbdi mode: also train on segments that the episode's end cuts short (no decision point, fewer
+    # than H steps left); spirl mode never does (its windows are H steps inside an episode)
+    end_cut_segments: bool = True
     model: SkillModelConfig = field(default_factory=SkillModelConfig)
     preset: str = "auto"  # auto | maze | kitchen | stacking | none: alpha per env family (nbdi.defaults)
     obs: str = "auto"  # state | both (state + views) | auto (both when the data has views)
@@ -152,7 +155,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
             rows = ds.starts[labels.skill_episode] + labels.skill_start
             seg = (rows, np.minimum(labels.skill_length, h), labels.ended_by_rule & (labels.skill_length < h))
         else:
-            seg = nbdi_segments(labels.decision_point, ds.starts, ds.lengths, h)
+            seg = nbdi_segments(labels.decision_point, ds.starts, ds.lengths, h, end_cut=cfg.end_cut_segments)
     else:
         seg = fixed_segments(ds.starts, ds.lengths, h)
     seg_ep = ds.episode_ids()[seg[0]] if len(seg[0]) else np.zeros(0, np.int64)
