@@ -334,3 +334,21 @@ def test_direct_sequential_equals_modules():
         assert torch.equal(y, y0)  # a leading ReLU never writes into the caller's input
         DirectSequential(nn.Flatten(), nn.ReLU()).frozen()(y)
         assert torch.equal(y, y0)  # nor into a view of it
+
+
+def test_termination_detached_leaves_the_action_decoder_to_the_action_loss():
+    """With model.termination_detached the termination loss trains only the logit's row of the
+    decoder's last layer: the trunk and the action rows get no gradient from it (the default
+    lets it reach the whole decoder). The decoder's outputs are the same either way."""
+    torch.manual_seed(0)
+    for detached in (False, True):
+        model = SkillModel(SkillModelConfig(termination_detached=detached, prior_layers=2, decoder_layers=2), 4, 3)
+        x = torch.randn(7, model.cfg.latent_dim + 4)
+        torch.testing.assert_close(model._decode_flat(x), model.decoder(x))
+        model.zero_grad()
+        model._decode_flat(x)[:, 3].sum().backward()  # the termination logit alone
+        last = model.decoder[-1]
+        trunk = [p.grad for layer in list(model.decoder)[:-1] for p in layer.parameters()]
+        trunk_grad = sum(float(g.abs().sum()) for g in trunk if g is not None)
+        assert float(last.weight.grad[3].abs().sum()) > 0 and float(last.weight.grad[:3].abs().sum()) == 0
+        assert (trunk_grad == 0) == detached, (detached, trunk_grad)

@@ -46,6 +46,10 @@ class SkillModelConfig:
     # takes its preset's value (the env family), a model built directly the maze's 1e-2
     alpha: float | None = None
     termination_weight: float = 1.0
+    # the termination logit reads the decoder's last hidden features without shaping them (its
+    # loss trains only the logit's own row of the last layer), so that the action decoder is
+    # trained as SPiRL's; false: the loss reaches the whole decoder (docs/skills.md, the ladder)
+    termination_detached: bool = False
     termination_pos_weight: float = 1.0  # BCE weight of beta = 1 steps (they are rare)
     # "bf16": run the networks' training forward pass under bfloat16 autocast (weights, optimiser
     # state and losses stay float32); faster training on CPUs with AMX / AVX512-BF16 (docs/skills.md).
@@ -110,6 +114,18 @@ class SkillModel(nn.Module):
             return out[..., :self.action_dim], out[..., self.action_dim]
         return out, None
 
+    def _decode_flat(self, x: torch.Tensor) -> torch.Tensor:
+        """The decoder's output for training: the same values as ``self.decoder(x)``; with
+        ``termination_detached`` the termination logit's gradient stops at the last layer."""
+        if not (self.termination and self.cfg.termination_detached):
+            return self.decoder(x)
+        last = self.decoder[-1]
+        hidden = self.decoder[:-1](x)
+        a = self.action_dim
+        actions = F.linear(hidden, last.weight[:a], last.bias[:a])
+        logit = F.linear(hidden.detach(), last.weight[a:], last.bias[a:])
+        return torch.cat([actions, logit], dim=-1)
+
     def _forward_nets(self, batch, state, action, mask, image, lengths, sample):
         """Posterior, decoder on the valid steps, prior: the part that autocast may run in bf16."""
         if image is not None:  # convolve the valid steps only
@@ -124,7 +140,7 @@ class SkillModel(nn.Module):
         valid = mask.reshape(-1)
         flat_feats = feats.reshape(-1, feats.shape[-1])[valid]
         flat_z = z.unsqueeze(1).expand(-1, mask.shape[1], -1).reshape(-1, z.shape[-1])[valid]
-        out_flat = self.decoder(torch.cat([flat_z.to(flat_feats.dtype), flat_feats], dim=-1))
+        out_flat = self._decode_flat(torch.cat([flat_z.to(flat_feats.dtype), flat_feats], dim=-1))
         mu_p, ls_p = self.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
         return mu_q, ls_q, out_flat, mu_p, ls_p
 
