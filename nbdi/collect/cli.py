@@ -82,7 +82,6 @@ def _check_output(args: argparse.Namespace) -> dict | None:
 
 
 def cmd_collect_maze(args: argparse.Namespace) -> int:
-
     from ..cli_args import config_from_args
     from .maze import MazeCollectConfig, collect_maze
 
@@ -98,7 +97,6 @@ def cmd_collect_maze(args: argparse.Namespace) -> int:
 
 
 def cmd_collect_kitchen(args: argparse.Namespace) -> int:
-
     from ..cli_args import config_from_args
     from .kitchen import KitchenCollectConfig, collect_kitchen
 
