@@ -37,6 +37,28 @@ def positive(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
 
 
+def require_ranges(cfg: Any, *, at_least_one: Iterable[str] = (), at_least_zero: Iterable[str] = (),
+                   positive_finite: Iterable[str] = (), fraction: Iterable[str] = ()) -> None:
+    """The usual range checks of a config's ``__post_init__``, by field name: whole numbers >= 1
+    (sizes, counts) or >= 0, positive finite numbers (rates), fractions in [0, 1). A field whose
+    value is None (an unset optional) passes."""
+    def whole(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    for key in at_least_one:
+        v = getattr(cfg, key)
+        require(v is None or (whole(v) and v >= 1), key, "a whole number >= 1", v)
+    for key in at_least_zero:
+        v = getattr(cfg, key)
+        require(v is None or (whole(v) and v >= 0), key, "a whole number >= 0", v)
+    for key in positive_finite:
+        v = getattr(cfg, key)
+        require(v is None or positive(v), key, "a positive finite number", v)
+    for key in fraction:
+        v = getattr(cfg, key)
+        require(v is None or (isinstance(v, (int, float)) and 0 <= v < 1), key, "a fraction in [0, 1)", v)
+
+
 def to_dict(cfg: Any) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 

@@ -69,3 +69,24 @@ def test_old_sac_config_keys_load_as_the_update_they_ran():
     assert from_dict(SACConfig, {"fused": True, "compile": False, "precision": "fp32"}).update == "analytic"
     assert from_dict(SACConfig, {"fused": True, "compile": True}).update == "compiled"
     assert from_dict(SACConfig, {}).update == "auto"
+
+
+@pytest.mark.parametrize("module, cls, override, key", [
+    ("nbdi.novelty.train", "NoveltyFitConfig", "lr=0", "lr"),
+    ("nbdi.novelty.train", "NoveltyFitConfig", "val_fraction=1.5", "val_fraction"),
+    ("nbdi.skills.train", "SkillFitConfig", "batch_size=0", "batch_size"),
+    ("nbdi.skills.train", "SkillFitConfig", "max_skill_length=0", "max_skill_length"),
+    ("nbdi.collect.maze", "MazeCollectConfig", "episodes=-3", "episodes"),
+    ("nbdi.collect.maze", "MazeCollectConfig", "noise=-1", "noise"),
+    ("nbdi.collect.kitchen", "KitchenCollectConfig", "workers=0", "workers"),
+    ("nbdi.rl.train", "RLConfig", "sac.tau=2", "sac.tau"),
+])
+def test_configs_check_their_ranges_when_built(module, cls, override, key):
+    import importlib
+
+    from nbdi.config import ConfigError, load_config
+
+    config_class = getattr(importlib.import_module(module), cls)
+    with pytest.raises(ConfigError, match=f"^{key}: expected"):
+        load_config(config_class, None, [override])
+    load_config(config_class)  # the defaults are in range

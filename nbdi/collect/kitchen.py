@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
+from ..config import require_ranges
+
 if TYPE_CHECKING:
     from ..envs.kitchen import KitchenTaskEnv
     from .kitchen_expert import Style
@@ -43,6 +45,10 @@ class KitchenCollectConfig:
     seed: int = 0
     workers: int = 1
     chunk: int = 10  # episodes per worker task
+
+    def __post_init__(self) -> None:
+        require_ranges(self, at_least_one=("episodes", "min_tasks", "max_tasks", "max_episode_steps", "workers",
+                                           "chunk"))
 
 
 def valid_order(tasks: Sequence[str]) -> bool:

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import require, require_ranges
+
 
 @dataclass
 class MazeCollectConfig:
@@ -38,6 +40,12 @@ class MazeCollectConfig:
     fov_cells: float = 5.0
     seed: int = 0
     workers: int = 1
+
+    def __post_init__(self) -> None:
+        require_ranges(self, at_least_one=("episodes", "episodes_per_maze", "maze_size", "max_episode_steps",
+                                           "min_goal_distance", "max_goal_distance", "view_size", "workers"),
+                       positive_finite=("success_distance", "fov_cells"))
+        require(self.noise >= 0 and self.noise < float("inf"), "noise", "a finite std >= 0", self.noise)
 
 
 def _collect_group(args) -> list[tuple[dict, dict, dict]]:

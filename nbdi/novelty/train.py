@@ -19,6 +19,7 @@ from typing import Optional
 import numpy as np
 import torch
 
+from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
 from .data import TransitionData, discrete_action_count
@@ -46,6 +47,11 @@ class NoveltyFitConfig:
     state_novelty_steps: int = 3000  # distillation steps for chi(s); 0 skips it
     seed: int = 0
     threads: int = 0  # torch threads; 0 keeps torch's default
+
+    def __post_init__(self) -> None:
+        require_ranges(self, at_least_one=("steps", "batch_size", "eval_every", "val_transitions", "patience"),
+                       at_least_zero=("state_novelty_steps", "threads"), positive_finite=("lr",),
+                       fraction=("val_fraction",))
 
 
 def resolve_icm_config(cfg: NoveltyFitConfig, ds: TrajectoryDataset) -> ICMConfig:

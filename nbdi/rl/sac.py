@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Optional
 import torch
 from torch.nn import functional as F
 
-from ..config import positive, require
+from ..config import positive, require, require_ranges
 from ..defaults import FAMILIES, SKILL_GAMMA
 from ..nets import gaussian_kl, gaussian_sample
 from ..precision import flush_denormals, resolve_precision
@@ -72,9 +72,8 @@ class SACConfig:
     flush_denormals: bool = True
 
     def __post_init__(self) -> None:
-        for key in ("batch_size", "critic_hidden", "critic_layers", "actor_hidden", "actor_layers"):
-            value = getattr(self, key)
-            require(isinstance(value, int) and value >= 1, key, "a whole number >= 1", value)
+        require_ranges(self, at_least_one=("batch_size", "critic_hidden", "critic_layers", "actor_hidden",
+                                           "actor_layers"))
         require(positive(self.lr), "lr", "a positive finite learning rate", self.lr)
         require(positive(self.tau) and self.tau <= 1, "tau", "a number in (0, 1]", self.tau)
         require(self.gamma is None or (positive(self.gamma) and self.gamma <= 1), "gamma",

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, Callable, Optional
 import numpy as np
 import torch
 
-from ..config import positive, require
+from ..config import require_ranges
 from ..defaults import SKILL_LENGTH_TABLE, env_family
 from .collector import EnvBatch, SMDPCollector, split_obs
 from .executor import RolloutPolicy, check_backend, make_skill_executor
@@ -69,14 +69,9 @@ class RLConfig:
     executor: str = "auto"
 
     def __post_init__(self) -> None:
-        for key in ("steps", "envs", "buffer_size", "log_interval", "eval_episodes"):
-            value = getattr(self, key)
-            require(isinstance(value, int) and value >= 1, key, "a whole number >= 1", value)
-        for key in ("learning_starts", "eval_interval", "checkpoint_interval", "threads"):
-            value = getattr(self, key)
-            require(isinstance(value, int) and value >= 0, key, "a whole number >= 0", value)
-        require(positive(self.updates_per_choice), "updates_per_choice", "a positive finite number",
-                self.updates_per_choice)
+        require_ranges(self, at_least_one=("steps", "envs", "buffer_size", "log_interval", "eval_episodes"),
+                       at_least_zero=("learning_starts", "eval_interval", "checkpoint_interval", "threads"),
+                       positive_finite=("updates_per_choice",))
 
 
 def flat_executor(u: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ from typing import Optional
 import numpy as np
 import torch
 
+from ..config import require_ranges
 from ..data import DatasetError, load_dataset
 from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
@@ -51,6 +52,11 @@ class SkillFitConfig:
     val_segments: int = 2048
     seed: int = 0
     threads: int = 0
+
+    def __post_init__(self) -> None:
+        require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
+                                           "batch_size", "val_segments"),
+                       at_least_zero=("threads",), positive_finite=("lr",), fraction=("val_fraction",))
 
 
 def horizon(cfg: SkillFitConfig) -> int:
