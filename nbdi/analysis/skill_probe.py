@@ -57,10 +57,11 @@ def _labelled_reference(meta: dict) -> dict:
 
 
 def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: bool = True) -> dict:
+    from ..defaults import SKILL_LENGTH_TABLE
     from ..progress import progress_bar
     from ..rl.collector import EnvBatch, SMDPCollector, split_obs
     from ..rl.executor import SkillExecutor
-    from ..rl.train import LENGTH_BINS, RLConfig, check_skills_fit_env, make_env_fn
+    from ..rl.train import RLConfig, check_skills_fit_env, make_env_fn
     from ..seeding import derive_seed
     from ..skills.train import LoadedSkills
 
@@ -147,7 +148,7 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
         "skill_len_mean": float(lengths.mean()) if len(lengths) else math.nan,
         "skill_frac_short": float((lengths < h).mean()) if len(lengths) else math.nan,
         **{f"skill_len_{lo}_{hi}": float(((lengths >= lo) & (lengths <= hi)).mean()) if len(lengths) else math.nan
-           for lo, hi in LENGTH_BINS},
+           for lo, hi in SKILL_LENGTH_TABLE},
         "termination_rate": float(fired.mean()),
         "termination_rate_by_step": {f"{int(edges[b])}-{int(edges[b + 1]) - 1}": rate[b]
                                      for b in range(cfg.time_bins)},

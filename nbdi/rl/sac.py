@@ -35,7 +35,7 @@ from torch.nn import functional as F
 from ..config import positive, require, require_ranges
 from ..defaults import FAMILIES, SKILL_GAMMA
 from ..nets import gaussian_kl, gaussian_sample
-from ..precision import flush_denormals, resolve_precision
+from ..precision import PRECISIONS, flush_denormals
 from .networks import GaussianActor, TwinCritic
 
 if TYPE_CHECKING:
@@ -82,6 +82,7 @@ class SACConfig:
         require(self.target_divergence is None or math.isfinite(self.target_divergence), "target_divergence",
                 "a finite number (or null for the default)", self.target_divergence)
         require(self.update in UPDATES, "update", f"one of {', '.join(UPDATES)}", self.update)
+        require(self.precision in PRECISIONS, "precision", f"one of {', '.join(PRECISIONS)}", self.precision)
 
     @classmethod
     def from_old_keys(cls, data: dict) -> dict:
@@ -126,7 +127,6 @@ class SAC:
     def __init__(self, cfg: SACConfig, state_dim: int, action_dim: int,
                  image_shape: Optional[tuple[int, int, int]] = None, *, skill_model: Optional[SkillModel] = None,
                  family: str = "maze"):
-        resolve_precision(cfg.precision)  # a bad value fails here, not at the first update
         self.cfg = cfg
         if cfg.flush_denormals:
             flush_denormals()

@@ -37,7 +37,6 @@ if TYPE_CHECKING:
     from ..skills.train import LoadedSkills
 
 METHODS = ("sac", "spirl", "nbdi")
-LENGTH_BINS = SKILL_LENGTH_TABLE
 
 
 @dataclass
@@ -253,7 +252,7 @@ class Learner:
 def _length_histogram(lengths: list[int], horizon: int) -> dict[str, float]:
     arr = np.asarray(lengths)
     out = {}
-    for lo, hi in LENGTH_BINS:
+    for lo, hi in SKILL_LENGTH_TABLE:
         out[f"skill_len_{lo}_{hi}"] = float(((arr >= lo) & (arr <= hi)).mean()) if len(arr) else math.nan
     out["skill_len_mean"] = float(arr.mean()) if len(arr) else math.nan
     out["skill_frac_short"] = float((arr < horizon).mean()) if len(arr) else math.nan
