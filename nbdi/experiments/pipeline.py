@@ -109,14 +109,14 @@ def _stage_config_class(name: str, cfg: PipelineConfig) -> type:
 def check_stage_configs(cfg: PipelineConfig, stages: list[Stage]) -> None:
     """Every stage's config section builds its typed config (known keys, types, ranges), before
     any stage runs: a typo in ``rl:`` fails at once, not after the collect stage."""
-    from ..config import ConfigError, from_dict, to_dict
+    from ..config import ConfigError, from_dict
 
     for st in stages:
         if not st.config:
             continue
         cls = _stage_config_class(st.name, cfg)
         try:
-            from_dict(cls, {**to_dict(cls()), **st.config})
+            from_dict(cls, st.config)  # unset keys keep the config's defaults
         except ConfigError as exc:
             kind = st.name.split("_")[0]
             sections = f"'{kind}' + '{kind}_{st.name.split('_')[1]}'" if kind in ("rl", "skills") else f"'{kind}'"
