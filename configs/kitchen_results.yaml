@@ -8,10 +8,15 @@ collector: kitchen
 collect:
   episodes: 600
   workers: 2
+  # the clean expert the committed numbers ran (the default now injects noise, docs/skills.md)
+  action_noise: [0.0, 0.0]
+  start_posture: 0.0
 novelty: {}                      # kitchen preset (30-d state), early stopping
 label_percentile: 97.0
 skills:
   epochs: 10                     # alpha 5e-4 (kitchen preset); H = 30 (nbdi), 10 (spirl)
+skills_nbdi:
+  model: {termination_head: shared}  # the committed numbers' head (the default now: separate)
 envs: [nbdi/KitchenMKBL-v0]      # 280 steps, +1 per subtask in order
 rl:
   # the implementation the committed numbers ran (sac.update=auto now picks the compiled bf16 update,

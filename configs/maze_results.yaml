@@ -10,6 +10,10 @@ label_percentile: 97.0
 skills:
   epochs: 10
   steps_per_epoch: 150
+skills_nbdi:
+  # the termination head the committed numbers ran: on the decoder's trunk (the default now is a
+  # separate head that leaves the skills to the action loss, docs/skills.md; drop this to use it)
+  model: {termination_head: shared}
 envs: [nbdi/Maze40-v0]           # success within 0.45 of the goal (gymnasium-robotics)
 rl:
   steps: 100000

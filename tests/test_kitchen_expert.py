@@ -90,7 +90,36 @@ def test_collected_dataset(tmp_path):
         idx = [ALL_TASKS.index(t) for t in meta["tasks"]]
         assert counted[-1, idx].all() and ep["tasks_done"][-1, idx].all()
         assert ep["terminals"][-1] and not ep["terminals"][:-1].any()
+        # noise injection: the env ran the arm action plus noise while the fingers were open,
+        # the expert's own action otherwise; the dataset's actions are the expert's
+        assert 0.0 <= meta["action_noise"] <= 0.15
+        executed, actions = ep["executed_actions"], ep["actions"]
+        closed = actions[:, 7] <= 0
+        np.testing.assert_array_equal(executed[closed], actions[closed])
+        np.testing.assert_array_equal(executed[:, 7:], actions[:, 7:])
+        if meta["action_noise"] > 0.02:
+            diff = (executed - actions)[~closed, :7]
+            assert 0.3 * meta["action_noise"] < diff.std() < 1.5 * meta["action_noise"]
     assert (tmp_path / "k.collect" / "summary.json").exists()
+
+
+def test_arm_noise_statistics():
+    """ArmNoise: AR(1) with the given stationary std and step correlation on the arm's 7 joints,
+    none on the fingers, none while the fingers are closed; std 0 is the clean expert."""
+    from nbdi.collect.kitchen import ArmNoise
+
+    noise = ArmNoise(0.1, 0.8, np.random.default_rng(0))
+    action = np.zeros(9)
+    action[7:] = 1.0  # fingers open
+    eps = np.array([noise(action) - action for _ in range(20_000)])
+    assert np.all(eps[:, 7:] == 0)
+    assert abs(eps[:, :7].std() - 0.1) < 0.005
+    lag1 = np.mean([np.corrcoef(eps[:-1, j], eps[1:, j])[0, 1] for j in range(7)])
+    assert abs(lag1 - 0.8) < 0.02
+    closed = action.copy()
+    closed[7:] = -1.0
+    np.testing.assert_array_equal(noise(closed), closed)
+    np.testing.assert_array_equal(ArmNoise(0.0, 0.8, np.random.default_rng(0))(action), action)
 
 
 # ---------------------------------------------------------------- users' kitchen data

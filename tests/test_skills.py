@@ -203,7 +203,7 @@ def _skill_run_for_pendulum(path, termination_bias: float, mode: str = "nbdi"):
     h = 30 if mode == "nbdi" else 10
     model = SkillModel(SkillModelConfig(), 3, 1, termination=mode == "nbdi")
     if mode == "nbdi":
-        last = model.decoder[-1]
+        last = model.termination_net[-1]
         with torch.no_grad():
             last.weight[-1].zero_()
             last.bias[-1] = termination_bias
@@ -257,16 +257,18 @@ def test_probe_command_and_errors(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("backend", ["torch", "onnxruntime"])
-@pytest.mark.parametrize("termination, image_shape", [(True, (16, 16, 6)), (False, (16, 16, 6)), (True, None)])
-def test_skill_executor_equals_decode(termination, image_shape, backend):
+@pytest.mark.parametrize("termination, image_shape, head", [
+    (True, (16, 16, 6), "separate"), (False, (16, 16, 6), "separate"), (True, None, "separate"),
+    (True, None, "shared"), (True, (16, 16, 6), "shared")])
+def test_skill_executor_equals_decode(termination, image_shape, head, backend):
     """The rollouts' frozen executor gives the model's decode (actions and termination
     probabilities), with and without views and a termination head: exactly on torch, up to float
     rounding on ONNX Runtime (other kernels)."""
     from nbdi.rl.executor import make_skill_executor
 
     torch.manual_seed(0)
-    model = SkillModel(SkillModelConfig(conv_channels=[4, 8]), 4, 2, termination=termination,
-                       image_shape=image_shape).eval()
+    model = SkillModel(SkillModelConfig(conv_channels=[4, 8], termination_head=head), 4, 2,
+                       termination=termination, image_shape=image_shape).eval()
     rng = np.random.default_rng(0)
     z = rng.standard_normal((8, model.cfg.latent_dim)).astype(np.float32)
     state = rng.standard_normal((8, 4)).astype(np.float32)
@@ -336,19 +338,76 @@ def test_direct_sequential_equals_modules():
         assert torch.equal(y, y0)  # nor into a view of it
 
 
-def test_termination_detached_leaves_the_action_decoder_to_the_action_loss():
-    """With model.termination_detached the termination loss trains only the logit's row of the
-    decoder's last layer: the trunk and the action rows get no gradient from it (the default
-    lets it reach the whole decoder). The decoder's outputs are the same either way."""
+def _segment_batch(rng: np.random.Generator, state_dim: int, action_dim: int, beta_rate: float) -> dict:
+    """A padded batch of 6 segments of 1-10 steps (as skills.data builds them)."""
+    lengths = torch.as_tensor([10, 1, 4, 10, 7, 2])
+    mask = torch.arange(10)[None] < lengths[:, None]
+    beta = torch.from_numpy(rng.random((6, 10)) < beta_rate) & mask
+    return {"state": torch.from_numpy(rng.standard_normal((6, 10, state_dim)).astype(np.float32)),
+            "action": torch.from_numpy(rng.standard_normal((6, 10, action_dim)).astype(np.float32)),
+            "beta": beta, "mask": mask, "lengths": lengths}
+
+
+def test_nbdi_model_without_decision_points_trains_as_spirl():
+    """The kitchen ladder's rung 2 against rung 1 (docs/skills.md): with every label 0, NBDI's
+    model (default, separate termination head) is SPiRL's up to the termination input, so from
+    the same weights its reconstruction, KLs and the gradients of the posterior, the action
+    decoder and the prior equal SPiRL's. With decision points the termination loss still gives
+    none of them any gradient. A termination logit on the decoder's trunk (``shared``, the
+    reference code's choice that cost the kitchen's subtasks) fails both."""
     torch.manual_seed(0)
-    for detached in (False, True):
-        model = SkillModel(SkillModelConfig(termination_detached=detached, prior_layers=2, decoder_layers=2), 4, 3)
-        x = torch.randn(7, model.cfg.latent_dim + 4)
-        torch.testing.assert_close(model._decode_flat(x), model.decoder(x))
+    cfg = SkillModelConfig(prior_layers=2, decoder_layers=2, precision="fp32")
+    spirl = SkillModel(cfg, 4, 3, termination=False)
+    batch = _segment_batch(np.random.default_rng(0), 4, 3, beta_rate=0.0)
+
+    def grads(model: SkillModel, batch: dict, term_only: bool = False) -> dict:
         model.zero_grad()
-        model._decode_flat(x)[:, 3].sum().backward()  # the termination logit alone
-        last = model.decoder[-1]
-        trunk = [p.grad for layer in list(model.decoder)[:-1] for p in layer.parameters()]
-        trunk_grad = sum(float(g.abs().sum()) for g in trunk if g is not None)
-        assert float(last.weight.grad[3].abs().sum()) > 0 and float(last.weight.grad[:3].abs().sum()) == 0
-        assert (trunk_grad == 0) == detached, (detached, trunk_grad)
+        torch.manual_seed(1)  # the posterior sample
+        out = model.losses(batch)
+        (out["termination"] if term_only else out["loss"]).backward()
+        named = {n: p.grad.clone() if p.grad is not None else torch.zeros_like(p)
+                 for n, p in model.named_parameters() if not n.startswith("termination_net")}
+        return out, named
+
+    ref, ref_grads = grads(spirl, batch)
+    for head in ("separate", "shared"):
+        nbdi = SkillModel(dataclasses.replace(cfg, termination_head=head), 4, 3, termination=True)
+        with torch.no_grad():  # SPiRL's weights; the beta input column of the LSTM is extra
+            for n, p in spirl.named_parameters():
+                q = nbdi.get_parameter(n)
+                if n.startswith("lstm.weight_ih"):
+                    q[:, :-1] = p
+                else:
+                    q[tuple(slice(0, k) for k in p.shape)] = p
+        out, got = grads(nbdi, batch)
+        same = all(torch.allclose(out[k], ref[k], atol=1e-6) for k in ("rec", "kl", "prior"))
+        same_grads = all(torch.allclose(got[n][tuple(slice(0, k) for k in g.shape)], g, atol=1e-6)
+                         for n, g in ref_grads.items() if not n.startswith("lstm.weight_ih"))
+        assert (same and same_grads) == (head == "separate"), head
+        # with decision points, the termination loss alone trains its own head and nothing else
+        _, term = grads(nbdi, _segment_batch(np.random.default_rng(1), 4, 3, beta_rate=0.2), term_only=True)
+        reach = sum(float(g.abs().sum()) for g in term.values())
+        assert (reach == 0) == (head == "separate"), (head, reach)
+        if head == "separate":
+            assert float(nbdi.termination_net[0].weight.grad.abs().sum()) > 0
+
+
+def test_termination_heads_and_old_checkpoints():
+    """``detached``: the logit on the decoder's last layer, trained on its own row only; the
+    outputs are the decoder's either way. Checkpoints saved before ``termination_head`` load with
+    the head they were trained with; a bad name is an error that lists the choices."""
+    torch.manual_seed(0)
+    model = SkillModel(SkillModelConfig(termination_head="detached", prior_layers=2, decoder_layers=2), 4, 3)
+    x = torch.randn(7, model.cfg.latent_dim + 4)
+    torch.testing.assert_close(model._decode_flat(x), model.decoder(x))
+    model._decode_flat(x)[:, 3].sum().backward()  # the termination logit alone
+    last = model.decoder[-1]
+    trunk = sum(float(p.grad.abs().sum()) for layer in list(model.decoder)[:-1] for p in layer.parameters())
+    assert float(last.weight.grad[3].abs().sum()) > 0 and float(last.weight.grad[:3].abs().sum()) == 0
+    assert trunk == 0
+    old = dataclasses.asdict(SkillModelConfig())
+    del old["termination_head"], old["termination_hidden"], old["termination_layers"]
+    assert SkillModelConfig.from_saved(old).termination_head == "shared"
+    assert SkillModelConfig.from_saved({**old, "termination_detached": True}).termination_head == "detached"
+    with pytest.raises(ValueError, match="termination_head must be one of separate, shared, detached"):
+        SkillModelConfig(termination_head="both")

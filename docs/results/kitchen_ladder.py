@@ -52,11 +52,23 @@ def main() -> None:
     ap.add_argument("--probe-episodes", type=int, default=64)
     ap.add_argument("--seeds", default="0", help="training seeds of every skill model")
     ap.add_argument("--rungs", default="1,2,3,4,5")
+    ap.add_argument("--reuse", help="another ladder folder whose dataset, novelty model and labels to "
+                    "use (a before / after comparison on the same data)")
+    ap.add_argument("--collect-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a `nbdi collect kitchen --set` for the demonstrations (repeatable)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a `nbdi skills fit --set` for every NBDI rung (repeatable)")
     args = ap.parse_args()
     out = Path(args.out)
     data, novelty = out / "kitchen.h5", out / "novelty"
+    if args.reuse:
+        out.mkdir(parents=True, exist_ok=True)
+        for name in ("kitchen.h5", "novelty", "labels_p97.h5", "labels_none.h5"):
+            if not (out / name).exists():
+                (out / name).symlink_to((Path(args.reuse) / name).resolve())
     if not data.exists():
-        nbdi("collect", "kitchen", "--episodes", str(args.episodes), "--workers", "2", "--out", str(data))
+        nbdi("collect", "kitchen", "--episodes", str(args.episodes), "--workers", "2", "--out", str(data),
+             *[a for kv in args.collect_set for a in ("--set", kv)])
     if not (novelty / "checkpoints" / "best.pt").exists():
         nbdi("novelty", "fit", "--data", str(data), "--out", str(novelty), "--set", "preset=kitchen")
     labels = {"p97": out / "labels_p97.h5", "none": out / "labels_none.h5"}
@@ -78,6 +90,8 @@ def main() -> None:
                         str(spec["h"]), "--epochs", str(args.epochs), "--seed", str(seed), "--out", str(skills)]
                 if spec["labels"]:
                     argv += ["--labels", str(labels[spec["labels"]])]
+                if spec["mode"] == "nbdi":
+                    argv += [a for kv in args.set for a in ("--set", kv)]
                 if (skills / "config.yaml").exists():
                     argv.append("--resume")
                 nbdi(*argv)

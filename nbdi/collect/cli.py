@@ -35,7 +35,10 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         description="Run the scripted Franka kitchen expert (inverse kinematics on the simulator, driving "
                     "only env.step) on FrankaKitchen-v1 through 3 or 4 of the 7 subtasks per episode, in "
                     "random orders that never form the downstream sequence (microwave, kettle, bottom "
-                    "burner, light switch), with random speed, waypoint jitter and warm-up. Writes the 30-d "
+                    "burner, light switch), with random speed, waypoint jitter, warm-up and start posture, "
+                    "and noise injected into the executed arm actions while the fingers are open (DART: the "
+                    "dataset records the expert's action; --set action_noise=[0,0] for the clean expert). "
+                    "Writes the 30-d "
                     "state, the 59-d observation, actions, rewards and per-step subtask flags to a native "
                     "dataset; failed episodes are kept and flagged. A run folder PATH.collect/ holds the "
                     "config, per-episode metrics and the log. About 1 s per episode per worker.")

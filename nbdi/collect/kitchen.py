@@ -5,14 +5,21 @@ random order, in the style of D4RL's "mixed" data: the downstream sequence (micr
 bottom burner, light switch, in that order) is never demonstrated. Orders where the hinge door,
 once open, blocks the slide cabinet's handle (slide after hinge) are not drawn. Variety comes
 from the expert: speed, waypoint jitter and random warm-up motions (the env itself starts every
-episode in the same state with tiny observation noise).
+episode in the same state with tiny observation noise) and from the posture it starts from.
+
+Noise injection (DART, Laskey et al. 2017): while the fingers are open (reaching, moving between
+subtasks) the env executes the expert's arm action plus temporally correlated Gaussian noise (a
+per-episode std drawn from ``action_noise``), and the dataset records the action the expert chose, so the demonstrations show the expert recovering
+from states its clean runs never visit (the paper's teleoperated data have such recoveries; a prior
+learned from clean scripted runs drifts off them in closed loop). The executed actions are kept
+as ``executed_actions``.
 
 Per step the dataset holds ``observations`` (the paper's 30-d state), ``observations59`` (the
 full FrankaKitchen observation), ``actions``, ``rewards`` (+1 per subtask of the episode's own
 list completed in its order), ``terminals``/``truncations``, ``tasks_done`` (per subtask in
 ``ALL_TASKS`` order, whether its elements are at the goal after the step) and
-``completed_tasks`` (whether it has counted, in the episode's order, by then). Metadata per
-episode: the task list, the style, success, length. Episodes run in parallel processes and are
+``completed_tasks`` (whether it has counted, in the episode's order, by then) and
+``executed_actions``. Metadata per episode: the task list, the style, the noise, success, length. Episodes run in parallel processes and are
 written in order, so the dataset does not depend on the number of workers.
 """
 
@@ -26,7 +33,7 @@ from typing import TYPE_CHECKING, Optional, Sequence
 
 import numpy as np
 
-from ..config import require_ranges
+from ..config import require, require_ranges
 
 if TYPE_CHECKING:
     from ..envs.kitchen import KitchenTaskEnv
@@ -42,13 +49,23 @@ class KitchenCollectConfig:
     speed: tuple[float, float] = (0.8, 1.2)  # the expert's step caps, scaled (uniform range)
     jitter: tuple[float, float] = (0.0, 0.015)  # m, offsets of the approach waypoints
     warmup_steps: tuple[int, int] = (0, 10)  # random smooth motions before the first subtask
+    start_posture: float = 0.15  # rad, std per arm joint of the posture moved to before the first subtask
+    # std of the noise added to the executed arm actions while the fingers are open (uniform range
+    # per episode; 0: the clean expert), and its AR(1) step correlation: the noise drifts the arm
+    # rather than shaking it. Noise during grasps and pushes makes the scripts slip (success 4/10
+    # episodes at std 0.1, against 9/10 with the noise in free space only)
+    action_noise: tuple[float, float] = (0.0, 0.15)
+    noise_correlation: float = 0.8
     seed: int = 0
     workers: int = 1
     chunk: int = 10  # episodes per worker task
 
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("episodes", "min_tasks", "max_tasks", "max_episode_steps", "workers",
-                                           "chunk"))
+                                           "chunk"), fraction=("noise_correlation",))
+        require(self.start_posture >= 0, "start_posture", "a number >= 0", self.start_posture)
+        if not 0.0 <= self.action_noise[0] <= self.action_noise[1] <= 1.0:
+            raise ValueError(f"action_noise must be a range 0 <= low <= high <= 1, got {list(self.action_noise)}")
 
 
 def valid_order(tasks: Sequence[str]) -> bool:
@@ -74,12 +91,33 @@ def sample_tasks(rng: np.random.Generator, min_tasks: int = 3, max_tasks: int = 
             return tasks
 
 
+class ArmNoise:
+    """AR(1) Gaussian noise on the 7 arm joints' actions, stationary std ``std``."""
+
+    def __init__(self, std: float, correlation: float, rng: np.random.Generator, free_space_only: bool = True):
+        self.std, self.rho, self.rng = float(std), float(correlation), rng
+        self.free_space_only = free_space_only
+        self.eps = rng.normal(0.0, self.std, 7)
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        if self.std == 0.0:
+            return action
+        executed = np.array(action, copy=True)
+        if self.free_space_only and action[7] <= 0.0:
+            pass  # the fingers closed: a grasp or a push, where a slip ends the subtask
+        else:
+            executed[:7] = np.clip(executed[:7] + self.eps, -1.0, 1.0)
+        self.eps = self.rho * self.eps + np.sqrt(1.0 - self.rho ** 2) * self.rng.normal(0.0, self.std, 7)
+        return executed
+
+
 def run_episode(env: KitchenTaskEnv, tasks: Sequence[str], style: Style, rng: np.random.Generator, *,
-                seed: Optional[int] = None,
-                max_steps: int = 500) -> tuple[dict, dict, dict]:
+                seed: Optional[int] = None, max_steps: int = 500,
+                noise: Optional[ArmNoise] = None) -> tuple[dict, dict, dict]:
     """One expert episode on ``env`` (a :class:`~nbdi.envs.kitchen.KitchenTaskEnv` whose task list
     is ``tasks``): ``(steps, metadata, final)``. It ends when the expert's script does (or at
-    ``max_steps``); success = every subtask counted in order and still done at the end."""
+    ``max_steps``); success = every subtask counted in order and still done at the end. With
+    ``noise`` the env executes ``noise(action)``; ``actions`` holds the expert's own."""
     from ..envs.kitchen import ALL_TASKS
     from .kitchen_expert import KitchenExpert
 
@@ -88,14 +126,16 @@ def run_episode(env: KitchenTaskEnv, tasks: Sequence[str], style: Style, rng: np
     obs, info = env.reset(seed=seed)
     expert = KitchenExpert(env, tasks, style, rng)
     states, full = [obs], [info["observation59"]]
-    actions, rewards, terms, truncs, done, counted = [], [], [], [], [], []
+    actions, executed, rewards, terms, truncs, done, counted = [], [], [], [], [], [], []
     term = False
     for _ in range(max_steps):
         a = expert.act(obs)
         if a is None:
             break
-        obs, r, term, trunc, info = env.step(a)
+        a_exec = noise(a) if noise is not None else a
+        obs, r, term, trunc, info = env.step(a_exec)
         actions.append(a.astype(np.float32))
+        executed.append(np.clip(a_exec, -1.0, 1.0).astype(np.float32))
         rewards.append(r)
         terms.append(term)
         truncs.append(bool(trunc and not term))
@@ -109,12 +149,14 @@ def run_episode(env: KitchenTaskEnv, tasks: Sequence[str], style: Style, rng: np
         truncs[-1] = True  # the script ran out of steps (or ended) before the last subtask counted
     success = bool(term) and all(t in info["tasks_done"] for t in tasks)
     steps = {"observations": np.asarray(states[:-1], np.float32), "observations59": np.asarray(full[:-1], np.float32),
-             "actions": np.asarray(actions, np.float32), "rewards": np.asarray(rewards, np.float32),
+             "actions": np.asarray(actions, np.float32), "executed_actions": np.asarray(executed, np.float32),
+             "rewards": np.asarray(rewards, np.float32),
              "terminals": np.asarray(terms, bool), "truncations": np.asarray(truncs, bool),
              "tasks_done": np.asarray(done, bool).reshape(-1, len(ALL_TASKS)),
              "completed_tasks": np.asarray(counted, bool).reshape(-1, len(ALL_TASKS))}
     meta = {"tasks": list(tasks), "completed": list(info["completed_tasks"]), "success": success,
-            "length": len(actions), "style": asdict(style), "seed": seed}
+            "length": len(actions), "style": asdict(style), "seed": seed,
+            "action_noise": noise.std if noise is not None else 0.0}
     final = {"observations": np.asarray(states[-1], np.float32), "observations59": np.asarray(full[-1], np.float32)}
     return steps, meta, final
 
@@ -132,12 +174,16 @@ def _collect_chunk(args) -> list[tuple[dict, dict, dict]]:
         rng = np.random.default_rng(derive_seed(cfg.seed, "kitchen-episode", i))
         tasks = sample_tasks(rng, cfg.min_tasks, cfg.max_tasks)
         style = Style(speed=float(rng.uniform(*cfg.speed)), jitter=float(rng.uniform(*cfg.jitter)),
-                      warmup_steps=int(rng.integers(cfg.warmup_steps[0], cfg.warmup_steps[1] + 1)))
+                      warmup_steps=int(rng.integers(cfg.warmup_steps[0], cfg.warmup_steps[1] + 1)),
+                      start_posture=cfg.start_posture)
+        # the noise has a stream of its own, so that it leaves the expert's own draws alone
+        noise_rng = np.random.default_rng(derive_seed(cfg.seed, "kitchen-noise", i))
+        noise = ArmNoise(float(noise_rng.uniform(*cfg.action_noise)), cfg.noise_correlation, noise_rng)
         key = tuple(tasks)
         if key not in envs:
             envs[key] = KitchenTaskEnv(tasks=tasks, max_episode_steps=cfg.max_episode_steps)
         out.append(run_episode(envs[key], tasks, style, rng, seed=derive_seed(cfg.seed, "kitchen-reset", i),
-                               max_steps=cfg.max_episode_steps))
+                               max_steps=cfg.max_episode_steps, noise=noise))
     for env in envs.values():
         env.close()
     return out

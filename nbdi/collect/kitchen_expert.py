@@ -205,11 +205,14 @@ class Servo:
 @dataclass
 class Style:
     """How one episode is driven (the dataset's variety): speed scales the Cartesian and joint
-    step caps, jitter (m) offsets the approach waypoints, warm-up is a few random actions first."""
+    step caps, jitter (m) offsets the approach waypoints, warm-up is a few random actions first,
+    then a joint move to a start posture offset from the env's by ``start_posture`` rad (std per
+    arm joint)."""
 
     speed: float = 1.0
     jitter: float = 0.0
     warmup_steps: int = 0
+    start_posture: float = 0.0
 
 
 class Controller:
@@ -534,6 +537,9 @@ class KitchenExpert:
         c = self.ctrl
         if c.style.warmup_steps:
             yield from c.warmup(c.style.warmup_steps)
+        if c.style.start_posture > 0:
+            goal = np.clip(c.q + c.rng.normal(0.0, c.style.start_posture, 7), c.kin.lo + 0.05, c.kin.hi - 0.05)
+            yield from c.joint_move(goal, fingers=FINGER_OPEN, tol=0.05, max_steps=40)
         for i, task in enumerate(self.tasks):
             self.current = task
             yield from TASK_SCRIPTS[task](c)

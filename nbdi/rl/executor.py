@@ -49,6 +49,7 @@ class SkillExecutor:
         if self.uses_images:
             self.conv, self.proj = model.dec_obs.conv.frozen(), model.dec_obs.proj.frozen()
         self.mlp = model.decoder.frozen()
+        self.termination_mlp = model.termination_net.frozen() if model.termination_net is not None else None
 
     def decode(self, z: torch.Tensor, state: torch.Tensor, image: Optional[torch.Tensor]) -> tuple[torch.Tensor,
                Optional[torch.Tensor]]:
@@ -57,7 +58,10 @@ class SkillExecutor:
         parts = [z, state]
         if self.uses_images:
             parts.append(self.proj(self.conv(image_to_nchw(image))))
-        out = self.mlp(torch.cat(parts, dim=-1))
+        x = torch.cat(parts, dim=-1)
+        out = self.mlp(x)
+        if self.termination_mlp is not None:
+            return out, self.termination_mlp(x)[:, 0]
         if model.termination:
             return out[:, :model.action_dim], out[:, model.action_dim]
         return out, None

@@ -193,8 +193,13 @@ class OnnxDecoder:
         image_shape = model.image_shape if model.dec_obs.conv is not None else None
         z, state, view = _io(g, model.state_dim, image_shape, model.cfg.latent_dim)
         feats = g.obs_features(model.dec_obs, state, view, image_shape, "dec_obs")
-        out = g.sequential(model.decoder, g.node("Concat", [z, feats], axis=1), "decoder")
+        x = g.node("Concat", [z, feats], axis=1)
+        out = g.sequential(model.decoder, x, "decoder")
         self.width = model.decoder[-1].out_features
+        if model.termination_net is not None:  # the separate termination head, on the same input
+            logit = g.sequential(model.termination_net, x, "termination_net")
+            out = g.node("Concat", [out, logit], axis=1)
+            self.width += 1
         self.uses_images = image_shape is not None
         self.session = g.session([(out, self.width)])
 

@@ -3,8 +3,10 @@
 - posterior ``q(z | s_{i:i+k}, a_{i:i+k}, beta_{i:i+k})``: an LSTM (hidden 128, one layer) over
   the *valid* steps only: its output at each sequence's last valid step (the LSTM is causal, so
   padding after it never reaches it) is mapped to a diagonal Gaussian;
-- decoder ``p(a_t, beta_t | z, s_t)``: an MLP (hidden 128) with an action head and a termination
-  logit, run closed-loop on the current observation;
+- decoder ``p(a_t, beta_t | z, s_t)``: an MLP (hidden 128) for the actions, run closed-loop on
+  the current observation, and a termination logit from a small MLP of its own on the same
+  ``[z, s_t]`` with the gradient stopped at its input (``termination_head``), so that its loss
+  never shapes the skills (docs/skills.md, the kitchen ladder);
 - prior ``p(z | s_i)``: an MLP (hidden 128, 6 layers) on the state, or a conv net plus state on
   image observations; trained with ``KL(sg(q) || p)``.
 
@@ -46,15 +48,37 @@ class SkillModelConfig:
     # takes its preset's value (the env family), a model built directly the maze's 1e-2
     alpha: float | None = None
     termination_weight: float = 1.0
-    # the termination logit reads the decoder's last hidden features without shaping them (its
-    # loss trains only the logit's own row of the last layer), so that the action decoder is
-    # trained as SPiRL's; false: the loss reaches the whole decoder (docs/skills.md, the ladder)
-    termination_detached: bool = False
+    # where the termination logit is computed (docs/skills.md, the kitchen ladder):
+    # "separate": its own MLP on sg([z, decoder input features]); its loss trains that MLP only,
+    #   so posterior, action decoder and prior are trained exactly as SPiRL's;
+    # "shared": one more output of the action decoder, its loss reaching the whole decoder and
+    #   the posterior (as the reference code); in the kitchen it degrades the action decoder;
+    # "detached": one more output of the decoder's last layer, its loss training that row only.
+    termination_head: str = "separate"
+    termination_hidden: int = 128  # the separate head's MLP
+    termination_layers: int = 3
     termination_pos_weight: float = 1.0  # BCE weight of beta = 1 steps (they are rare)
     # "bf16": run the networks' training forward pass under bfloat16 autocast (weights, optimiser
     # state and losses stay float32); faster training on CPUs with AMX / AVX512-BF16 (docs/skills.md).
     # "auto" picks bf16 where the CPU has it natively (see nbdi.precision). Inference is float32.
     precision: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.termination_head not in TERMINATION_HEADS:
+            raise ValueError(f"model.termination_head must be one of {', '.join(TERMINATION_HEADS)}, "
+                             f"got '{self.termination_head}'")
+
+    @classmethod
+    def from_saved(cls, saved: dict) -> "SkillModelConfig":
+        """The config stored in a checkpoint. Models saved before ``termination_head`` existed
+        had the logit on the decoder: ``shared`` (or ``detached`` under the old boolean)."""
+        saved = dict(saved)
+        detached = saved.pop("termination_detached", False)
+        saved.setdefault("termination_head", "detached" if detached else "shared")
+        return cls(**saved)
+
+
+TERMINATION_HEADS = ("separate", "shared", "detached")
 
 
 class SkillModel(nn.Module):
@@ -73,9 +97,13 @@ class SkillModel(nn.Module):
         self.lstm = nn.LSTM(self.dec_obs.out_dim + action_dim + (1 if termination else 0), cfg.lstm_hidden,
                             num_layers=1, batch_first=True)
         self.post_head = nn.Linear(cfg.lstm_hidden, 2 * nz)
+        on_decoder = termination and cfg.termination_head != "separate"
         self.decoder = mlp(nz + self.dec_obs.out_dim, cfg.decoder_hidden, cfg.decoder_layers,
-                           action_dim + (1 if termination else 0))
+                           action_dim + (1 if on_decoder else 0))
         self.prior = mlp(self.prior_obs.out_dim, cfg.prior_hidden, cfg.prior_layers, 2 * nz)
+        # built last, so that the other networks start from the same weights as SPiRL's
+        self.termination_net = (mlp(nz + self.dec_obs.out_dim, cfg.termination_hidden, cfg.termination_layers, 1)
+                                if termination and not on_decoder else None)
 
     # ------------------------------------------------------------------ pieces
     def posterior(self, obs_feats: torch.Tensor, actions: torch.Tensor, beta: Optional[torch.Tensor],
@@ -109,16 +137,19 @@ class SkillModel(nn.Module):
                obs_feats: Optional[torch.Tensor] = None) -> tuple[torch.Tensor, Optional[torch.Tensor]]:
         """Actions and termination logits for ``z (..., nz)`` and observations ``(..., d)``."""
         feats = self.dec_obs(state, image) if obs_feats is None else obs_feats
-        out = self.decoder(torch.cat([z.expand(*feats.shape[:-1], z.shape[-1]), feats], dim=-1))
+        out = self._decode_flat(torch.cat([z.expand(*feats.shape[:-1], z.shape[-1]), feats], dim=-1))
         if self.termination:
             return out[..., :self.action_dim], out[..., self.action_dim]
         return out, None
 
     def _decode_flat(self, x: torch.Tensor) -> torch.Tensor:
-        """The decoder's output for training: the same values as ``self.decoder(x)``; with
-        ``termination_detached`` the termination logit's gradient stops at the last layer."""
-        if not (self.termination and self.cfg.termination_detached):
+        """``[actions, termination logit]`` (actions alone in SPiRL mode) for the decoder input
+        ``x = [z, features]``. The termination loss's gradient reaches the decoder's trunk only
+        with ``termination_head: shared``."""
+        if not self.termination or self.cfg.termination_head == "shared":
             return self.decoder(x)
+        if self.termination_net is not None:
+            return torch.cat([self.decoder(x), self.termination_net(x.detach())], dim=-1)
         last = self.decoder[-1]
         hidden = self.decoder[:-1](x)
         a = self.action_dim

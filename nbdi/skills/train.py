@@ -79,7 +79,7 @@ class LoadedSkills:
         ck = torch.load(best_checkpoint(run, "skill model", "nbdi skills fit"), map_location="cpu",
                         weights_only=False)
         meta = ck["meta"]
-        model = SkillModel(SkillModelConfig(**ck["model_cfg"]), meta["state_dim"], meta["action_dim"],
+        model = SkillModel(SkillModelConfig.from_saved(ck["model_cfg"]), meta["state_dim"], meta["action_dim"],
                            termination=meta["termination"],
                            image_shape=tuple(meta["image_shape"]) if meta["image_shape"] else None)
         model.load_state_dict(ck["model"])
