@@ -9,18 +9,19 @@ episode in the same state with tiny observation noise) and from the posture it s
 
 Noise injection (DART, Laskey et al. 2017): while the fingers are open (reaching, moving between
 subtasks) the env executes the expert's arm action plus temporally correlated Gaussian noise (a
-per-episode std drawn from ``action_noise``), and the dataset records the action the expert chose, so the demonstrations show the expert recovering
-from states its clean runs never visit (the paper's teleoperated data have such recoveries; a prior
-learned from clean scripted runs drifts off them in closed loop). The executed actions are kept
-as ``executed_actions``.
+per-episode std drawn from ``action_noise``), and the dataset records the action the expert
+chose, so the demonstrations show the expert recovering from states its clean runs never visit
+(the paper's teleoperated data have such recoveries; a prior learned from clean scripted runs
+drifts off them in closed loop).
 
 Per step the dataset holds ``observations`` (the paper's 30-d state), ``observations59`` (the
-full FrankaKitchen observation), ``actions``, ``rewards`` (+1 per subtask of the episode's own
-list completed in its order), ``terminals``/``truncations``, ``tasks_done`` (per subtask in
-``ALL_TASKS`` order, whether its elements are at the goal after the step) and
-``completed_tasks`` (whether it has counted, in the episode's order, by then) and
-``executed_actions``. Metadata per episode: the task list, the style, the noise, success, length. Episodes run in parallel processes and are
-written in order, so the dataset does not depend on the number of workers.
+full FrankaKitchen observation), ``actions`` (the expert's), ``executed_actions`` (what the env
+ran), ``rewards`` (+1 per subtask of the episode's own list completed in its order),
+``terminals``/``truncations``, ``tasks_done`` (per subtask in ``ALL_TASKS`` order, whether its
+elements are at the goal after the step) and ``completed_tasks`` (whether it has counted, in the
+episode's order, by then). Metadata per episode: the task list, the style, the noise's std,
+success, length. Episodes run in parallel processes and are written in order, so the dataset
+does not depend on the number of workers.
 """
 
 from __future__ import annotations
