@@ -559,3 +559,39 @@ def test_bad_pipeline_configs_fail_before_any_stage(tmp_path, capsys, text, mess
     assert main(["pipeline", str(config), "--dry-run"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0] and not (tmp_path / "out").exists()
+
+
+def _pendulum_batch(workers: int, n: int = 5):
+    import gymnasium as gym
+
+    return EnvBatch(lambda i: gym.make("Pendulum-v1", max_episode_steps=13 + i), n, seed=3, workers=workers)
+
+
+def test_env_workers_step_exactly_as_in_process():
+    """EnvBatch over worker processes (env i in worker i % W): the same observations, rewards,
+    ends, final observations and reset seeds as in-process, across several auto-resets; a
+    factory that fails in a worker is an error naming it."""
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-2, 2, (40, 5, 1)).astype(np.float32)
+    runs = []
+    for workers in (0, 2):
+        envs = _pendulum_batch(workers)
+        first = envs.first_observation()
+        out = [envs.reset(episode_offset=4)[0].copy()]
+        for a in actions:
+            reward, term, trunc, final_state, _, _ = envs.step(a)
+            out += [reward, term, trunc, final_state, envs.state.copy()]
+        runs.append((first, out, envs._episode))
+        envs.close()
+    (first0, out0, ep0), (first2, out2, ep2) = runs
+    np.testing.assert_array_equal(first0, first2)
+    assert ep0 == ep2 > 4 + 5 + 5  # every environment reset at least twice
+    for x, y in zip(out0, out2):
+        np.testing.assert_array_equal(x, y)
+    assert sum(int(t.sum()) for t in out0[3::5]) >= 10  # truncations happened
+
+    def broken(i):
+        raise RuntimeError("no such robot")
+    with pytest.raises(ValueError, match="environment worker 0 could not build its environments: "
+                                         "RuntimeError: no such robot"):
+        EnvBatch(broken, 2, seed=0, workers=1)

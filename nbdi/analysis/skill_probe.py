@@ -77,7 +77,7 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
     model, h = sk.model, sk.horizon
     envs = EnvBatch(make_env_fn(RLConfig(env=cfg.env, env_kwargs=cfg.env_kwargs)), cfg.envs,
                     derive_seed(cfg.seed, "probe-env"))
-    state0, view0 = split_obs(envs.envs[0].reset(seed=0)[0], cfg.env)
+    state0, view0 = split_obs(envs.first_observation(), cfg.env)
     check_skills_fit_env(sk, f"{cfg.skills} on {cfg.env}", state0, view0, envs.action_low.shape[0])
     meta = sk.meta
     rng = np.random.default_rng(derive_seed(cfg.seed, "probe"))

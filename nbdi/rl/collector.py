@@ -33,17 +33,28 @@ def split_obs(obs: np.ndarray | dict, where: str = "observation") -> tuple[np.nd
 
 
 class EnvBatch:
-    """``E`` environments stepped together, with automatic reset."""
+    """``E`` environments stepped together, with automatic reset. ``workers``: 0 builds them in
+    this process; ``W >= 1`` in ``W`` worker processes (:mod:`nbdi.rl.env_workers`; the same
+    numbers, for physics-bound environments)."""
 
-    def __init__(self, make_env: Callable[[int], gym.Env], n: int, seed: int, *, batched: bool = True):
-        self.envs = [make_env(i) for i in range(n)]
+    def __init__(self, make_env: Callable[[int], gym.Env], n: int, seed: int, *, batched: bool = True,
+                 workers: int = 0):
         self.n = n
+        self.remote = None
+        if workers:
+            from .env_workers import EnvWorkers
+
+            self.remote = EnvWorkers(make_env, n, workers)
+            self.envs: list = []
+            space = self.remote.action_space
+        else:
+            self.envs = [make_env(i) for i in range(n)]
+            space = self.envs[0].action_space
         # PointMazes of one maze: one batched view rasterisation per step instead of E
         from ..envs.point_maze_batch import PointMazeStepper, batchable
 
-        self.stepper = PointMazeStepper(self.envs) if batched and batchable(self.envs) else None
+        self.stepper = PointMazeStepper(self.envs) if batched and self.envs and batchable(self.envs) else None
         self.seed = int(seed)
-        space = self.envs[0].action_space
         if not isinstance(space, gym.spaces.Box):
             raise ValueError(f"SAC needs a continuous (Box) action space; the environment has {space}")
         self.action_low, self.action_high = space.low.astype(np.float64), space.high.astype(np.float64)
@@ -59,15 +70,25 @@ class EnvBatch:
     def reset(self, episode_offset: int = 0) -> tuple[np.ndarray, Optional[np.ndarray]]:
         """Reset all; episode ``j`` of the run is seeded ``seed + j`` (reproducible, resumable)."""
         self._episode = int(episode_offset)
-        obs = []
-        for i, env in enumerate(self.envs):
-            o, _ = env.reset(seed=self.seed + self._episode)
-            self._episode += 1
-            obs.append(o)
-            if self.stepper is not None:
+        obs = [o for o, _ in self._reset([(i, self._next_seed()) for i in range(self.n)])]
+        if self.stepper is not None:
+            for i, o in enumerate(obs):
                 self.stepper.sync(i, o["view"])
         self.state, self.view = self._stack(obs)
         return self.state, self.view
+
+    def first_observation(self) -> np.ndarray | dict:
+        """Environment 0's observation after ``reset(seed=0)`` (to read shapes before a run)."""
+        return self._reset([(0, 0)])[0][0]
+
+    def _next_seed(self) -> int:
+        self._episode += 1
+        return self.seed + self._episode - 1
+
+    def _reset(self, requests: list[tuple[int, int]]) -> list[tuple]:
+        if self.remote is not None:
+            return self.remote.reset(requests)
+        return [self.envs[i].reset(seed=seed) for i, seed in requests]
 
     def scale_action(self, u: np.ndarray) -> np.ndarray:
         """``[-1, 1]`` -> the action space's box."""
@@ -86,8 +107,9 @@ class EnvBatch:
             terminated = np.zeros(n, bool)
             truncated = np.zeros(n, bool)
             obs, infos = [], []
-            for i, env in enumerate(self.envs):
-                o, r, te, tr, info = env.step(actions[i])
+            results = self.remote.step(actions) if self.remote is not None else \
+                (env.step(actions[i]) for i, env in enumerate(self.envs))
+            for i, (o, r, te, tr, info) in enumerate(results):
                 reward[i], terminated[i], truncated[i] = r, te, tr
                 obs.append(o)
                 infos.append(info)
@@ -96,9 +118,8 @@ class EnvBatch:
         # the next observations: the last ones, but for reset environments (copies only then)
         self.state = final_state.copy() if len(ended) else final_state
         self.view = final_view.copy() if (len(ended) and final_view is not None) else final_view
-        for i in ended:
-            o, _ = self.envs[i].reset(seed=self.seed + self._episode)
-            self._episode += 1
+        # (seeds in environment order, as one loop over the ended ones; one round trip to workers)
+        for i, (o, _) in zip(ended, self._reset([(int(i), self._next_seed()) for i in ended])):
             s, v = split_obs(o)
             self.state[i] = s
             if v is not None:
@@ -110,6 +131,8 @@ class EnvBatch:
     def close(self) -> None:
         for env in self.envs:
             env.close()
+        if self.remote is not None:
+            self.remote.close()
 
 
 @dataclass

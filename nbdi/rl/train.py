@@ -66,10 +66,14 @@ class RLConfig:
     # SkillModel.decode), "onnxruntime" (faster decoder calls at 8 environments, docs/rl.md; equal up
     # to float rounding) or "auto" (onnxruntime where installed)
     executor: str = "auto"
+    # 0: the environments step in this process; N: in N worker processes (physics-bound envs such as
+    # the kitchen; the same numbers, nbdi.rl.env_workers; benchmarks/bench_env_workers.py)
+    env_workers: int = 0
 
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("steps", "envs", "buffer_size", "log_interval", "eval_episodes"),
-                       at_least_zero=("learning_starts", "eval_interval", "checkpoint_interval", "threads"),
+                       at_least_zero=("learning_starts", "eval_interval", "checkpoint_interval", "threads",
+                                      "env_workers"),
                        positive_finite=("updates_per_choice",))
 
 
@@ -122,9 +126,10 @@ class Learner:
         check_backend(cfg.executor)  # before the environments are built
         self.cfg = cfg
         make = make_env_fn(cfg)
-        self.envs = EnvBatch(make, cfg.envs, derive_seed(cfg.seed, "train-env"))
-        self.eval_envs = EnvBatch(make, cfg.eval_episodes, derive_seed(cfg.seed, "eval-env"))
-        probe, _ = self.envs.envs[0].reset(seed=0)
+        self.envs = EnvBatch(make, cfg.envs, derive_seed(cfg.seed, "train-env"), workers=cfg.env_workers)
+        self.eval_envs = EnvBatch(make, cfg.eval_episodes, derive_seed(cfg.seed, "eval-env"),
+                                  workers=cfg.env_workers)
+        probe = self.envs.first_observation()
         state0, view0 = split_obs(probe, cfg.env)
         action_dim = self.envs.action_low.shape[0]
         self.skills = None
