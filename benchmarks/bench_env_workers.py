@@ -95,9 +95,9 @@ def main() -> None:
     best: dict[tuple[str, int], float] = {}
     for r in range(args.repeats):
         for w in settings:
-            for name, fn in (("(a) envs alone", lambda: bench_envs(w, args.steps)),
-                             ("(b) rollout", lambda: bench_rollout(w, args.steps, args.skills))):
-                rate = fn()
+            for name in ("(a) envs alone", "(b) rollout"):
+                rate = (bench_envs(w, args.steps) if name.startswith("(a)")
+                        else bench_rollout(w, args.steps, args.skills))
                 best[(name, w)] = max(best.get((name, w), 0.0), rate)
                 print(f"repeat {r}: {name}, env_workers={w}: {rate:,.0f} env steps/s", flush=True)
     print("\n| measurement | env_workers | env steps/s (best of repeats) | vs in-process |")
