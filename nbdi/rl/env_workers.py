@@ -73,7 +73,7 @@ class EnvWorkers:
             child.close()
             self._conns.append(parent)
             self._procs.append(proc)
-        for w, conn in enumerate(self._conns):
+        for w in range(self.workers):
             status, info = self._recv(w)
             if status == "error":
                 self.close()
@@ -103,7 +103,7 @@ class EnvWorkers:
         return [next(answers[self.owner[i]]) for i, _ in requests]
 
     def close(self) -> None:
-        for w, conn in enumerate(self._conns):
+        for conn in self._conns:
             try:
                 conn.send(("close", None))
                 conn.recv()
