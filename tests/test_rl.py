@@ -185,8 +185,30 @@ def test_evaluation_policy_mean_or_sample():
     assert a == b
     a, b = returns("sample")
     assert a != b
-    with pytest.raises(ValueError, match="eval_policy must be mean or sample"):
+    with pytest.raises(ValueError, match="eval_policy must be mean, sample or both"):
         Learner(RLConfig(env="Pendulum-v1", method="sac", steps=2, envs=1, eval_policy="best"))
+
+
+def test_evaluation_both_trains_as_mean(tmp_path):
+    """eval_policy both (the default): the mean policy's figures as with ``mean`` plus the sampled
+    policy's on the same episodes, and training exactly as with ``mean`` (the sampled episodes
+    draw from a stream of their own)."""
+    from nbdi.rl.train import RLConfig, train_rl
+
+    rows = {}
+    for policy in ("mean", "both"):
+        cfg = RLConfig(env="Pendulum-v1", method="sac", steps=1200, envs=2, learning_starts=400,
+                       log_interval=200, eval_interval=400, eval_episodes=2, checkpoint_interval=0,
+                       eval_policy=policy)
+        train_rl(cfg, tmp_path / policy, progress=False)
+        rows[policy] = read_metrics(tmp_path / policy)
+    assert RLConfig().eval_policy == "both"
+    for m, b in zip(rows["mean"], rows["both"]):
+        for k in ("return", "critic_loss", "actor_loss", "eval_return"):
+            assert m[k] == b[k], (k, m[k], b[k])
+    sampled = [float(r["eval_sample_return"]) for r in rows["both"] if r["eval_sample_return"] not in ("", "nan")]
+    assert len(sampled) >= 3 and all(np.isfinite(sampled))
+    assert "eval_sample_return" not in rows["mean"][0]
 
 
 def test_resume_after_sigkill(tmp_path):
@@ -294,10 +316,10 @@ def test_report_mean_and_confidence_interval(tmp_path):
         with open(run / "metrics.csv", "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(["env_steps", "success", "eval_success", "choices", "skill_len_1_5", "skill_len_30_30",
-                        "skill_frac_short"])
-            w.writerow([1000, 0.0, 0.0, 10, 0.5, 0.5, 0.5])
-            w.writerow([1500, 0.1, 1.0 - final, 20, 0.0, 1.0, 0.0])
-            w.writerow([2000, final, final, 30, 0.0, 1.0, 0.0])
+                        "skill_frac_short", "eval_sample_success"])
+            w.writerow([1000, 0.0, 0.0, 10, 0.5, 0.5, 0.5, 0.0])
+            w.writerow([1500, 0.1, 1.0 - final, 20, 0.0, 1.0, 0.0, 0.25])
+            w.writerow([2000, final, final, 30, 0.0, 1.0, 0.0, final / 2])
         paths.append(run)
     rep = write_report(paths, tmp_path / "rep")
     row = [ln for ln in rep["results"].splitlines() if ln.startswith("| nbdi/Maze40-v0")][0]
@@ -305,6 +327,8 @@ def test_report_mean_and_confidence_interval(tmp_path):
     assert f"{f.mean():.2f} +- {f.std():.2f}" in row
     # the evaluations after half the steps (1500: 1 - final, 2000: final) average to 0.5 in every seed
     assert "2nd-half evals 0.50 +- 0.00" in row
+    # the sampled policy's evaluation (eval_policy both): final and second half
+    assert f"sampled policy {(f / 2).mean():.2f} +- {(f / 2).std():.2f}, 2nd half {(0.25 + f / 2).mean() / 2:.2f}" in row
     x, mean, half = curves([load_run(p) for p in paths], "eval_success")
     assert x.tolist() == [1000, 1500, 2000] and mean[2] == pytest.approx(f.mean())
     assert half[2] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)

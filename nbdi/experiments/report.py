@@ -84,7 +84,8 @@ def summarise_group(runs: list[dict]) -> dict:
     horizon_steps = min(_num(r["rows"][-1]["env_steps"]) for r in runs)
     has_success = any(np.isfinite(_series(r["rows"], "eval_success")).any() for r in runs)
     metric = "eval_success" if has_success else "eval_return"
-    finals, trains, late_evals = [], [], []
+    sampled_metric = metric.replace("eval_", "eval_sample_")  # eval_policy both
+    finals, trains, late_evals, sampled_finals, sampled_late = [], [], [], [], []
     bins_total: dict[str, float] = {}
     n_choices = 0.0
     for r in runs:
@@ -94,6 +95,10 @@ def summarise_group(runs: list[dict]) -> dict:
         # every evaluation of the second half: less noisy than the final one alone (8 episodes)
         ev = _series(rows, metric)[_fresh_evaluations(steps, r["cfg"]) & (steps > 0.5 * horizon_steps)]
         late_evals.append(float(np.nanmean(ev)) if np.isfinite(ev).any() else math.nan)
+        if sampled_metric in rows[-1]:
+            sampled_finals.append(_num(rows[-1][sampled_metric]))
+            sev = _series(rows, sampled_metric)[_fresh_evaluations(steps, r["cfg"]) & (steps > 0.5 * horizon_steps)]
+            sampled_late.append(float(np.nanmean(sev)) if np.isfinite(sev).any() else math.nan)
         late = steps > 0.9 * horizon_steps
         series = _series(rows, "success" if has_success else "return")
         tr = series[late]
@@ -116,7 +121,17 @@ def summarise_group(runs: list[dict]) -> dict:
             "finals": [float(x) for x in f], "train_late_mean": float(np.nanmean(trains)),
             "late_eval_mean": float(np.nanmean(late_evals)), "late_eval_std": float(np.nanstd(late_evals)),
             "skill_lengths": {k: v / n_choices for k, v in bins_total.items()} if n_choices else {},
-            "runs": [str(r["path"]) for r in runs]}
+            "runs": [str(r["path"]) for r in runs], **_sampled_summary(sampled_finals, sampled_late, len(runs))}
+
+
+def _sampled_summary(finals: list[float], late: list[float], n_runs: int) -> dict:
+    """The sampled policy's evaluation (``eval_policy: both``), when every run has it."""
+    if len(finals) != n_runs or not n_runs:
+        return {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return {"sampled_final_mean": float(np.nanmean(finals)), "sampled_final_std": float(np.nanstd(finals)),
+                "sampled_late_eval_mean": float(np.nanmean(late))}
 
 
 def curves(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -185,7 +200,10 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
             s = table.get(f"{e}|{m}")
             cells.append("" if s is None else f"{s['final_mean']:.2f} +- {s['final_std']:.2f} "
                          f"(2nd-half evals {s['late_eval_mean']:.2f} +- {s['late_eval_std']:.2f}; "
-                         f"train {s['train_late_mean']:.2f}; n={s['seeds']}, {s['env_steps']:.0f} steps)")
+                         f"train {s['train_late_mean']:.2f}; "
+                         + (f"sampled policy {s['sampled_final_mean']:.2f} +- {s['sampled_final_std']:.2f}, "
+                            f"2nd half {s['sampled_late_eval_mean']:.2f}; " if "sampled_final_mean" in s else "")
+                         + f"n={s['seeds']}, {s['env_steps']:.0f} steps)")
         metric = next((table[f"{e}|{m}"]["metric"] for m in methods if f"{e}|{m}" in table), "")
         lines.append(f"| {e}, {metric.replace('eval_', '')} | " + " | ".join(cells) + " |")
     bins = [f"skill_len_{a}_{b}" for a, b in SKILL_LENGTH_TABLE] + ["short"]

@@ -25,6 +25,7 @@ import torch
 
 from ..config import require_ranges
 from ..defaults import SKILL_LENGTH_TABLE, env_family
+from ..seeding import derive_seed
 from .collector import EnvBatch, SMDPCollector, split_obs
 from .executor import RolloutPolicy, check_backend, make_skill_executor
 from .replay import ReplayBuffer
@@ -56,10 +57,12 @@ class RLConfig:
     log_interval: int = 10_000
     eval_interval: int = 50_000
     eval_episodes: int = 8
-    # the evaluation policy: "mean" (deterministic: the policy's mean choice) or "sample" (as in
-    # training). For NBDI skills the mean z can be atypical of the posteriors the decoder was
-    # trained on, and its termination head then fires at most steps (`nbdi skills probe --z mean`)
-    eval_policy: str = "mean"
+    # the evaluation policy: "mean" (deterministic: the policy's mean choice), "sample" (as in
+    # training) or "both": eval_return / eval_success from the mean, eval_sample_return /
+    # eval_sample_success from samples, on the same episodes. For NBDI skills the mean z can be
+    # atypical of the posteriors the decoder was trained on, and its termination head then fires at
+    # most steps (`nbdi skills probe --z mean`)
+    eval_policy: str = "both"
     checkpoint_interval: int = 50_000
     threads: int = 0
     # the rollouts' forward passes (skill decoder, policy, prior): "torch" (exactly
@@ -117,12 +120,11 @@ class Learner:
     """Everything of one run that a checkpoint holds; built from an :class:`RLConfig`."""
 
     def __init__(self, cfg: RLConfig):
-        from ..seeding import derive_seed
 
         if cfg.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{cfg.method}'")
-        if cfg.eval_policy not in ("mean", "sample"):
-            raise ValueError(f"eval_policy must be mean or sample, got '{cfg.eval_policy}'")
+        if cfg.eval_policy not in ("mean", "sample", "both"):
+            raise ValueError(f"eval_policy must be mean, sample or both, got '{cfg.eval_policy}'")
         check_backend(cfg.executor)  # before the environments are built
         self.cfg = cfg
         make = make_env_fn(cfg)
@@ -198,7 +200,19 @@ class Learner:
     # ------------------------------------------------------------------ evaluation
     def evaluate(self) -> dict[str, float]:
         """One episode per evaluation environment (fresh seeds each time), with the policy's mean
-        (``eval_policy: mean``, the default) or sampled choices."""
+        choices (``eval_policy: mean``), sampled ones (``sample``) or both on the same episodes
+        (``both``, the default: the sampled figures under ``eval_sample_*``)."""
+        if self.cfg.eval_policy != "both":
+            return self._evaluate(deterministic=self.cfg.eval_policy == "mean")
+        # the sampled episodes draw from a stream of their own, so that training goes exactly as
+        # with eval_policy: mean (whose evaluation draws nothing)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(derive_seed(self.cfg.seed, "sampled-eval", self.env_steps))
+            sampled = self._evaluate(deterministic=False)
+        return {**self._evaluate(deterministic=True),
+                **{k.replace("eval_", "eval_sample_"): v for k, v in sampled.items()}}
+
+    def _evaluate(self, deterministic: bool) -> dict[str, float]:
         col = SMDPCollector(self.eval_envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
                             choice_dim=self.collector.choice.shape[1], preprocess=self.preprocess)
         col.reset(episode_offset=self.env_steps)  # a new set of episodes for every evaluation
@@ -208,8 +222,7 @@ class Learner:
         while not done.all():
             idx = np.flatnonzero(col.need_choice)
             if len(idx):
-                col.set_choices(idx, self.choose(idx, col.state, col.view,
-                                                 deterministic=self.cfg.eval_policy == "mean"))
+                col.set_choices(idx, self.choose(idx, col.state, col.view, deterministic=deterministic))
             before = len(col.stats.returns)
             col.step()
             for j in range(before, len(col.stats.returns)):
@@ -322,7 +335,9 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     losses: dict[str, list[float]] = {}
     t0, steps0, upd0 = time.perf_counter(), learner.env_steps, learner.sac.updates
     last_log, ep_seen = learner.env_steps, 0
-    last_eval = {"eval_return": math.nan, "eval_success": math.nan}
+    last_eval = {k: math.nan for k in ("eval_return", "eval_success")}
+    if cfg.eval_policy == "both":
+        last_eval.update({"eval_sample_return": math.nan, "eval_sample_success": math.nan})
     bar = progress_bar(total=cfg.steps, desc=f"rl {cfg.method}", unit="step", disable=not progress,
                        initial=learner.env_steps)
     while learner.env_steps < cfg.steps:
