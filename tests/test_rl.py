@@ -328,7 +328,8 @@ def test_report_mean_and_confidence_interval(tmp_path):
     # the evaluations after half the steps (1500: 1 - final, 2000: final) average to 0.5 in every seed
     assert "2nd-half evals 0.50 +- 0.00" in row
     # the sampled policy's evaluation (eval_policy both): final and second half
-    assert f"sampled policy {(f / 2).mean():.2f} +- {(f / 2).std():.2f}, 2nd half {(0.25 + f / 2).mean() / 2:.2f}" in row
+    late = (0.25 + f / 2).mean() / 2
+    assert f"sampled policy {(f / 2).mean():.2f} +- {(f / 2).std():.2f}, 2nd half {late:.2f}" in row
     x, mean, half = curves([load_run(p) for p in paths], "eval_success")
     assert x.tolist() == [1000, 1500, 2000] and mean[2] == pytest.approx(f.mean())
     assert half[2] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
