@@ -208,3 +208,27 @@ def test_label_decision_points_follows_its_config():
     for bad in ({"segmentation": "median"}, {"max_skill_length": 0}, {"percentile": 120.0}):
         with pytest.raises(ValueError):
             LabelConfig(**bad)
+
+
+def test_label_and_score_files_validated_before_publish(tmp_path):
+    """A labels / scores file whose rows do not match its episode index is never published: the
+    error names the destination and a file already there is left as it was."""
+    from nbdi.data import DatasetError
+    from nbdi.novelty.io import read_labels, read_scores, write_labels, write_scores
+
+    nov = np.array([0, 9, 0, 0, 9, 0, np.nan])
+    starts, lengths = np.array([0, 7]), np.array([7, 7])
+    seg = segment(np.concatenate([nov, nov]), starts, lengths, 1.0, 30)
+    summary = summarise(seg, 1.0, None, 30, "state_action", "threshold")
+    good = write_labels(tmp_path / "labels.h5", np.concatenate([nov, nov]), starts, lengths, seg, summary)
+    before = good.read_bytes()
+    with pytest.raises(DatasetError, match=r"labels\.h5.*steps/novelty has 13 rows, the episode index 14 steps"):
+        write_labels(good, np.concatenate([nov, nov])[:13], starts, lengths, seg, summary)
+    with pytest.raises(DatasetError, match="the episode index is not contiguous"):
+        write_labels(good, np.concatenate([nov, nov]), np.array([0, 6]), lengths, seg, summary)
+    assert good.read_bytes() == before and read_labels(good).skill_length.tolist() == [1, 3, 3, 1, 3, 3]
+    write_scores(tmp_path / "scores.h5", np.zeros(14), starts, lengths, {})
+    with pytest.raises(DatasetError, match=r"scores\.h5.*steps/novelty has 15 rows"):
+        write_scores(tmp_path / "scores.h5", np.zeros(15), starts, lengths, {})
+    assert len(read_scores(tmp_path / "scores.h5")[0]) == 14
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["labels.h5", "scores.h5"]  # no temporary left

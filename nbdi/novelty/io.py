@@ -61,11 +61,37 @@ def _write_common(f, novelty, starts, lengths, fmt, summary, data, model):
     f.create_dataset("episodes/lengths", data=np.asarray(lengths, dtype=np.int64))
 
 
+def check_written(tmp: Path, target: str | Path) -> None:
+    """Read a just-written scores / labels file back before it is published: every per-step array
+    has one row per step of the episode index, the index is contiguous, and each skill lies inside
+    its episode. ``DatasetError`` naming ``target`` (the file is then not published)."""
+    def fail(what: str):
+        raise DatasetError(f"not written: {what}", path=target)
+
+    with h5py.File(tmp, "r") as f:
+        starts, lengths = f["episodes/starts"][...], f["episodes/lengths"][...]
+        n = int(lengths.sum())
+        if len(starts) != len(lengths) or (lengths < 0).any() or \
+                not np.array_equal(starts, np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(starts.dtype)):
+            fail("the episode index is not contiguous (starts must be the running sum of the lengths)")
+        for key in ("steps/novelty", "steps/decision_point", "steps/termination"):
+            if key in f and len(f[key]) != n:
+                fail(f"{key} has {len(f[key])} rows, the episode index {n} steps")
+        if "skills/episode" in f:
+            ep, start, length = f["skills/episode"][...], f["skills/start"][...], f["skills/length"][...]
+            if not len(ep) == len(start) == len(length) == len(f["skills/ended_by_rule"]):
+                fail("the skills/ arrays differ in length")
+            if len(ep) and ((ep < 0).any() or (ep >= len(lengths)).any() or (start < 0).any()
+                            or (length < 1).any() or (start + length > lengths[np.clip(ep, 0, len(lengths) - 1)]).any()):
+                fail("a skill lies outside its episode")
+
+
 def write_scores(path: str | Path, novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, summary: dict,
                  data: str = "", model: str = "") -> Path:
     with atomic_path(path, suffix=".h5.tmp") as tmp:
         with h5py.File(tmp, "w") as f:
             _write_common(f, novelty, starts, lengths, "novelty-scores", summary, data, model)
+        check_written(tmp, path)
     return Path(path)
 
 
@@ -81,6 +107,7 @@ def write_labels(path: str | Path, novelty: np.ndarray, starts: np.ndarray, leng
             f.create_dataset("skills/start", data=np.concatenate(seg.skill_starts))
             f.create_dataset("skills/length", data=np.concatenate(seg.skill_lengths))
             f.create_dataset("skills/ended_by_rule", data=np.concatenate(seg.ended_by_rule))
+        check_written(tmp, path)
     return Path(path)
 
 
