@@ -81,8 +81,9 @@ def check_written(tmp: Path, target: str | Path) -> None:
             ep, start, length = f["skills/episode"][...], f["skills/start"][...], f["skills/length"][...]
             if not len(ep) == len(start) == len(length) == len(f["skills/ended_by_rule"]):
                 fail("the skills/ arrays differ in length")
+            episode_length = lengths[np.clip(ep, 0, len(lengths) - 1)] if len(lengths) else ep
             if len(ep) and ((ep < 0).any() or (ep >= len(lengths)).any() or (start < 0).any()
-                            or (length < 1).any() or (start + length > lengths[np.clip(ep, 0, len(lengths) - 1)]).any()):
+                            or (length < 1).any() or (start + length > episode_length).any()):
                 fail("a skill lies outside its episode")
 
 
