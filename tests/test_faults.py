@@ -227,3 +227,46 @@ def test_an_interrupted_convert_stops_and_leaves_nothing(tmp_path, sig):
     assert time.time() - sent < 1.5, "the command took more than a second to stop"
     assert proc.returncode != 0 and "interrupted" in err and "Traceback" not in err
     assert not dst.exists() and not list(tmp_path.glob(".out.h5.*"))
+
+
+def _d4rl_file(path: Path, n: int = 1500, length: int = 50) -> Path:
+    rng = np.random.default_rng(0)
+    with h5py.File(path, "w") as f:
+        f["observations"] = rng.standard_normal((n * length, 60)).astype(np.float32)
+        f["actions"] = rng.standard_normal((n * length, 9)).astype(np.float32)
+        timeouts = np.zeros(n * length, bool)
+        timeouts[length - 1::length] = True
+        f["timeouts"] = timeouts
+    return path
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.15, 0.4])
+def test_a_killed_convert_reruns_to_the_same_file(tmp_path, delay):
+    """kill -9 at several points of `nbdi data convert` over an existing good file (--overwrite):
+    the destination is untouched until the rename; the rerun (same command) removes the killed
+    writer's temporary file and writes the same data as an uninterrupted conversion."""
+    import signal
+    import time
+
+    src = _d4rl_file(tmp_path / "d4rl.hdf5")
+    dst, ref = tmp_path / "out.h5", tmp_path / "ref.h5"
+    assert nbdi("data", "convert", src, ref).returncode == 0
+    good = _native(dst).read_bytes()
+    proc = subprocess.Popen([sys.executable, "-m", "nbdi", "data", "convert", str(src), str(dst), "--overwrite"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while not list(tmp_path.glob(".out.h5.*")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.01)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    if proc.returncode == 0:
+        pytest.skip("the conversion finished before it could be killed")
+    assert dst.read_bytes() == good  # a killed convert leaves the destination as it was
+    leftovers = list(tmp_path.glob(".out.h5.*"))
+    r = nbdi("data", "convert", src, dst, "--overwrite")
+    assert r.returncode == 0, r.stderr[-1500:]
+    assert not any(p.exists() for p in leftovers)
+    with h5py.File(dst) as a, h5py.File(ref) as b:
+        for key in ("steps/observations", "steps/actions", "episodes/lengths", "episodes/starts"):
+            np.testing.assert_array_equal(a[key][...], b[key][...])

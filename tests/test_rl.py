@@ -235,6 +235,9 @@ def test_resume_after_sigkill(tmp_path):
     assert episodes == sorted(episodes) and episodes[-1] >= 12
     assert "resumed at" in (run / "log.txt").read_text()
     assert len(list((run / "checkpoints").glob("replay_*.npz"))) == 1
+    # rows between evaluations carry the last one on, across the resume too
+    evals = [r["eval_return"] for r in rows]
+    assert evals[0] == "nan" and all(e != "nan" for e in evals[1:]), evals
 
 
 def test_bad_method_and_skills(tmp_path, capsys):

@@ -8,7 +8,9 @@ are done. Every ``log_interval`` env steps a row goes to ``metrics.csv`` (and Te
 ``RUN/tb``); every ``eval_interval`` the deterministic policy is evaluated on fresh episodes;
 every ``checkpoint_interval`` the learner, the replay buffer and all RNG states are saved, so a
 run killed at any moment and restarted with ``--resume`` continues from the last checkpoint and
-ends at the same env-step count (episodes in flight at the checkpoint are restarted).
+ends at the same env-step count with the same metric rows. Episodes in flight at the checkpoint
+are restarted (an environment's state cannot be saved in general), so the numbers after the
+checkpoint differ from an uninterrupted run's.
 """
 
 from __future__ import annotations
@@ -338,6 +340,9 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     last_eval = {k: math.nan for k in ("eval_return", "eval_success")}
     if cfg.eval_policy == "both":
         last_eval.update({"eval_sample_return": math.nan, "eval_sample_success": math.nan})
+    previous = read_metrics(run.path) if learner.env_steps else []
+    if previous:  # a resumed run's rows carry the last evaluation on, as the uninterrupted run's do
+        last_eval.update({k: float(previous[-1][k]) for k in last_eval if previous[-1].get(k) not in (None, "")})
     bar = progress_bar(total=cfg.steps, desc=f"rl {cfg.method}", unit="step", disable=not progress,
                        initial=learner.env_steps)
     while learner.env_steps < cfg.steps:
