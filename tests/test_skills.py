@@ -392,6 +392,39 @@ def test_nbdi_model_without_decision_points_trains_as_spirl():
             assert float(nbdi.termination_net[0].weight.grad.abs().sum()) > 0
 
 
+def test_rung_two_fits_exactly_as_spirl(primitives, tmp_path):
+    """The kitchen ladder's rung 2 end to end: `nbdi skills fit --mode nbdi` with no decision point
+    (every label 0) and SPiRL's segments (``end_cut_segments: false``) trains exactly as
+    ``--mode spirl`` from the same seed: the same held-out numbers every epoch and the same
+    posterior, decoder and prior weights at the end. Only the termination head is extra."""
+    from nbdi.novelty.labels import segment, summarise
+    from nbdi.skills.train import LoadedSkills
+
+    data, _, root = primitives
+    from nbdi.data import load_dataset
+
+    d = load_dataset(data)
+    none = np.zeros(int(d.lengths.sum()))
+    seg = segment(none, d.starts, d.lengths, 0.5, 10)
+    labels = write_labels(tmp_path / "none.h5", none, d.starts, d.lengths, seg,
+                          summarise(seg, 0.5, None, 10, "state_action", "threshold"))
+    common = dict(data=str(data), epochs=2, steps_per_epoch=20, max_skill_length=10, seed=5,
+                  model=SkillModelConfig(precision="fp32"))
+    fit_skills(SkillFitConfig(mode="spirl", **common), tmp_path / "spirl", progress=False)
+    fit_skills(SkillFitConfig(mode="nbdi", labels=str(labels), end_cut_segments=False, **common),
+               tmp_path / "nbdi", progress=False)
+    from nbdi.runs import read_metrics
+
+    for a, b in zip(read_metrics(tmp_path / "spirl"), read_metrics(tmp_path / "nbdi")):
+        for k in ("train_rec", "train_kl", "train_prior", "val_rec", "val_kl", "val_prior", "val_action_mse"):
+            assert a[k] == b[k], (k, a[k], b[k])
+    spirl, nbdi = LoadedSkills.load(tmp_path / "spirl").model, LoadedSkills.load(tmp_path / "nbdi").model
+    theirs = dict(nbdi.named_parameters())
+    for name, p in spirl.named_parameters():
+        q = theirs[name][:, :-1] if name == "lstm.weight_ih_l0" else theirs[name]
+        assert torch.equal(p, q), name
+
+
 def test_termination_heads_and_old_checkpoints():
     """``detached``: the logit on the decoder's last layer, trained on its own row only; the
     outputs are the decoder's either way. Checkpoints saved before ``termination_head`` load with

@@ -20,8 +20,9 @@ ran), ``rewards`` (+1 per subtask of the episode's own list completed in its ord
 ``terminals``/``truncations``, ``tasks_done`` (per subtask in ``ALL_TASKS`` order, whether its
 elements are at the goal after the step) and ``completed_tasks`` (whether it has counted, in the
 episode's order, by then). Metadata per episode: the task list, the style, the noise's std,
-success, length. Episodes run in parallel processes and are written in order, so the dataset
-does not depend on the number of workers.
+success, length. Episodes run in chunks (``chunk``) in parallel processes and are written in
+order; each chunk solves the expert's home postures anew, so the dataset does not depend on the
+number of workers (tested).
 """
 
 from __future__ import annotations
@@ -167,8 +168,9 @@ def _collect_chunk(args) -> list[tuple[dict, dict, dict]]:
     cfg = KitchenCollectConfig(**cfg_dict)
     from ..envs.kitchen import KitchenTaskEnv
     from ..seeding import derive_seed
-    from .kitchen_expert import Style
+    from .kitchen_expert import Style, forget_home_postures
 
+    forget_home_postures()  # so that the chunk's episodes do not depend on the chunks run before it
     out = []
     envs: dict[tuple, KitchenTaskEnv] = {}
     for i in range(start, start + n):

@@ -359,6 +359,14 @@ NEUTRAL = np.array([0.148, -1.55, 1.844, -2.477, 0.26, 0.713, 1.595])  # the sta
 _HOMES: dict[str, tuple[np.ndarray, bool]] = {}
 
 
+def forget_home_postures() -> None:
+    """Solve every task's home posture anew from the next episode on. The posture is solved
+    from the state of the first episode that needs it (objects settle a little differently in
+    each), so a collection clears the cache at the start of every chunk of episodes: its dataset
+    then depends on the seed and the chunk size, not on which process ran which chunk."""
+    _HOMES.clear()
+
+
 def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], *, near: np.ndarray,
                  free_axis: Optional[np.ndarray] = None, tries: int = 40, margin: float = 0.1,
                  seed: int = 0) -> tuple[np.ndarray, tuple]:
@@ -391,8 +399,8 @@ def home(ctrl: Controller, task: str, waypoints: Sequence[tuple],
          free_axis: Optional[np.ndarray] = None) -> tuple[np.ndarray, bool]:
     """The task's home posture (IK for its first waypoint, from which the rest can be followed)
     and whether the grasp is taken flipped (fingers swapped: a half turn about the approach axis,
-    which can keep the wrist away from its limits). Solved once per process: the initial state
-    is fixed, so the posture is too."""
+    which can keep the wrist away from its limits). Solved once and cached (see
+    :func:`forget_home_postures`)."""
     if task not in _HOMES:
         qpos = ctrl.data.qpos.copy()
         plain = find_posture(ctrl.kin, qpos, waypoints, near=NEUTRAL, free_axis=free_axis)

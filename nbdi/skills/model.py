@@ -93,17 +93,29 @@ class SkillModel(nn.Module):
         nz = cfg.latent_dim
         self.dec_obs = ObsEncoder(state_dim, image_shape, list(cfg.conv_channels), cfg.image_features)
         self.prior_obs = ObsEncoder(state_dim, image_shape, list(cfg.conv_channels), cfg.image_features)
-        # the posterior reads the same per-step observation features as the decoder
-        self.lstm = nn.LSTM(self.dec_obs.out_dim + action_dim + (1 if termination else 0), cfg.lstm_hidden,
-                            num_layers=1, batch_first=True)
+        # the posterior reads the same per-step observation features as the decoder (and beta)
+        self.lstm = nn.LSTM(self.dec_obs.out_dim + action_dim, cfg.lstm_hidden, num_layers=1, batch_first=True)
         self.post_head = nn.Linear(cfg.lstm_hidden, 2 * nz)
         on_decoder = termination and cfg.termination_head != "separate"
         self.decoder = mlp(nz + self.dec_obs.out_dim, cfg.decoder_hidden, cfg.decoder_layers,
                            action_dim + (1 if on_decoder else 0))
         self.prior = mlp(self.prior_obs.out_dim, cfg.prior_hidden, cfg.prior_layers, 2 * nz)
-        # built last, so that the other networks start from the same weights as SPiRL's
+        # NBDI's own weights are drawn last (the LSTM's beta input column, the termination head), so
+        # that every other weight starts as SPiRL's for the same seed: with no decision point (beta
+        # all 0) and SPiRL's segments, NBDI's model then trains exactly as SPiRL's (tested)
+        if termination:
+            self._add_lstm_input()
         self.termination_net = (mlp(nz + self.dec_obs.out_dim, cfg.termination_hidden, cfg.termination_layers, 1)
                                 if termination and not on_decoder else None)
+
+    def _add_lstm_input(self) -> None:
+        """One more input column of the posterior LSTM, initialised as nn.LSTM initialises it."""
+        w = self.lstm.weight_ih_l0
+        bound = 1.0 / self.cfg.lstm_hidden ** 0.5
+        column = torch.empty(w.shape[0], 1).uniform_(-bound, bound)
+        self.lstm.weight_ih_l0 = nn.Parameter(torch.cat([w.detach(), column], dim=1))
+        self.lstm.input_size += 1
+        self.lstm.flatten_parameters()
 
     # ------------------------------------------------------------------ pieces
     def posterior(self, obs_feats: torch.Tensor, actions: torch.Tensor, beta: Optional[torch.Tensor],

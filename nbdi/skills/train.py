@@ -26,6 +26,7 @@ from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
 from ..precision import resolve_precision
 from .data import SkillData, fixed_segments, nbdi_segments
+from ..seeding import derive_seed
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
@@ -179,6 +180,9 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         image_shape = (hh, ww, cc * cfg.frame_stack)
     state_dim, action_dim = data.states.shape[1], data.actions.shape[1]
     model = SkillModel(model_cfg, state_dim, action_dim, termination=cfg.mode == "nbdi", image_shape=image_shape)
+    # training's noise (posterior samples) from a stream of its own: NBDI's extra weights drew more
+    # numbers than SPiRL's, and SPiRL's run should not depend on that (the ladder's rung 2, tested)
+    torch.manual_seed(derive_seed(cfg.seed, "skills-training-noise"))
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)  # fused: one kernel for all parameters
     steps_per_epoch = cfg.steps_per_epoch or max(1, len(train_seg[0]) // cfg.batch_size)
     saved = dataclasses.replace(cfg, model=model_cfg, obs=obs_kind, max_skill_length=h)
@@ -235,6 +239,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
             n_steps += nv
         model.train()
         res = {k: sums[k] / n_seg for k in ("loss", "rec", "kl", "prior", "prior_nll")}
+        res["skill_loss"] = res["rec"] + model.cfg.alpha * res["kl"] + res["prior"]  # the loss less termination
         res["action_mse"] = sums["action_mse"] / max(1, n_steps)
         if preds:
             p, r, f = _prf(np.concatenate(preds), np.concatenate(trues))
@@ -268,7 +273,11 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
             row[f"val_{k}"] = val.get(k, float("nan"))
         row["elapsed_s"] = state["elapsed_s"] = time.perf_counter() - t0
         run.log_metrics(row)
-        score = val.get("loss", row["train_loss"])
+        # the checkpoint: the best held-out loss of the skills (reconstruction and KLs), so that a
+        # separate termination head does not pick the skills' epoch; with the logit on the decoder
+        # (termination_head shared / detached) its loss is part of the skills', as it always was
+        separate = model.termination_net is not None
+        score = val.get("skill_loss" if separate else "loss", row["train_loss"])
         if score < state["best_val"]:
             state["best_val"] = score
             save(best_path, with_opt=False)
