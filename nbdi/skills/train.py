@@ -25,8 +25,8 @@ from ..data import DatasetError, load_dataset
 from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
 from ..precision import resolve_precision
-from .data import SkillData, fixed_segments, nbdi_segments
 from ..seeding import derive_seed
+from .data import SkillData, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
