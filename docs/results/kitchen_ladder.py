@@ -44,6 +44,31 @@ def bootstrap_interval(x: np.ndarray, n: int = 10_000, seed: int = 0) -> tuple[f
     return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
+def held_out(out: Path, rung: str, seeds: str) -> tuple[float, ...]:
+    """Held-out action MSE, posterior KL, prior NLL and termination F1 at the checkpoint `nbdi
+    skills fit` kept (its best epoch), and the probe's termination rate and mean executed skill
+    length; each averaged over the seeds."""
+    import json
+
+    figures = []
+    for seed in [int(s) for s in seeds.split(",")]:
+        name = f"rung{rung.split()[0]}_s{seed}"
+        with open(out / f"skills_{name}" / "metrics.csv", newline="") as f:
+            epochs = [r for r in csv.DictReader(f) if r.get("val_loss")]
+        key = "val_skill_loss" if epochs[0].get("val_skill_loss") not in (None, "", "nan") else "val_loss"
+        best = min(epochs, key=lambda r: float(r[key]))
+        probe = json.loads((out / f"probe_{name}" / "probe.json").read_text())
+        figures.append([float(best[k]) if best[k] not in ("", "nan") else math.nan for k in
+                        ("val_action_mse", "val_kl", "val_prior_nll", "val_termination_f1")]
+                       + [probe["termination_rate"], probe["skill_len_mean"]])
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return tuple(float(v) for v in np.nanmean(np.asarray(figures), 0))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="runs/kitchen_ladder")
@@ -102,13 +127,18 @@ def main() -> None:
                 returns += [float(r["return"]) for r in csv.DictReader(f)]
         x = np.asarray(returns)
         lo, hi = bootstrap_interval(x)
-        rows.append((rung, len(x), x.mean(), lo, hi, float((x >= 1).mean())))
+        rows.append((rung, len(x), x.mean(), lo, hi, float((x >= 1).mean()), *held_out(out, rung, args.seeds)))
     print(f"{args.episodes} demonstrations, {args.epochs} epochs, seeds {args.seeds}, "
-          f"{args.probe_episodes} probe episodes per model (95 % bootstrap intervals)")
-    print("| rung | probe episodes | subtasks per episode, mean [95 %] | episodes with >= 1 subtask |")
-    print("|---|---|---|---|")
-    for rung, n, mean, lo, hi, frac in rows:
-        print(f"| {rung} | {n} | {mean:.3f} [{lo:.3f}, {hi:.3f}] | {frac:.1%} |")
+          f"{args.probe_episodes} probe episodes per model (95 % bootstrap intervals); held-out figures at "
+          "each model's checkpoint, averaged over the seeds; closed-loop termination rate and skill length "
+          "from the probe")
+    print("| rung | probe episodes | subtasks per episode, mean [95 %] | episodes with >= 1 subtask | action MSE "
+          "| posterior KL | prior NLL | termination F1 | closed-loop termination rate | mean skill length |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for rung, n, mean, lo, hi, frac, mse, kl, nll, f1, rate, length in rows:
+        f1_text = "-" if math.isnan(f1) else f"{f1:.2f}"
+        print(f"| {rung} | {n} | {mean:.3f} [{lo:.3f}, {hi:.3f}] | {frac:.1%} | {mse:.4f} | {kl:.2f} | {nll:.2f} "
+              f"| {f1_text} | {rate:.1%} | {length:.1f} |")
     if math.isnan(rows[0][2]):
         sys.exit(1)
 

@@ -268,7 +268,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         val = validate()
         row = {"epoch": state["epoch"], "step": state["epoch"] * steps_per_epoch}
         row.update({f"train_{k}": v / steps_per_epoch for k, v in sums.items()})
-        for k in ("loss", "rec", "kl", "prior", "action_mse", "prior_nll", "termination_precision",
+        for k in ("loss", "skill_loss", "rec", "kl", "prior", "action_mse", "prior_nll", "termination_precision",
                   "termination_recall", "termination_f1"):
             row[f"val_{k}"] = val.get(k, float("nan"))
         row["elapsed_s"] = state["elapsed_s"] = time.perf_counter() - t0
