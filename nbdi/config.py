@@ -164,6 +164,14 @@ def apply_override(cfg: C, override: str) -> C:
     return from_dict(type(cfg), data)
 
 
+def yaml_problem(exc: yaml.YAMLError) -> str:
+    """A YAML parse error on one line: what is wrong and where (PyYAML's message spans several)."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{where}"
+
+
 def load_config(cls: type[C], path: str | Path | None = None, overrides: Iterable[str] = ()) -> C:
     """Defaults of ``cls``, then the YAML file at ``path`` (if any), then ``overrides``."""
     cfg = cls()
@@ -174,7 +182,7 @@ def load_config(cls: type[C], path: str | Path | None = None, overrides: Iterabl
         except FileNotFoundError:
             raise ConfigError(f"{p}: config file not found") from None
         except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({exc})") from None
+            raise ConfigError(f"{p}: not valid YAML ({yaml_problem(exc)})") from None
         if not isinstance(data, dict):
             raise ConfigError(f"{p}: expected a mapping at the top level, found {type(data).__name__}")
         try:

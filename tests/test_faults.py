@@ -270,3 +270,16 @@ def test_a_killed_convert_reruns_to_the_same_file(tmp_path, delay):
     with h5py.File(dst) as a, h5py.File(ref) as b:
         for key in ("steps/observations", "steps/actions", "episodes/lengths", "episodes/starts"):
             np.testing.assert_array_equal(a[key][...], b[key][...])
+
+
+def test_invalid_yaml_config_is_one_line(tmp_path):
+    """A config file that is not valid YAML (to any command, and to the pipeline): exit 2, one line
+    naming the file, the problem and where."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("a: 1\n b: 2\n")
+    for argv in (("novelty", "fit", "--config", bad, "--data", tmp_path / "x.h5", "--out", tmp_path / "o"),
+                 ("pipeline", bad)):
+        r = nbdi(*argv)
+        lines = error_lines(r)
+        assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, lines
+        assert "bad.yaml: not valid YAML (mapping values are not allowed here at line 2, column 3)" in lines[0]
