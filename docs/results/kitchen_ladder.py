@@ -9,6 +9,8 @@ Rungs (SPiRL's model and NBDI's differ in the termination input and head, and in
   1. spirl H10                      fixed 10-step windows, no termination head
   2. nbdi H10, no decision points   every label 0 (threshold above every novelty): segments cut
                                     only by H and the episode end; probed with the head ignored
+  2b. the same on SPiRL's segments  no segment cut short by the episode's end: SPiRL's model
+                                    exactly (tests/test_skills.py), so rung 1's numbers
   3. nbdi H10, decision points      the data's p97 decision points
   4. nbdi H30, decision points      the paper's setting
   5. spirl H30
@@ -28,6 +30,9 @@ import numpy as np
 RUNGS = {
     "1 spirl H10": {"mode": "spirl", "h": 10, "labels": None, "termination": "threshold"},
     "2 nbdi H10, no decision points, head ignored": {"mode": "nbdi", "h": 10, "labels": "none", "termination": "never"},
+    # rung 2 on SPiRL's segments (none cut short by the episode's end): SPiRL's model exactly
+    "2b nbdi H10, no decision points, no episode-end segments, head ignored": {
+        "mode": "nbdi", "h": 10, "labels": "none", "termination": "never", "set": ["end_cut_segments=false"]},
     "3 nbdi H10, decision points": {"mode": "nbdi", "h": 10, "labels": "p97", "termination": "threshold"},
     "4 nbdi H30, decision points": {"mode": "nbdi", "h": 30, "labels": "p97", "termination": "threshold"},
     "5 spirl H30": {"mode": "spirl", "h": 30, "labels": None, "termination": "threshold"},
@@ -117,6 +122,7 @@ def main() -> None:
                     argv += ["--labels", str(labels[spec["labels"]])]
                 if spec["mode"] == "nbdi":
                     argv += [a for kv in args.set for a in ("--set", kv)]
+                argv += [a for kv in spec.get("set", []) for a in ("--set", kv)]
                 if (skills / "config.yaml").exists():
                     argv.append("--resume")
                 nbdi(*argv)
