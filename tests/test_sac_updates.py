@@ -21,6 +21,28 @@ GOLDEN = json.loads((Path(__file__).parent / "data" / "sac_golden.json").read_te
 STEPS = 4
 
 
+def skill_model_as_recorded(obs_dim: int, image_shape) -> SkillModel:
+    """The default NBDI skill model with the prior the recorded numbers were made with: the
+    networks drawn from seed 0 in the order the model drew them then (the LSTM's beta column and
+    the termination logit among the others; SkillModel now draws them last)."""
+    from torch import nn
+
+    from nbdi.nets import ObsEncoder, mlp
+
+    cfg = SkillModelConfig()
+    torch.manual_seed(0)
+    dec_obs = ObsEncoder(obs_dim, image_shape, list(cfg.conv_channels), cfg.image_features)
+    prior_obs = ObsEncoder(obs_dim, image_shape, list(cfg.conv_channels), cfg.image_features)
+    nn.LSTM(dec_obs.out_dim + 9 + 1, cfg.lstm_hidden, num_layers=1, batch_first=True)
+    nn.Linear(cfg.lstm_hidden, 2 * cfg.latent_dim)
+    mlp(cfg.latent_dim + dec_obs.out_dim, cfg.decoder_hidden, cfg.decoder_layers, 9 + 1)
+    prior = mlp(prior_obs.out_dim, cfg.prior_hidden, cfg.prior_layers, 2 * cfg.latent_dim)
+    model = SkillModel(cfg, obs_dim, 9, image_shape=image_shape)
+    model.prior_obs.load_state_dict(prior_obs.state_dict())
+    model.prior.load_state_dict(prior.state_dict())
+    return model
+
+
 def build(case: str, **cfg) -> tuple[SAC, dict]:
     """Pendulum shapes (flat: state 3, action 1) or kitchen shapes (skills: state 60, z 10, the
     default skill model), optionally with 16x16x6 views; every network at its default size."""
@@ -28,7 +50,7 @@ def build(case: str, **cfg) -> tuple[SAC, dict]:
     skills = case.startswith("skill")
     image_shape = (16, 16, 6) if case.endswith("image") else None
     obs_dim, act_dim = (60, 10) if skills else (3, 1)
-    model = SkillModel(SkillModelConfig(), obs_dim, 9, image_shape=image_shape) if skills else None
+    model = skill_model_as_recorded(obs_dim, image_shape) if skills else None
     torch.manual_seed(1)
     sac = SAC(SACConfig(**cfg), obs_dim, act_dim, image_shape, skill_model=model)
     # the log-std clamp active on part of the batch: log-std biases next to its bounds
