@@ -49,6 +49,29 @@ def bootstrap_interval(x: np.ndarray, n: int = 10_000, seed: int = 0) -> tuple[f
     return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
+def demonstrations_score(data: Path, steps: int = 280) -> tuple[float, float]:
+    """What the demonstrations themselves score on the downstream task: the subtasks of
+    microwave -> kettle -> bottom burner -> light switch completed in that order within the
+    task's 280 steps, per episode (mean, fraction with >= 1). A prior that reproduced the data's
+    behaviour exactly would score about this in closed loop."""
+    import h5py
+
+    from nbdi.envs.kitchen import ALL_TASKS, DOWNSTREAM_TASKS
+
+    order = [list(ALL_TASKS).index(t) for t in DOWNSTREAM_TASKS]
+    with h5py.File(data, "r") as f:
+        done, starts, lengths = f["steps/tasks_done"][...], f["episodes/starts"][...], f["episodes/lengths"][...]
+    scores = []
+    for start, n in zip(starts, lengths):
+        counted = 0
+        for row in done[start:start + min(n, steps)]:
+            while counted < len(order) and row[order[counted]]:
+                counted += 1
+        scores.append(counted)
+    x = np.asarray(scores)
+    return float(x.mean()), float((x >= 1).mean())
+
+
 def held_out(out: Path, rung: str, seeds: str) -> tuple[float, ...]:
     """Held-out action MSE, posterior KL, prior NLL and termination F1 at the checkpoint `nbdi
     skills fit` kept (its best epoch), and the probe's termination rate and mean executed skill
@@ -145,6 +168,9 @@ def main() -> None:
         f1_text = "-" if math.isnan(f1) else f"{f1:.2f}"
         print(f"| {rung} | {n} | {mean:.3f} [{lo:.3f}, {hi:.3f}] | {frac:.1%} | {mse:.4f} | {kl:.2f} | {nll:.2f} "
               f"| {f1_text} | {rate:.1%} | {length:.1f} |")
+    mean, frac = demonstrations_score(data)
+    print(f"The demonstrations themselves on the downstream task (first 280 steps): {mean:.3f} subtasks per "
+          f"episode, {frac:.1%} with >= 1")
     if math.isnan(rows[0][2]):
         sys.exit(1)
 
