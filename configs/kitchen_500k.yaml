@@ -7,7 +7,8 @@
 # Skills: NBDI with its separate termination head (H 30), SPiRL (H 10), 10 epochs each.
 # Agents: 500k env steps for the skill agents, 200k for flat SAC (it learns nothing at 100k), 3
 # seeds, delta 5, each evaluation with the mean and the sampled policy on the same 8 episodes.
-# About 2 hours of skill-agent time per pair of runs on 2 cores (two stages at a time).
+# About 3 hours on 2 cores (two stages at a time): data and skills ~35 min, each pair of skill agents
+# ~30 min (the kitchen steps at ~470 env steps/s per process), the three flat SAC runs ~30 min.
 out: runs/kitchen_500k
 collector: kitchen
 collect:
