@@ -2,8 +2,7 @@
 # kitchen task nbdi/KitchenMKBL-v0 (microwave -> kettle -> bottom burner -> light switch).
 #   nbdi pipeline configs/kitchen_500k.yaml      (resumable: rerun the same command after a stop)
 # Data: 600 scripted-expert episodes of 3-4 subtasks in varied orders, never the downstream order,
-# with the collector's defaults: noise injected into the executed arm actions in free space
-# (DART) and random start postures (`nbdi collect kitchen`, docs/skills.md).
+# the clean expert (noise injection did not help the priors at 200 episodes: docs/skills.md).
 # Skills: NBDI with its separate termination head (H 30), SPiRL (H 10), 10 epochs each.
 # Agents: 500k env steps for the skill agents, 200k for flat SAC (it learns nothing at 100k), 3
 # seeds, delta 5, each evaluation with the mean and the sampled policy on the same 8 episodes.

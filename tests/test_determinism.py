@@ -59,7 +59,8 @@ def test_kitchen_collection_independent_of_workers(tmp_path):
     from nbdi.collect.kitchen import KitchenCollectConfig, collect_kitchen
 
     for workers in (1, 2):
-        cfg = KitchenCollectConfig(episodes=2, chunk=1, seed=7, workers=workers, max_tasks=3)
+        cfg = KitchenCollectConfig(episodes=2, chunk=1, seed=7, workers=workers, max_tasks=3,
+                                   action_noise=(0.05, 0.1), start_posture=0.1)
         collect_kitchen(cfg, tmp_path / f"w{workers}.h5", progress=False)
     with h5py.File(tmp_path / "w1.h5") as a, h5py.File(tmp_path / "w2.h5") as b:
         for key in ("steps/observations", "steps/actions", "steps/executed_actions", "episodes/lengths"):

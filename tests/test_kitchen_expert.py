@@ -71,7 +71,7 @@ def test_task_sampler_excludes_the_downstream_order():
 def test_collected_dataset(tmp_path):
     from nbdi.data.formats import load_dataset
 
-    cfg = KitchenCollectConfig(episodes=2, chunk=1, seed=5)
+    cfg = KitchenCollectConfig(episodes=2, chunk=1, seed=5, action_noise=(0.1, 0.15), start_posture=0.15)
     summary = collect_kitchen(cfg, tmp_path / "k.h5", progress=False)
     assert summary["episodes"] == 2 and summary["success_rate"] == 1.0
     ds = load_dataset(tmp_path / "k.h5")
@@ -92,14 +92,13 @@ def test_collected_dataset(tmp_path):
         assert ep["terminals"][-1] and not ep["terminals"][:-1].any()
         # noise injection: the env ran the arm action plus noise while the fingers were open,
         # the expert's own action otherwise; the dataset's actions are the expert's
-        assert 0.0 <= meta["action_noise"] <= 0.15
+        assert 0.1 <= meta["action_noise"] <= 0.15
         executed, actions = ep["executed_actions"], ep["actions"]
         closed = actions[:, 7] <= 0
         np.testing.assert_array_equal(executed[closed], actions[closed])
         np.testing.assert_array_equal(executed[:, 7:], actions[:, 7:])
-        if meta["action_noise"] > 0.02:
-            diff = (executed - actions)[~closed, :7]
-            assert 0.3 * meta["action_noise"] < diff.std() < 1.5 * meta["action_noise"]
+        diff = (executed - actions)[~closed, :7]
+        assert 0.3 * meta["action_noise"] < diff.std() < 1.5 * meta["action_noise"]
     assert (tmp_path / "k.collect" / "summary.json").exists()
 
 

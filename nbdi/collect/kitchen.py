@@ -5,14 +5,17 @@ random order, in the style of D4RL's "mixed" data: the downstream sequence (micr
 bottom burner, light switch, in that order) is never demonstrated. Orders where the hinge door,
 once open, blocks the slide cabinet's handle (slide after hinge) are not drawn. Variety comes
 from the expert: speed, waypoint jitter and random warm-up motions (the env itself starts every
-episode in the same state with tiny observation noise) and from the posture it starts from.
+episode in the same state with tiny observation noise), and optionally from the posture it
+starts from (``start_posture``).
 
-Noise injection (DART, Laskey et al. 2017): while the fingers are open (reaching, moving between
-subtasks) the env executes the expert's arm action plus temporally correlated Gaussian noise (a
-per-episode std drawn from ``action_noise``), and the dataset records the action the expert
-chose, so the demonstrations show the expert recovering from states its clean runs never visit
-(the paper's teleoperated data have such recoveries; a prior learned from clean scripted runs
-drifts off them in closed loop).
+Noise injection (DART, Laskey et al. 2017; off by default, ``action_noise``): while the fingers
+are open (reaching, moving between subtasks) the env executes the expert's arm action plus
+temporally correlated Gaussian noise (a per-episode std drawn from ``action_noise``), and the
+dataset records the action the expert chose, so the demonstrations show the expert recovering
+from states its clean runs never visit (the paper's teleoperated data have such recoveries; a
+prior learned from clean scripted runs drifts off them in closed loop). Measured on 200
+episodes, it did not make the priors drive the arm better (docs/skills.md), so the default is
+the clean expert.
 
 Per step the dataset holds ``observations`` (the paper's 30-d state), ``observations59`` (the
 full FrankaKitchen observation), ``actions`` (the expert's), ``executed_actions`` (what the env
@@ -51,12 +54,14 @@ class KitchenCollectConfig:
     speed: tuple[float, float] = (0.8, 1.2)  # the expert's step caps, scaled (uniform range)
     jitter: tuple[float, float] = (0.0, 0.015)  # m, offsets of the approach waypoints
     warmup_steps: tuple[int, int] = (0, 10)  # random smooth motions before the first subtask
-    start_posture: float = 0.15  # rad, std per arm joint of the posture moved to before the first subtask
+    # rad, std per arm joint of a posture moved to before the first subtask (0: none)
+    start_posture: float = 0.0
     # std of the noise added to the executed arm actions while the fingers are open (uniform range
-    # per episode; 0: the clean expert), and its AR(1) step correlation: the noise drifts the arm
-    # rather than shaking it. Noise during grasps and pushes makes the scripts slip (success 4/10
-    # episodes at std 0.1, against 9/10 with the noise in free space only)
-    action_noise: tuple[float, float] = (0.0, 0.15)
+    # per episode; 0: the clean expert, the default), and its AR(1) step correlation: the noise
+    # drifts the arm rather than shaking it. Noise during grasps and pushes makes the scripts slip
+    # (success 4/10 episodes at std 0.1, against 9/10 with the noise in free space only). With
+    # [0, 0.15] and start_posture 0.15 the priors did not drive the arm better (docs/skills.md)
+    action_noise: tuple[float, float] = (0.0, 0.0)
     noise_correlation: float = 0.8
     seed: int = 0
     workers: int = 1
