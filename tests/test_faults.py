@@ -197,6 +197,17 @@ def test_a_killed_collect_restarts_with_the_flag_its_refusal_names(tmp_path):
     assert nbdi(*argv, "--out", out, "--resume").returncode == 0 and out.stat().st_mtime_ns == before
 
 
+def _d4rl_file(path: Path, n: int = 1500, length: int = 50) -> Path:
+    rng = np.random.default_rng(0)
+    with h5py.File(path, "w") as f:
+        f["observations"] = rng.standard_normal((n * length, 60)).astype(np.float32)
+        f["actions"] = rng.standard_normal((n * length, 9)).astype(np.float32)
+        timeouts = np.zeros(n * length, bool)
+        timeouts[length - 1::length] = True
+        f["timeouts"] = timeouts
+    return path
+
+
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_an_interrupted_convert_stops_and_leaves_nothing(tmp_path, sig):
     """SIGINT or SIGTERM in the middle of `nbdi data convert`: the command stops within a second,
@@ -204,15 +215,7 @@ def test_an_interrupted_convert_stops_and_leaves_nothing(tmp_path, sig):
     import signal
     import time
 
-    src, dst = tmp_path / "big.hdf5", tmp_path / "out.h5"
-    rng = np.random.default_rng(0)
-    n, length = 4000, 50
-    with h5py.File(src, "w") as f:
-        f["observations"] = rng.standard_normal((n * length, 60)).astype(np.float32)
-        f["actions"] = rng.standard_normal((n * length, 9)).astype(np.float32)
-        timeouts = np.zeros(n * length, bool)
-        timeouts[length - 1::length] = True
-        f["timeouts"] = timeouts
+    src, dst = _d4rl_file(tmp_path / "big.hdf5", n=4000), tmp_path / "out.h5"
     proc = subprocess.Popen([sys.executable, "-m", "nbdi", "data", "convert", str(src), str(dst)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
@@ -227,17 +230,6 @@ def test_an_interrupted_convert_stops_and_leaves_nothing(tmp_path, sig):
     assert time.time() - sent < 1.5, "the command took more than a second to stop"
     assert proc.returncode != 0 and "interrupted" in err and "Traceback" not in err
     assert not dst.exists() and not list(tmp_path.glob(".out.h5.*"))
-
-
-def _d4rl_file(path: Path, n: int = 1500, length: int = 50) -> Path:
-    rng = np.random.default_rng(0)
-    with h5py.File(path, "w") as f:
-        f["observations"] = rng.standard_normal((n * length, 60)).astype(np.float32)
-        f["actions"] = rng.standard_normal((n * length, 9)).astype(np.float32)
-        timeouts = np.zeros(n * length, bool)
-        timeouts[length - 1::length] = True
-        f["timeouts"] = timeouts
-    return path
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.15, 0.4])
