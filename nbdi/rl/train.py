@@ -5,7 +5,8 @@ gets one (flat SAC before ``learning_starts``: uniform random actions; skill SAC
 which starts as a copy of the prior); one lock-step; finished choices go to the replay buffer;
 ``updates_per_choice`` gradient updates per stored transition once ``learning_starts`` env steps
 are done. Every ``log_interval`` env steps a row goes to ``metrics.csv`` (and TensorBoard,
-``RUN/tb``); every ``eval_interval`` the deterministic policy is evaluated on fresh episodes;
+``RUN/tb``); every ``eval_interval`` the policy is evaluated on fresh episodes (its mean choices
+and, by default, sampled ones on the same episodes);
 every ``checkpoint_interval`` the learner, the replay buffer and all RNG states are saved, so a
 run killed at any moment and restarted with ``--resume`` continues from the last checkpoint and
 ends at the same env-step count with the same metric rows. Episodes in flight at the checkpoint
