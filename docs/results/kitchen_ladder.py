@@ -89,12 +89,11 @@ def held_out(out: Path, rung: str, seeds: str) -> tuple[float, ...]:
         figures.append([float(best[k]) if best[k] not in ("", "nan") else math.nan for k in
                         ("val_action_mse", "val_kl", "val_prior_nll", "val_termination_f1")]
                        + [probe["termination_rate"], probe["skill_len_mean"]])
-    with np.errstate(all="ignore"):
-        import warnings
+    import warnings
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return tuple(float(v) for v in np.nanmean(np.asarray(figures), 0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # F1 is NaN for SPiRL's seeds
+        return tuple(float(v) for v in np.nanmean(np.asarray(figures), 0))
 
 
 def main() -> None:

@@ -71,8 +71,8 @@ class KitchenCollectConfig:
         require_ranges(self, at_least_one=("episodes", "min_tasks", "max_tasks", "max_episode_steps", "workers",
                                            "chunk"), fraction=("noise_correlation",))
         require(self.start_posture >= 0, "start_posture", "a number >= 0", self.start_posture)
-        if not 0.0 <= self.action_noise[0] <= self.action_noise[1] <= 1.0:
-            raise ValueError(f"action_noise must be a range 0 <= low <= high <= 1, got {list(self.action_noise)}")
+        require(0.0 <= self.action_noise[0] <= self.action_noise[1] <= 1.0, "action_noise",
+                "a range [low, high] with 0 <= low <= high <= 1", list(self.action_noise))
 
 
 def valid_order(tasks: Sequence[str]) -> bool:
@@ -99,20 +99,18 @@ def sample_tasks(rng: np.random.Generator, min_tasks: int = 3, max_tasks: int = 
 
 
 class ArmNoise:
-    """AR(1) Gaussian noise on the 7 arm joints' actions, stationary std ``std``."""
+    """AR(1) Gaussian noise on the 7 arm joints' actions, stationary std ``std``, added only while
+    the fingers are open (closed: a grasp or a push, where a slip ends the subtask)."""
 
-    def __init__(self, std: float, correlation: float, rng: np.random.Generator, free_space_only: bool = True):
+    def __init__(self, std: float, correlation: float, rng: np.random.Generator):
         self.std, self.rho, self.rng = float(std), float(correlation), rng
-        self.free_space_only = free_space_only
         self.eps = rng.normal(0.0, self.std, 7)
 
     def __call__(self, action: np.ndarray) -> np.ndarray:
         if self.std == 0.0:
             return action
         executed = np.array(action, copy=True)
-        if self.free_space_only and action[7] <= 0.0:
-            pass  # the fingers closed: a grasp or a push, where a slip ends the subtask
-        else:
+        if action[7] > 0.0:
             executed[:7] = np.clip(executed[:7] + self.eps, -1.0, 1.0)
         self.eps = self.rho * self.eps + np.sqrt(1.0 - self.rho ** 2) * self.rng.normal(0.0, self.std, 7)
         return executed
