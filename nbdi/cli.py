@@ -103,5 +103,15 @@ def main(argv: list[str] | None = None) -> int:
         return interrupts.EXIT_CODES.get(interrupts.received(), 130)
 
 
+def run() -> None:
+    """The ``nbdi`` command: :func:`main`, then exit; an interrupted command exits at once."""
+    from . import interrupts
+
+    rc = main()
+    if interrupts.received() is not None:
+        interrupts.exit_after_interrupt(rc)
+    sys.exit(rc)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()

@@ -10,6 +10,7 @@ command returned.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from types import FrameType
@@ -60,3 +61,23 @@ def raise_if_interrupted() -> None:
     """Raise :class:`Interrupted` if a signal arrived (also one whose exception was swallowed)."""
     if _received:
         raise Interrupted(signal.Signals(_received[0]).name)
+
+
+def exit_after_interrupt(code: int) -> None:
+    """End an interrupted process now, without the interpreter's teardown.
+
+    By the time this runs the interrupt has unwound the command (every ``atomic_path`` removed its
+    temporary file, every ``with`` closed its file). What remains is freeing the physics models,
+    torch and the replay buffer, which takes most of a second with 8 kitchen environments: skipping
+    it keeps the stop within a second. Worker processes this one started are stopped first.
+    """
+    import multiprocessing
+
+    children = multiprocessing.active_children()
+    for child in children:
+        child.terminate()
+    for child in children:
+        child.join(timeout=0.5)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -275,3 +275,43 @@ def test_invalid_yaml_config_is_one_line(tmp_path):
         lines = error_lines(r)
         assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, lines
         assert "bad.yaml: not valid YAML (mapping values are not allowed here at line 2, column 3)" in lines[0]
+
+
+def test_resume_drops_metric_rows_after_the_checkpoint_and_a_row_cut_short(tmp_path):
+    from types import SimpleNamespace
+
+    from nbdi.rl.train import _truncate_metrics
+    from nbdi.runs import read_metrics
+
+    path = tmp_path / "metrics.csv"
+    # the last row is what a kill in the middle of an append leaves: "30000" cut to "3"
+    path.write_text("env_steps,return\n10000,0.5\n20000,1.0\n25000,1.5\n3")
+    _truncate_metrics(SimpleNamespace(metrics_path=path), 20000)
+    assert [r["env_steps"] for r in read_metrics(path)] == ["10000", "20000"]
+
+
+def test_an_interrupted_rl_run_stops_leaves_no_temporaries_and_resumes(tmp_path):
+    """SIGTERM in the middle of `nbdi rl` (environments in a worker process): exit 143 with one
+    line, no temporary file left in the run folder, and `--resume` finishes the run."""
+    import signal
+    import time
+
+    from nbdi.runs import read_metrics
+
+    run = tmp_path / "run"
+    argv = [sys.executable, "-m", "nbdi", "--threads", "1", "rl", "--env", "Pendulum-v1", "--method", "sac",
+            "--steps", "1600", "--envs", "2", "--out", str(run), "--set", "learning_starts=200",
+            "--set", "checkpoint_interval=400", "--set", "log_interval=400", "--set", "eval_interval=1000",
+            "--set", "eval_episodes=1", "--set", "env_workers=1", "--set", "updates_per_choice=0.25"]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=30)[1]
+    assert proc.returncode == 143 and "interrupted" in err and "Traceback" not in err
+    assert not [p for p in run.rglob(".*") if p.is_file()], "a temporary file was left behind"
+    done = subprocess.run(argv + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-800:]
+    assert float(read_metrics(run)[-1]["env_steps"]) == 1600

@@ -618,6 +618,13 @@ def test_env_workers_step_exactly_as_in_process():
         np.testing.assert_array_equal(x, y)
     assert sum(int(t.sum()) for t in out0[3::5]) >= 10  # truncations happened
 
+    # a spawned worker starts with an empty registry: our own ids must build there too
+    import gymnasium as gym
+
+    mazes = EnvBatch(lambda i: gym.make("nbdi/Maze30-v0"), 2, seed=0, workers=1)
+    assert set(mazes.first_observation()) == {"state", "view"}
+    mazes.close()
+
     def broken(i):
         raise RuntimeError("no such robot")
     with pytest.raises(ValueError, match="environment worker 0 could not build its environments: "

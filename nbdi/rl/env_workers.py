@@ -26,6 +26,8 @@ def _serve(conn, make_bytes: bytes, indices: list[int]) -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import cloudpickle
 
+    from .. import envs as _registers_nbdi_ids  # noqa: F401  (a spawned worker starts with no registry)
+
     try:
         make = cloudpickle.loads(make_bytes)
         envs = [make(i) for i in indices]

@@ -28,6 +28,7 @@ import torch
 
 from ..config import require_ranges
 from ..defaults import SKILL_LENGTH_TABLE, env_family
+from ..io import atomic_path
 from ..seeding import derive_seed
 from .collector import EnvBatch, SMDPCollector, split_obs
 from .executor import RolloutPolicy, check_backend, make_skill_executor
@@ -243,8 +244,6 @@ class Learner:
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, ckpt_dir: Path) -> None:
-        from ..io import atomic_path
-
         replay_name = f"replay_{self.env_steps}.npz"
         self.replay.save(ckpt_dir / replay_name)
         obj = {"sac": self.sac.state_dict(), "env_steps": self.env_steps, "choices": self.choices,
@@ -289,8 +288,6 @@ def _truncate_metrics(run, env_steps: int) -> None:
     """Drop metric rows logged after the checkpoint we resume from (they will be redone)."""
     import csv
 
-    from ..io import atomic_path
-
     path = run.metrics_path
     if not path.exists() or path.stat().st_size == 0:
         return
@@ -298,7 +295,8 @@ def _truncate_metrics(run, env_steps: int) -> None:
         rows = list(csv.reader(f))
     header, body = rows[0], rows[1:]
     col = header.index("env_steps")
-    keep = [r for r in body if int(float(r[col])) <= env_steps]
+    # a row a kill cut short (fewer fields than the header) is dropped with the rows after the checkpoint
+    keep = [r for r in body if len(r) == len(header) and r[col] and int(float(r[col])) <= env_steps]
     with atomic_path(path, suffix=".csv") as tmp:
         with open(tmp, "w", newline="") as f:
             csv.writer(f).writerows([header, *keep])
@@ -385,8 +383,8 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
             learner.save(ckpt_dir)
     bar.close()
     tb.close()
-    torch.save({"actor": learner.sac.actor.state_dict(), "config": dataclasses.asdict(saved)},
-               ckpt_dir / "policy.pt")
+    with atomic_path(ckpt_dir / "policy.pt", suffix=".pt") as tmp:
+        torch.save({"actor": learner.sac.actor.state_dict(), "config": dataclasses.asdict(saved)}, tmp)
     rows = read_metrics(run.path)
     x = [float(r["env_steps"]) for r in rows]
     series = lambda k: [float(r[k]) if r[k] not in ("", "nan") else math.nan for r in rows]  # noqa: E731
