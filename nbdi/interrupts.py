@@ -25,6 +25,8 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
+    if _received:  # a second signal (Ctrl-C again, or the pipeline passing it on) must not cut the cleanup short
+        return
     _received.append(signum)
     raise Interrupted(signal.Signals(signum).name)
 

@@ -315,3 +315,51 @@ def test_an_interrupted_rl_run_stops_leaves_no_temporaries_and_resumes(tmp_path)
     done = subprocess.run(argv + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-800:]
     assert float(read_metrics(run)[-1]["env_steps"]) == 1600
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if text in cmdline.read_bytes().decode(errors="replace"):
+                found.append(int(cmdline.parent.name))
+        except OSError:  # the process ended while we looked
+            pass
+    return found
+
+
+def test_an_interrupted_pipeline_stops_its_running_stages(tmp_path):
+    """SIGTERM to `nbdi pipeline` while two rl stages run side by side: the stages get the signal
+    and stop, the pipeline exits 143 with one line, no stage process outlives it, and the next run
+    continues both stages with --resume. (A SAC-only pipeline has no collect stage.)"""
+    import signal
+    import time
+
+    import yaml
+
+    out = tmp_path / "p"
+    cfg = {"out": str(out), "envs": ["Pendulum-v1"], "methods": ["sac"], "seeds": [0, 1], "parallel": 2,
+           "rl": {"steps": 200000, "envs": 2, "learning_starts": 200, "checkpoint_interval": 400,
+                  "log_interval": 400, "eval_interval": 100000, "updates_per_choice": 0.25}}
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(cfg))
+    proc = subprocess.Popen([sys.executable, "-m", "nbdi", "pipeline", str(tmp_path / "p.yaml")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    runs = [out / "rl" / f"sac_pendulum_v1_s{s}" / "checkpoints" / "last.pt" for s in (0, 1)]
+    deadline = time.time() + 180
+    while not all(p.exists() for p in runs) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert proc.poll() is None and all(p.exists() for p in runs)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "interrupted" in err and "Traceback" not in err
+    assert _processes_mentioning(str(out)) == []
+    plan = subprocess.run([sys.executable, "-m", "nbdi", "pipeline", str(tmp_path / "p.yaml"), "--dry-run"],
+                          capture_output=True, text=True, timeout=120)
+    assert '"to_run": ["rl_sac_pendulum_v1_s0", "rl_sac_pendulum_v1_s1"]' in plan.stdout
+    from nbdi.config import load_config
+    from nbdi.experiments.pipeline import PipelineConfig, _command, plan as make_plan
+
+    stages = make_plan(load_config(PipelineConfig, tmp_path / "p.yaml", []))
+    assert [st.name for st in stages] == ["rl_sac_pendulum_v1_s0", "rl_sac_pendulum_v1_s1"]
+    for st in stages:
+        assert "--resume" in _command(out, st, threads_one=True)

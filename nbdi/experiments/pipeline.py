@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -142,9 +144,11 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         data = out / "data.h5"
         if cfg.collector not in COLLECTORS:
             raise ValueError(f"pipeline: unknown collector '{cfg.collector}'; known: {', '.join(COLLECTORS)}")
-        stages.append(Stage("collect", ["collect", cfg.collector, "--out", str(data), "--json"], cfg.collect, [data],
-                            [], False, False))
-        data_dep = ["collect"]
+        data_dep = []
+        if skill_methods:  # flat SAC learns from the task alone: no demonstrations to collect
+            stages.append(Stage("collect", ["collect", cfg.collector, "--out", str(data), "--json"], cfg.collect,
+                                [data], [], False, False))
+            data_dep = ["collect"]
     if "nbdi" in skill_methods:
         stages.append(Stage("novelty", ["novelty", "fit", "--data", str(data), "--out", str(out / "novelty")],
                             cfg.novelty, [out / "novelty" / "checkpoints" / "best.pt"], data_dep, True, True))
@@ -218,18 +222,61 @@ def _out_args(st: Stage) -> list[str]:
     return [st.argv[i + 1] for i, a in enumerate(st.argv[:-1]) if a == "--out"]
 
 
-def _run_stage(out: Path, st: Stage, argv: list[str]) -> dict:
+class _StageProcesses:
+    """The stage subprocesses running now, so that an interrupt of the pipeline reaches them: each
+    gets the same signal, checkpoints nothing partial and stops, and the pipeline stops after them
+    (a rerun resumes them). Without this the pool would wait for every running stage to finish."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._procs: dict[str, subprocess.Popen] = {}
+        self.stopping = False
+
+    def start(self, name: str, argv: list[str], err) -> subprocess.Popen:
+        with self._lock:
+            if self.stopping:
+                raise KeyboardInterrupt(f"stage {name} not started: the pipeline is stopping")
+            proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, text=True)
+            self._procs[name] = proc
+        return proc
+
+    def finished(self, name: str) -> None:
+        with self._lock:
+            self._procs.pop(name, None)
+
+    def stop_all(self, signum: int, grace_s: float = 10.0) -> None:
+        with self._lock:
+            self.stopping = True
+            procs = list(self._procs.values())
+        for proc in procs:
+            if proc.poll() is None:
+                proc.send_signal(signum)
+        deadline = time.time() + grace_s
+        for proc in procs:
+            try:
+                proc.wait(timeout=max(0.0, deadline - time.time()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _run_stage(out: Path, st: Stage, argv: list[str], procs: _StageProcesses) -> dict:
     log = out / "logs" / f"{st.name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     _record_path(out, st).unlink(missing_ok=True)  # until it finishes, the stage counts as interrupted
     t0 = time.time()
     with open(log, "w") as err:
-        proc = subprocess.run([sys.executable, "-m", "nbdi", *argv], stdout=subprocess.PIPE, stderr=err, text=True)
+        proc = procs.start(st.name, [sys.executable, "-m", "nbdi", *argv], err)
+        try:
+            stdout, _ = proc.communicate()
+        finally:
+            procs.finished(st.name)
+    if procs.stopping:
+        raise KeyboardInterrupt(f"stage {st.name} stopped by the interrupt")
     if proc.returncode != 0:
         tail = log.read_text()[-1500:]
         raise RuntimeError(f"stage {st.name} failed (exit {proc.returncode}); see {log}:\n{tail}")
     summary: Any = None
-    for line in reversed(proc.stdout.strip().splitlines()):
+    for line in reversed(stdout.strip().splitlines()):
         try:
             summary = json.loads(line)
             break
@@ -239,6 +286,31 @@ def _run_stage(out: Path, st: Stage, argv: list[str]) -> dict:
            "seconds": round(time.time() - t0, 1)}
     write_json_atomic(_record_path(out, st), rec)
     return rec
+
+
+def _schedule(out: Path, cfg: PipelineConfig, pending: list, running: dict, done: set, ran: dict, pool,
+              procs: _StageProcesses, echo: Callable[[str], None]) -> None:
+    """Start every stage whose inputs are ready, up to ``cfg.parallel`` at a time, until all ran."""
+    while pending or running:
+        ready = [st for st in pending if all(d in done for d in st.deps)]
+        while ready and len(running) < max(1, cfg.parallel):
+            st = ready.pop(0)
+            pending.remove(st)
+            # with stages side by side, each torch stage gets one thread
+            threads_one = cfg.parallel > 1
+            argv = _command(out, st, threads_one)
+            echo(f"start  {st.name}: nbdi {' '.join(argv)}")
+            running[pool.submit(_run_stage, out, st, argv, procs)] = st
+        if not running:
+            missing = sorted({d for st in pending for d in st.deps} - done)
+            raise RuntimeError(f"pipeline: stages wait on {missing}, which cannot run")
+        finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+        for fut in finished:
+            st = running.pop(fut)
+            rec = fut.result()  # a failed stage stops the pipeline with its log's tail
+            done.add(st.name)
+            ran[st.name] = rec["seconds"]
+            echo(f"done   {st.name} ({rec['seconds']:.0f} s)")
 
 
 def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[str], None] = print) -> dict:
@@ -262,27 +334,15 @@ def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[
     t0 = time.time()
     ran: dict[str, float] = {}
     running: dict = {}
+    procs = _StageProcesses()
     with ThreadPoolExecutor(max_workers=max(1, cfg.parallel)) as pool:
-        while pending or running:
-            ready = [st for st in pending if all(d in done for d in st.deps)]
-            while ready and len(running) < max(1, cfg.parallel):
-                st = ready.pop(0)
-                pending.remove(st)
-                # with stages side by side, each torch stage gets one thread
-                threads_one = cfg.parallel > 1
-                argv = _command(out, st, threads_one)
-                echo(f"start  {st.name}: nbdi {' '.join(argv)}")
-                running[pool.submit(_run_stage, out, st, argv)] = st
-            if not running:
-                missing = sorted({d for st in pending for d in st.deps} - done)
-                raise RuntimeError(f"pipeline: stages wait on {missing}, which cannot run")
-            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
-            for fut in finished:
-                st = running.pop(fut)
-                rec = fut.result()  # a failed stage stops the pipeline with its log's tail
-                done.add(st.name)
-                ran[st.name] = rec["seconds"]
-                echo(f"done   {st.name} ({rec['seconds']:.0f} s)")
+        try:
+            _schedule(out, cfg, pending, running, done, ran, pool, procs, echo)
+        except KeyboardInterrupt:
+            from .. import interrupts
+
+            procs.stop_all(interrupts.received() or signal.SIGINT)
+            raise
     summary = {"out": str(out), "ran": ran, "reused": sorted(set(done) - set(ran)),
                "seconds": round(time.time() - t0, 1)}
     if cfg.report:
