@@ -357,7 +357,8 @@ def test_an_interrupted_pipeline_stops_its_running_stages(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert '"to_run": ["rl_sac_pendulum_v1_s0", "rl_sac_pendulum_v1_s1"]' in plan.stdout
     from nbdi.config import load_config
-    from nbdi.experiments.pipeline import PipelineConfig, _command, plan as make_plan
+    from nbdi.experiments.pipeline import PipelineConfig, _command
+    from nbdi.experiments.pipeline import plan as make_plan
 
     stages = make_plan(load_config(PipelineConfig, tmp_path / "p.yaml", []))
     assert [st.name for st in stages] == ["rl_sac_pendulum_v1_s0", "rl_sac_pendulum_v1_s1"]
