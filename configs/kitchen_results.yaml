@@ -4,10 +4,10 @@
 # Data: 600 scripted-expert episodes of 3-4 subtasks in varied orders, never the downstream order,
 # the clean expert (noise injection did not help the priors at 200 episodes: docs/skills.md).
 # Skills: NBDI with its separate termination head (H 30, the default), SPiRL (H 10), 10 epochs each.
-# Agents: 300k env steps for the skill agents, 150k for flat SAC, 3 seeds, delta 5, each evaluation
+# Agents: 200k env steps for the skill agents, 150k for flat SAC, 3 seeds, delta 5, each evaluation
 # with the mean and the sampled policy on the same 8 episodes. A budget that fits a 2-core CPU:
-# about 100 minutes with two stages at a time (data and skills ~35 min, each pair of skill agents
-# ~18 min at ~470 kitchen env steps/s per process, the flat SAC runs ~10 min).
+# about 2 hours with two stages at a time (data ~40 min, novelty and skills ~15 min, each pair of
+# agents ~15-25 min at ~400 kitchen env steps/s per process).
 out: runs/kitchen_results
 collector: kitchen
 collect:
@@ -21,7 +21,7 @@ skills:
   epochs: 10                     # alpha 5e-4 (kitchen preset); H = 30 (nbdi), 10 (spirl)
 envs: [nbdi/KitchenMKBL-v0]      # 280 steps, +1 per subtask in order
 rl:
-  steps: 300000
+  steps: 200000
   envs: 8
   learning_starts: 5000
   log_interval: 10000

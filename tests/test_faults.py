@@ -364,3 +364,40 @@ def test_an_interrupted_pipeline_stops_its_running_stages(tmp_path):
     assert [st.name for st in stages] == ["rl_sac_pendulum_v1_s0", "rl_sac_pendulum_v1_s1"]
     for st in stages:
         assert "--resume" in _command(out, st, threads_one=True)
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(stat.parent.name))
+        except (OSError, IndexError, ValueError):
+            pass
+    return found
+
+
+def test_an_interrupted_collect_with_workers_stops_them_at_once(tmp_path):
+    """SIGINT to `nbdi collect maze --workers 2` mid-run: the queued episodes are dropped (not run
+    to the end first), the worker processes end with it, nothing is published or left behind."""
+    import signal
+    import time
+
+    out = tmp_path / "demos.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "nbdi", "collect", "maze", "--episodes", "4000", "--workers", "2",
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while not list(tmp_path.glob(".demos.h5.*")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    # the pool's workers (not multiprocessing's resource tracker, which ends on its own)
+    workers = [c for c in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+    assert proc.poll() is None and len(workers) == 2
+    sent = time.time()
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=120)[1]
+    assert time.time() - sent < 10, "the queued episodes ran before the command stopped"
+    assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    time.sleep(0.5)
+    assert not [w for w in workers if Path(f"/proc/{w}").exists()]
+    assert not out.exists() and not list(tmp_path.glob(".demos.h5.*"))

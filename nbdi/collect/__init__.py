@@ -22,8 +22,13 @@ def ordered_map(fn: Callable, items: Iterable, workers: int) -> Iterator[Iterato
     pool = mp.get_context("spawn").Pool(workers)
     try:
         yield pool.imap(fn, items)
-    finally:
+    except BaseException:
+        # an error or an interrupt: the queued work is not wanted (close() would run all of it first)
+        pool.terminate()
+        raise
+    else:
         pool.close()
+    finally:
         pool.join()
 
 
