@@ -80,6 +80,11 @@ def exit_after_interrupt(code: int) -> None:
         child.terminate()
     for child in children:
         child.join(timeout=0.5)
+    # a terminated worker pool's semaphores are released when it is collected; without this the
+    # resource tracker warns about them after the process is gone
+    import gc
+
+    gc.collect()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

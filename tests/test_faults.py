@@ -398,6 +398,7 @@ def test_an_interrupted_collect_with_workers_stops_them_at_once(tmp_path):
     err = proc.communicate(timeout=120)[1]
     assert time.time() - sent < 10, "the queued episodes ran before the command stopped"
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    assert "leaked" not in err  # the pool's semaphores were released (the resource tracker says so otherwise)
     time.sleep(0.5)
     assert not [w for w in workers if Path(f"/proc/{w}").exists()]
     assert not out.exists() and not list(tmp_path.glob(".demos.h5.*"))
