@@ -10,9 +10,10 @@ not the paper's numbers; `docs/results/` has the real experiment and its command
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
+
+from .io import json_line
 
 DEMO_CONFIG = {
     "collect": {"episodes": 300, "episodes_per_maze": 10},
@@ -55,5 +56,5 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print("Executed skill lengths:")
     print(rep.get("skill_lengths", ""))
     print(f"run folders, curves and logs in {args.out}/ ({summary['seconds']:.0f} s)", file=sys.stderr)
-    print(json.dumps({"out": summary["out"], "seconds": summary["seconds"]}))
+    print(json_line({"out": summary["out"], "seconds": summary["seconds"]}))
     return 0

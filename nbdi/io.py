@@ -79,5 +79,23 @@ def write_text_atomic(target: str | os.PathLike, text: str) -> None:
         tmp.write_text(text)
 
 
+def _finite_or_none(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if obj == obj and obj not in (float("inf"), float("-inf")) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_none(v) for v in obj]
+    if hasattr(obj, "item") and getattr(obj, "ndim", None) == 0:  # a NumPy scalar
+        return _finite_or_none(obj.item())
+    return obj
+
+
+def json_line(obj: Any) -> str:
+    """``obj`` as one line of strict JSON, the summary a command prints: a missing number (NaN,
+    infinity) is ``null``, which every JSON reader accepts (a bare ``NaN`` is not JSON)."""
+    return json.dumps(_finite_or_none(obj), allow_nan=False)
+
+
 def write_json_atomic(target: str | os.PathLike, obj: Any) -> None:
     write_text_atomic(target, json.dumps(obj, indent=2, sort_keys=False) + "\n")

@@ -149,3 +149,29 @@ def test_help_does_not_import_torch():
             "heavy = [m for m in ('torch', 'mujoco', 'gymnasium_robotics') if m in sys.modules]; "
             "assert not heavy, heavy")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_summary_lines_are_strict_json(tmp_path):
+    """A missing number in a command's summary is null, never a bare NaN (Pendulum has no success
+    rate); a strict parser reads the line."""
+    from nbdi.io import json_line
+
+    assert json.loads(json_line({"a": float("nan"), "b": [np.float32(1.5), float("inf")], "c": np.int64(3)})) == \
+        {"a": None, "b": [1.5, None], "c": 3}
+    r = run_cli("rl", "--env", "Pendulum-v1", "--method", "sac", "--steps", "64", "--envs", "2", "--out",
+                str(tmp_path / "run"), "--set", "learning_starts=32", "--set", "eval_interval=64", "--set",
+                "eval_episodes=1")
+    assert r.returncode == 0, r.stderr[-800:]
+
+    def no_constants(name):
+        raise AssertionError(f"{name} in a summary line")
+    summary = json.loads(r.stdout.strip().splitlines()[-1], parse_constant=no_constants)
+    assert summary["final_eval_success"] is None and isinstance(summary["final_eval_return"], float)
+
+
+def test_our_environments_print_no_third_party_notice():
+    """Building the kitchen (gymnasium-robotics) prints nothing on stderr: its Adroit reward-version
+    notice is dropped where the environments are imported."""
+    code = "import gymnasium as gym, nbdi.envs; gym.make('nbdi/KitchenMKBL-v0').reset(seed=0); gym.make('nbdi/Maze30-v0')"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stderr == "", r.stderr[-800:]

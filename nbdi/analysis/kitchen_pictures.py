@@ -12,12 +12,13 @@ too after ``apt-get install libosmesa6``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
+
+from ..io import json_line
 
 if TYPE_CHECKING:
     from ..data.dataset import TrajectoryDataset
@@ -246,7 +247,7 @@ def cmd_filmstrip(args: argparse.Namespace) -> int:
 def cmd_timeline(args: argparse.Namespace) -> int:
     r = timeline(args.data, args.labels, args.out, episodes=args.episodes, seed=args.seed)
     if args.json:
-        print(json.dumps(r))
+        print(json_line(r))
     else:
         a, b = r["window"]
         print(f"wrote {r['png']}: episodes {r['episodes']}; {r['subtask_ends']} subtask ends: from {a} to +{b} steps "

@@ -7,11 +7,12 @@ recorded in it, and a montage of agent-centred views along one trajectory.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from ..io import json_line
 
 
 def _episodes_in_maze(ds, spec: str) -> list[int]:
@@ -161,7 +162,7 @@ def maze_info(spec: str) -> dict:
 def cmd_info(args: argparse.Namespace) -> int:
     info = maze_info(args.maze)
     if args.json:
-        print(json.dumps(info))
+        print(json_line(info))
     else:
         for k, v in info.items():
             print(f"{k}: {v}")

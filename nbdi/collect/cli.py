@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
+from ..io import json_line
+
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_group
@@ -92,7 +94,7 @@ def cmd_collect_maze(args: argparse.Namespace) -> int:
     cfg = config_from_args(MazeCollectConfig, args, {k: k for k in ("episodes", "seed", "workers", "noise")})
     summary = _check_output(args) or collect_maze(cfg, args.out, overwrite=args.overwrite or args.resume)
     if args.json:
-        print(json.dumps(summary))
+        print(json_line(summary))
     else:
         print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
               f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures), "
@@ -107,7 +109,7 @@ def cmd_collect_kitchen(args: argparse.Namespace) -> int:
     cfg = config_from_args(KitchenCollectConfig, args, {k: k for k in ("episodes", "seed", "workers")})
     summary = _check_output(args) or collect_kitchen(cfg, args.out, overwrite=args.overwrite or args.resume)
     if args.json:
-        print(json.dumps(summary))
+        print(json_line(summary))
     else:
         per = ", ".join(f"{t} {v:.2f}" for t, v in summary["subtask_success"].items() if v is not None)
         print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "

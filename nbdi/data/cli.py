@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import dataclass
 from typing import Optional
 
 from ..defaults import MAX_SKILL_LENGTH
+from ..io import json_line
 
 FORMAT_HELP = ("input format; detected when omitted: native (nbdi .h5), d4rl (flat HDF5), "
                "spirl (rollout folder), minari (dataset folder or minari:<id>)")
@@ -112,7 +112,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
         if ds.attrs.get(k):
             info[k] = ds.attrs[k]
     ds.close()
-    print(json.dumps(info) if args.json else format_summary(info))
+    print(json_line(info) if args.json else format_summary(info))
     return 0
 
 

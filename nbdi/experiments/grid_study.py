@@ -29,6 +29,8 @@ from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
+from ..io import json_line
+
 if TYPE_CHECKING:
     from ..envs.grid_maze import Layout
 
@@ -356,7 +358,7 @@ def compare_runs(run_a: str | Path, run_b: str | Path, top: int = 10) -> dict[st
 def cmd_grid_compare(args: argparse.Namespace) -> int:
     result = compare_runs(*args.runs)
     if args.json:
-        print(json.dumps(result))
+        print(json_line(result))
     else:
         print(f"{'map':<30} {'rank corr':>9} {'top-10 overlap':>15}")
         for k, v in result.items():

@@ -35,7 +35,7 @@ import yaml
 
 from ..config import to_dict
 from ..defaults import DECISION_PERCENTILE
-from ..io import write_json_atomic, write_text_atomic
+from ..io import json_line, write_json_atomic, write_text_atomic
 
 COLLECTORS = ("maze", "kitchen")
 
@@ -385,5 +385,5 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
     overrides = list(args.overrides) + ([f"out={args.out}"] if args.out else [])
     cfg = load_config(PipelineConfig, args.config, overrides)
     summary = run_pipeline(cfg, dry_run=args.dry_run, echo=lambda m: print(m, file=sys.stderr))
-    print(json.dumps(summary))
+    print(json_line(summary))
     return 0

@@ -4,9 +4,10 @@ points and segment skills, and draw the paper's Figure 2."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
+
+from ..io import json_line
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -90,7 +91,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     cfg = config_from_args(NoveltyFitConfig, args, {"obs": "icm.obs", "steps": "steps", "seed": "seed"},
                            extra=(f"data={args.data}",))
     summary = fit_novelty(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
-    print(json.dumps(summary))
+    print(json_line(summary))
     return 0
 
 
@@ -118,7 +119,7 @@ def cmd_score(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.model) / "scores.h5"
     write_scores(out, novelty, ds.starts, ds.lengths, summary, args.data, args.model)
     summary["path"] = str(out)
-    print(json.dumps(summary) if args.json else
+    print(json_line(summary) if args.json else
           f"wrote {out}: {summary['scored']} of {summary['transitions']} transitions scored, "
           f"median {summary['percentiles']['50']:.4g}, {DECISION_PERCENTILE:g}th percentile "
           f"{summary['percentiles'][f'{DECISION_PERCENTILE:g}']:.4g}")
@@ -142,7 +143,7 @@ def cmd_label(args: argparse.Namespace) -> int:
 
     write_json_atomic(out.with_suffix(".json"), summary)
     if args.json:
-        print(json.dumps(summary))
+        print(json_line(summary))
     else:
         b = summary["skill_length_bins"]
         print(f"threshold {threshold:.4g}" + (f" (percentile {percentile:g})" if percentile is not None else "")

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
+
+from ..io import json_line
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -38,5 +39,5 @@ def cmd_rl(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(RLConfig, args, {k: k for k in ("env", "method", "skills", "steps", "seed", "envs")})
     summary = train_rl(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
-    print(json.dumps(summary))
+    print(json_line(summary))
     return 0

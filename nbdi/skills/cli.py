@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
+
+from ..io import json_line
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -63,7 +64,7 @@ def cmd_fit(args: argparse.Namespace) -> int:
     cfg = config_from_args(SkillFitConfig, args, {k: k for k in ("labels", "mode", "epochs", "max_skill_length",
                                                                   "seed")}, extra=(f"data={args.data}",))
     summary = fit_skills(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
-    print(json.dumps(summary))
+    print(json_line(summary))
     return 0
 
 
@@ -74,5 +75,5 @@ def cmd_probe(args: argparse.Namespace) -> int:
     cfg = config_from_args(ProbeConfig, args, {k: k for k in ("env", "episodes", "envs", "z", "termination", "seed")},
                            extra=(f"skills={args.skills}",))
     summary = probe_skills(cfg, args.out)
-    print(json.dumps(summary))
+    print(json_line(summary))
     return 0
