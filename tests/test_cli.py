@@ -172,6 +172,7 @@ def test_summary_lines_are_strict_json(tmp_path):
 def test_our_environments_print_no_third_party_notice():
     """Building the kitchen (gymnasium-robotics) prints nothing on stderr: its Adroit reward-version
     notice is dropped where the environments are imported."""
-    code = "import gymnasium as gym, nbdi.envs; gym.make('nbdi/KitchenMKBL-v0').reset(seed=0); gym.make('nbdi/Maze30-v0')"
+    code = ("import gymnasium as gym, nbdi.envs; gym.make('nbdi/KitchenMKBL-v0').reset(seed=0); "
+            "gym.make('nbdi/Maze30-v0')")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0 and r.stderr == "", r.stderr[-800:]
