@@ -247,7 +247,17 @@ def test_bad_method_and_skills(tmp_path, capsys):
     assert "needs --skills RUN" in capsys.readouterr().err
     assert main(["rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(tmp_path / "y"),
                  "--steps", "1001", "--envs", "2"]) == 2
-    assert "multiple of envs" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--steps 1001 is not a multiple of --envs 2" in err and "use --steps 1002" in err
+    # an unknown environment is reported before any step arithmetic
+    assert main(["rl", "--env", "NoSuchEnv-v0", "--steps", "100", "--out", str(tmp_path / "z")]) == 2
+    err = capsys.readouterr().err
+    assert "NoSuchEnv-v0" in err and "multiple" not in err
+    # a budget that ends before learning starts runs, and says so before it starts
+    assert main(["rl", "--env", "Pendulum-v1", "--method", "sac", "--steps", "64", "--envs", "2", "--out",
+                 str(tmp_path / "w"), "--set", "eval_episodes=1"]) == 0
+    assert "ends before learning_starts (5000 env steps): the agent makes no gradient update" in \
+        capsys.readouterr().err
 
 
 def _tiny_pipeline(out, methods=("nbdi", "spirl", "sac"), seeds=(0,)):

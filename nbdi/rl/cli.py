@@ -25,9 +25,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--method", choices=["sac", "spirl", "nbdi"])
     p.add_argument("--skills", metavar="RUN", help="skill model run folder (spirl / nbdi)")
     p.add_argument("--out", required=True, metavar="RUN")
-    p.add_argument("--steps", type=int, help="environment steps (default 300000)")
+    p.add_argument("--steps", type=int, help="environment steps in all, summed over the environments (default "
+                   "300000); a multiple of --envs, since the environments step in lock-step. Updates start "
+                   "after learning_starts env steps (default 5000; --set learning_starts=N)")
     p.add_argument("--seed", type=int)
-    p.add_argument("--envs", type=int, help="environments in lock-step (default 8)")
+    p.add_argument("--envs", type=int, help="environments stepped in lock-step (default 8)")
     add_config_arguments(p)
     add_run_arguments(p)
     p.set_defaults(func=cmd_rl)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -302,6 +303,16 @@ def _truncate_metrics(run, env_steps: int) -> None:
             csv.writer(f).writerows([header, *keep])
 
 
+def budget_problems(cfg: RLConfig) -> list[str]:
+    """What a run of ``cfg`` cannot do within its budget, said before it starts (it still runs)."""
+    problems = []
+    if cfg.steps <= cfg.learning_starts:
+        problems.append(f"--steps {cfg.steps} ends before learning_starts ({cfg.learning_starts} env steps): the "
+                        f"agent makes no gradient update and its evaluation is of the untrained policy; "
+                        f"raise --steps or lower it with --set learning_starts=N")
+    return problems
+
+
 def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
              progress: bool = True) -> dict:
     from ..plots import plot_curves
@@ -312,11 +323,15 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
-    if cfg.steps % cfg.envs:
-        raise ValueError(f"steps ({cfg.steps}) must be a multiple of envs ({cfg.envs}): the environments "
-                         f"step in lock-step")
     seed_everything(cfg.seed, deterministic_torch=False)
-    learner = Learner(cfg)
+    learner = Learner(cfg)  # first, so that a bad environment is the error a user sees first
+    if cfg.steps % cfg.envs:
+        up = -(-cfg.steps // cfg.envs) * cfg.envs
+        raise ValueError(f"--steps {cfg.steps} is not a multiple of --envs {cfg.envs}: the {cfg.envs} environments "
+                         f"step in lock-step, so a run is a whole number of lock-steps; use --steps {up} (or change "
+                         f"--envs)")
+    for problem in budget_problems(cfg):
+        print(f"nbdi rl: warning: {problem}", file=sys.stderr)
     saved = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
                                                              target_divergence=learner.sac.delta,
                                                              update=learner.update_name))
