@@ -356,6 +356,23 @@ def test_report_mean_and_confidence_interval(tmp_path):
         [True, False, True]
     assert _fresh_evaluations(np.array([500, 1500, 1800]), {"eval_interval": 1000, "steps": 3000}).tolist() == \
         [False, True, False]
+    # flat SAC alone, one seed, one evaluation: no skill-length table; the one point drawn with a marker
+    sac = tmp_path / "sac_s0"
+    sac.mkdir()
+    (sac / "config.yaml").write_text(yaml.safe_dump({"env": "nbdi/Maze40-v0", "method": "sac", "seed": 0,
+                                                     "steps": 1000, "eval_interval": 1000}))
+    (sac / "metrics.csv").write_text("env_steps,success,eval_success,choices\n1000,0.0,0.5,1000\n")
+    import matplotlib.pyplot as plt
+
+    drawn = []
+    real_plot = plt.Axes.plot
+    plt.Axes.plot = lambda ax, *a, **k: drawn.append(k) or real_plot(ax, *a, **k)
+    try:
+        rep = write_report([sac], tmp_path / "rep_sac")
+    finally:
+        plt.Axes.plot = real_plot
+    assert rep["skill_lengths"] == "" and not (tmp_path / "rep_sac" / "skill_lengths.md").exists()
+    assert any(k.get("marker") == "o" and k["label"] == "SAC (1 seed)" for k in drawn)
 
 
 def _twin_sacs(skills: bool, hidden: int, obs_dim: int = 6, act_dim: int = 3, **cfg):

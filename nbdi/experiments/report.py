@@ -171,7 +171,9 @@ def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np
         ok = np.isfinite(m)
         if not ok.any():
             continue
-        line, = ax.plot(x[ok], m[ok], label=f"{METHOD_NAMES[method]} ({len(runs)} seeds)")
+        # markers where the points are few (a one-point curve is otherwise invisible)
+        line, = ax.plot(x[ok], m[ok], marker="o" if ok.sum() <= 20 else None, markersize=3,
+                        label=f"{METHOD_NAMES[method]} ({len(runs)} seed{'s' if len(runs) != 1 else ''})")
         lo, hi = np.clip(m - h, *bounds), np.clip(m + h, *bounds)
         ax.fill_between(x[ok], lo[ok], hi[ok], alpha=0.2, color=line.get_color())
     ax.set_xlabel("environment steps")
@@ -217,9 +219,13 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
             sl.append(f"| {e} | {METHOD_NAMES[m]} | " + " | ".join(
                 f"{100 * s['skill_lengths'].get(b, 0.0):.1f} %" for b in bins) + " |")
     results_md = "\n".join(lines) + "\n"
-    skills_md = "\n".join(sl) + "\n"
+    # no skill agents (flat SAC only): no skill-length table, rather than a header over nothing
+    skills_md = "\n".join(sl) + "\n" if len(sl) > 2 else ""
     write_text_atomic(out / "results.md", results_md)
-    write_text_atomic(out / "skill_lengths.md", skills_md)
+    if skills_md:
+        write_text_atomic(out / "skill_lengths.md", skills_md)
+    else:
+        (out / "skill_lengths.md").unlink(missing_ok=True)
     write_json_atomic(out / "results.json", table)
     plots = []
     for e in envs:
@@ -257,8 +263,10 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise ValueError("report: no rl run folders found in " + ", ".join(args.runs))
     rep = write_report(paths, args.out)
     print(rep["results"])
-    print(rep["skill_lengths"])
-    print(f"wrote {rep['out']}/ (results.md, skill_lengths.md, results.json, curves_*.png)", file=sys.stderr)
+    if rep["skill_lengths"]:
+        print(rep["skill_lengths"])
+    files = "results.md, skill_lengths.md" if rep["skill_lengths"] else "results.md"
+    print(f"wrote {rep['out']}/ ({files}, results.json, curves_*.png)", file=sys.stderr)
     return 0
 
 
