@@ -176,3 +176,60 @@ def test_our_environments_print_no_third_party_notice():
             "gym.make('nbdi/Maze30-v0')")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0 and r.stderr == "", r.stderr[-800:]
+
+
+def test_readme_python_examples_run(tmp_path):
+    """Every ```python block of the README runs as written (from a scratch folder, as a user's
+    working directory), so the README cannot drift from the API."""
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
+    assert blocks
+    for code in blocks:
+        r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
+        assert r.returncode == 0, f"README example failed:\n{code}\n{r.stderr[-1500:]}"
+
+
+def _readme_commands() -> list[str]:
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    lines = []
+    for block in re.findall(r"```(?:bash|sh|console)?\n(.*?)```", readme, flags=re.S):
+        for line in block.splitlines():
+            line = line.strip().removeprefix("$ ")
+            if line.startswith("nbdi "):
+                lines.append(line.split(" #")[0].strip())
+    return lines
+
+
+def test_readme_commands_name_real_commands_and_flags():
+    """Every `nbdi ...` line of the README (synopsis and examples): the command exists, every flag
+    it shows is one that command accepts, and a line without placeholders parses as written."""
+    import re
+    import shlex
+
+    commands = dict(_all_subparsers(build_parser()))
+    root = build_parser()
+    lines = _readme_commands()
+    assert len(lines) >= 15
+    for line in lines:
+        words = shlex.split(line)[1:]
+        while words and words[0].startswith("--"):  # nbdi's own options (--threads N) come first
+            words = words[2:] if words[0] in ("--threads",) else words[1:]
+        path: tuple[str, ...] = ()
+        while words and path + (words[0],) in commands:
+            path, words = path + (words[0],), words[1:]
+        parser = commands.get(path, root)
+        known = set(parser._option_string_actions) | set(root._option_string_actions)
+        for flag in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", line):
+            assert flag in known, f"README: `{line}`: nbdi {' '.join(path)} has no {flag}"
+        if not re.search(r"\[|\||\b[A-Z][A-Z0-9_:]+\b", line):  # no placeholder: the line as it is
+            try:
+                build_parser().parse_args(shlex.split(line)[1:])
+            except SystemExit as exc:  # --help exits 0
+                if exc.code:
+                    raise AssertionError(f"README: `{line}` does not parse") from exc
