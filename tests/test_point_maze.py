@@ -225,3 +225,19 @@ def test_stacked_views_equal_the_rendered_frames():
         codes = r.codes(uv)
         assert codes.dtype == np.uint8 and set(np.unique(codes)) <= {0, 1}
         np.testing.assert_array_equal(r.codes_of(frame)[:, ~r.agent_mask], codes[:, ~r.agent_mask])
+
+
+def test_maze_render_finds_the_data_mazes(tmp_path, capsys):
+    """`nbdi maze render --data FILE` without --maze draws the maze of the first episode and says
+    which; a maze the file does not hold is an error that lists the file's mazes."""
+    from nbdi.cli import main
+    from nbdi.collect.maze import MazeCollectConfig, collect_maze
+
+    data = tmp_path / "demos.h5"
+    collect_maze(MazeCollectConfig(episodes=4, episodes_per_maze=2, max_episode_steps=100), data, progress=False)
+    assert main(["maze", "render", "--data", str(data), "--out", str(tmp_path / "m.png")]) == 0
+    first = capsys.readouterr().err.split(":")[0:2]
+    assert first[0] == "maze train" and (tmp_path / "m.png").stat().st_size > 0
+    assert main(["maze", "render", "--maze", "train:1", "--data", str(data), "--out", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert f"no episode recorded in maze 'train:1'; this file's mazes: train:{first[1].split()[0]} (2 episodes)" in err

@@ -15,6 +15,17 @@ import numpy as np
 from ..io import json_line
 
 
+def mazes_in_data(ds) -> dict[str, int]:
+    """The mazes a dataset's episodes were recorded in (``train:SEED``, ``maze30``...), in order of
+    first appearance, with their episode counts."""
+    counts: dict[str, int] = {}
+    for m in ds.metadata:
+        spec = f"train:{m['layout_seed']}" if m.get("layout_seed") is not None else m.get("maze")
+        if spec is not None:
+            counts[spec] = counts.get(spec, 0) + 1
+    return counts
+
+
 def _episodes_in_maze(ds, spec: str) -> list[int]:
     if spec.startswith("train:"):
         seed = int(spec.split(":", 1)[1])
@@ -45,8 +56,28 @@ def expert_rollout(spec: str, seed: int = 0, max_steps: int = 2000) -> tuple[np.
     return np.asarray(states), np.asarray(views), start, goal, bool(info["success"])
 
 
-def render_maze(spec: str, out: str | Path, data: str | None = None, max_episodes: int = 50,
+def render_maze(spec: str | None, out: str | Path, data: str | None = None, max_episodes: int = 50,
                 seed: int = 0) -> dict:
+    """Draw maze ``spec`` (default with ``data``: the maze of its first episode) and the data's
+    trajectories in it, or an expert rollout."""
+    ds = None
+    if data is not None:
+        from ..data import DatasetError, load_dataset
+
+        ds = load_dataset(data)
+        found = mazes_in_data(ds)
+        if spec is None:
+            if not found:
+                raise DatasetError("no episode carries a maze in its metadata ('layout_seed' or 'maze'); "
+                                   "pass --maze", path=data)
+            spec = next(iter(found))
+        elif not _episodes_in_maze(ds, spec):
+            listed = ", ".join(f"{k} ({n} episodes)" for k, n in list(found.items())[:8])
+            more = f" and {len(found) - 8} more" if len(found) > 8 else ""
+            raise DatasetError(f"no episode recorded in maze '{spec}'; this file's mazes: "
+                               f"{listed or 'none'}{more}", path=data)
+    elif spec is None:
+        raise ValueError("maze render: pass --maze (train:SEED, maze30 or maze40) or --data")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -62,14 +93,8 @@ def render_maze(spec: str, out: str | Path, data: str | None = None, max_episode
     start = goal = None
     if downstream is not None:
         start, goal = downstream.start, downstream.goal
-    if data is not None:
-        from ..data import DatasetError, load_dataset
-
-        ds = load_dataset(data)
+    if ds is not None:
         eps = _episodes_in_maze(ds, spec)
-        if not eps:
-            raise DatasetError(f"no episode recorded in maze '{spec}' (metadata 'layout_seed' for "
-                               f"train:SEED, 'maze' for maze30/maze40)", path=data)
         for e in eps[:max_episodes]:
             ep = ds.episode(e, ["observations"])
             trajectories.append(xy_to_uv(ep["observations"][:, :2], layout))
@@ -131,7 +156,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                         description="Draw the maze (walls black), start and goal, and either the "
                                     "trajectories of a dataset recorded in it (--data) or one expert "
                                     "rollout; also writes OUT_views.png, a montage of agent views.")
-    p.add_argument("--maze", required=True, help="train:SEED, maze30 or maze40")
+    p.add_argument("--maze", help="train:SEED, maze30 or maze40 (default with --data: the maze of its first "
+                   "episode; an unknown one lists the file's mazes)")
     p.add_argument("--out", required=True, metavar="PNG")
     p.add_argument("--data", metavar="PATH", help="dataset whose episodes in this maze are drawn")
     p.add_argument("--episodes", type=int, default=50, help="at most this many trajectories (default 50)")
@@ -171,6 +197,6 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_render(args: argparse.Namespace) -> int:
     result = render_maze(args.maze, args.out, args.data, args.episodes, args.seed)
-    print(f"wrote {result['png']}" + (f" and {result['views_png']}" if result["views_png"] else ""),
-          file=sys.stderr)
+    views = f" and {result['views_png']}" if result["views_png"] else ""
+    print(f"maze {result['maze']}: wrote {result['png']}{views}", file=sys.stderr)
     return 0
