@@ -31,6 +31,7 @@ number of workers (tested).
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -221,6 +222,10 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} kitchen episodes with {cfg.workers} worker(s) -> {path}")
         with ordered_map(_collect_chunk, chunks, cfg.workers) as results, NativeWriter(path, attrs=attrs) as writer:
+            if progress:  # the first minute shows no progress otherwise
+                print(f"collect kitchen: each chunk of {cfg.chunk} episodes first builds the MuJoCo kitchen and "
+                      f"solves the expert's home postures (about 20 s), so the bar starts after that and moves "
+                      f"a chunk at a time", file=sys.stderr)
             bar = progress_bar(total=cfg.episodes, desc="collecting kitchen", unit="ep", disable=not progress)
             for episodes in results:
                 for steps, meta, final in episodes:
