@@ -1,0 +1,40 @@
+"""The kitchen experiment's skill priors alone in closed loop (before any RL), from the probes that
+docs/results/make_kitchen_results.sh runs: a markdown table for docs/results/kitchen.md.
+
+  python docs/results/kitchen_probes.py runs/kitchen_results > docs/results/kitchen_probes.md
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from kitchen_ladder import bootstrap_interval, demonstrations_score  # noqa: E402
+
+
+def main() -> None:
+    out = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/kitchen_results")
+    print("| prior | z | episodes | subtasks per episode, mean [95 %] | episodes with >= 1 subtask "
+          "| closed-loop termination rate | mean skill length |")
+    print("|---|---|---|---|---|---|---|")
+    for method, name in (("spirl", "SPiRL (H 10)"), ("nbdi", "NBDI (H 30)")):
+        for z in ("sample", "mean"):
+            probe = out / f"probe_{method}_{z}"
+            with open(probe / "metrics.csv", newline="") as f:
+                x = np.asarray([float(r["return"]) for r in csv.DictReader(f)])
+            summary = json.loads((probe / "probe.json").read_text())
+            lo, hi = bootstrap_interval(x)
+            print(f"| {name} | {z} | {len(x)} | {x.mean():.3f} [{lo:.3f}, {hi:.3f}] | {(x >= 1).mean():.1%} "
+                  f"| {summary['termination_rate']:.1%} | {summary['skill_len_mean']:.1f} |")
+    mean, frac = demonstrations_score(out / "data.h5")
+    print(f"\nThe demonstrations themselves on the downstream task (first 280 steps): {mean:.3f} subtasks per "
+          f"episode, {frac:.1%} with >= 1.")
+
+
+if __name__ == "__main__":
+    main()
