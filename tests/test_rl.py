@@ -234,7 +234,13 @@ def test_resume_after_sigkill(tmp_path):
     # the episode count carries on across the resume (Pendulum: 200 steps x 2 envs per 200 steps)
     assert episodes == sorted(episodes) and episodes[-1] >= 12
     assert "resumed at" in (run / "log.txt").read_text()
-    assert len(list((run / "checkpoints").glob("replay_*.npz"))) == 1
+    # a finished run keeps no replay buffer (keep_replay=false); --resume of it changes nothing
+    assert list((run / "checkpoints").glob("replay_*.npz")) == []
+    again = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and read_metrics(run) == rows, again.stderr[-2000:]
+    longer = [a if a != "3000" else "4000" for a in cmd] + ["--resume"]
+    more = subprocess.run(longer, capture_output=True, text=True, timeout=300)
+    assert more.returncode == 2 and "without keeping its replay buffer" in more.stderr, more.stderr[-800:]
     # rows between evaluations carry the last one on, across the resume too
     evals = [r["eval_return"] for r in rows]
     assert evals[0] == "nan" and all(e != "nan" for e in evals[1:]), evals

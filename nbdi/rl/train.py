@@ -77,6 +77,10 @@ class RLConfig:
     # 0: the environments step in this process; N: in N worker processes (physics-bound envs such as
     # the kitchen; the same numbers, nbdi.rl.env_workers; benchmarks/bench_env_workers.py)
     env_workers: int = 0
+    # keep the replay buffer once the run has finished (a 300k-step image run's is ~300 MB). A
+    # checkpoint mid-run always holds it (--resume needs it); a finished run needs it only to be
+    # trained further
+    keep_replay: bool = False
 
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("steps", "envs", "buffer_size", "log_interval", "eval_episodes"),
@@ -244,9 +248,10 @@ class Learner:
         return self.episodes_before + len(self.collector.stats.returns)
 
     # ------------------------------------------------------------------ checkpoints
-    def save(self, ckpt_dir: Path) -> None:
-        replay_name = f"replay_{self.env_steps}.npz"
-        self.replay.save(ckpt_dir / replay_name)
+    def save(self, ckpt_dir: Path, *, with_replay: bool = True) -> None:
+        replay_name = f"replay_{self.env_steps}.npz" if with_replay else None
+        if with_replay:
+            self.replay.save(ckpt_dir / replay_name)
         obj = {"sac": self.sac.state_dict(), "env_steps": self.env_steps, "choices": self.choices,
                "episodes": self.episodes,
                "update_credit": self.update_credit, "episode_offset": self.envs._episode,
@@ -260,8 +265,15 @@ class Learner:
     def load(self, ckpt_dir: Path) -> None:
         ck = torch.load(ckpt_dir / "last.pt", map_location="cpu", weights_only=False)
         self.sac.load_state_dict(ck["sac"])
-        self.replay.load(ckpt_dir / ck["replay"])
         self.env_steps, self.choices = int(ck["env_steps"]), int(ck["choices"])
+        if ck["replay"] is not None:
+            self.replay.load(ckpt_dir / ck["replay"])
+        elif self.env_steps < self.cfg.steps:
+            from ..runs import RunFolderError
+
+            raise RunFolderError(f"{ckpt_dir.parent}: the run finished at {self.env_steps} env steps without "
+                                 f"keeping its replay buffer, so it cannot train to {self.cfg.steps}; start "
+                                 f"again with --overwrite (and --set keep_replay=true to keep it next time)")
         # training episodes finished before the checkpoint (the collector counts from 0 again)
         self.episodes_before = int(ck["episodes"])
         self.update_credit = float(ck["update_credit"])
@@ -395,7 +407,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
             col.skill_lengths.clear()
             losses.clear()
         if _crossed(s, E, cfg.checkpoint_interval) or s >= cfg.steps:
-            learner.save(ckpt_dir)
+            learner.save(ckpt_dir, with_replay=s < cfg.steps or cfg.keep_replay)
     bar.close()
     tb.close()
     with atomic_path(ckpt_dir / "policy.pt", suffix=".pt") as tmp:
