@@ -6,6 +6,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -354,6 +355,10 @@ def test_report_mean_and_confidence_interval(tmp_path):
     assert half[2] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
     # skill lengths weighted by choices: (10 * 0.5 + 20 * 0 + 30 * 0) / 60 of the skills were 1-5 steps
     assert "8.3 %" in rep["skill_lengths"]
+    # the sampled policy's evaluations get their own curve
+    assert sorted(Path(p).name for p in rep["plots"]) == ["curves_maze40-v0_eval_sample_success.png",
+                                                         "curves_maze40-v0_eval_success.png",
+                                                         "curves_maze40-v0_success.png"]
     # rows carry the last evaluation until the next one: with evaluations every 1000 steps, the
     # 1500 row repeats the 1000 one and is not counted again
     from nbdi.experiments.report import _fresh_evaluations

@@ -231,8 +231,13 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
     for e in envs:
         slug = e.split("/")[-1].lower()
         has_success = any(table[f"{e}|{m}"]["metric"] == "eval_success" for m in methods if f"{e}|{m}" in table)
-        for key, ylabel in ((("eval_success", "evaluation success rate"), ("success", "training success rate"))
-                            if has_success else (("eval_return", "evaluation return"), ("return", "training return"))):
+        kinds = ((("eval_success", "evaluation success rate"), ("success", "training success rate"))
+                 if has_success else (("eval_return", "evaluation return"), ("return", "training return")))
+        sampled = kinds[0][0].replace("eval_", "eval_sample_")
+        if any(np.isfinite(_series(r["rows"], sampled)).any() for (env, _), rs in groups.items() if env == e
+               for r in rs):  # eval_policy both: the sampled policy's curve too
+            kinds = (*kinds, (sampled, kinds[0][1].replace("evaluation", "evaluation (sampled policy)")))
+        for key, ylabel in kinds:
             p = out / f"curves_{slug}_{key}.png"
             _plot(groups, e, key, p, ylabel, bounds=(0.0, 1.0) if key.endswith("success") else (-np.inf, np.inf))
             plots.append(str(p))
