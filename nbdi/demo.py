@@ -42,6 +42,56 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_demo)
 
 
+def pictures_and_probes(cfg, out: Path, probe_episodes: int = 32) -> dict:
+    """What a newcomer reads after the pipeline: where the novelty module puts decision points
+    (pictures of the novelty over the data's maze cells and positions, and its extremes), and each
+    skill prior alone in closed loop on the downstream maze, before any RL (`nbdi skills probe`).
+    Finished parts are reused."""
+    import json
+
+    from .analysis.novelty_pictures import novelty_figures
+    from .analysis.skill_probe import ProbeConfig, probe_skills
+    from .data import load_dataset
+    from .novelty.train import NoveltyModel
+
+    pictures = out / "pictures"
+    if not (pictures / "maze_cells.png").exists():
+        novelty_figures(NoveltyModel.load(out / "novelty"), load_dataset(out / "data.h5"), pictures)
+    labels_summary = out / "novelty" / "labels.json"
+    labels = json.loads(labels_summary.read_text()) if labels_summary.exists() else {}
+    probes = {}
+    for method in ("nbdi", "spirl"):
+        folder = out / f"probe_{method}"
+        if not (folder / "probe.json").exists():
+            probe_skills(ProbeConfig(skills=str(out / f"skills_{method}"), env=cfg.envs[0],
+                                     env_kwargs=dict(cfg.rl.get("env_kwargs", {})), episodes=probe_episodes),
+                         folder, progress=False)
+        probes[method] = json.loads((folder / "probe.json").read_text())
+    return {"pictures": sorted(str(p) for p in pictures.glob("*.png")), "labels": labels, "probes": probes}
+
+
+def _summary_text(found: dict, env: str) -> str:
+    labels, probes = found["labels"], found["probes"]
+    lines = ["", "What the demo found:"]
+    if labels:
+        lines.append(f"  decision points: {100 * labels.get('decision_point_fraction', float('nan')):.1f} % of the "
+                     f"demonstrations' transitions (novelty above its 97th percentile); "
+                     f"{100 * labels.get('skills_shorter_than_H', float('nan')):.0f} % of NBDI's training skills end "
+                     f"at one before H steps")
+    for method, name in (("nbdi", "NBDI"), ("spirl", "SPiRL")):
+        pr = probes[method]
+        lines.append(f"  {name} prior alone on {env} ({pr['episodes']} episodes, before RL): goal reached in "
+                     f"{100 * pr['success']:.0f} % of episodes; executed skills {pr['skill_len_mean']:.1f} steps on "
+                     f"average ({100 * pr['skill_frac_short']:.0f} % shorter than H)")
+    lines.append("  pictures: " + ", ".join(found["pictures"]))
+    lines += ["",
+              "A working run: maze_cells.png lights up the junctions and dead ends of the training maze",
+              "(where the expert's next move is hard to predict) and not the corridors; NBDI's executed",
+              "skills are shorter than H near such places, SPiRL's always run H steps; and each prior alone",
+              "reaches the goal in some episodes. The agents' table below is at a demo's budget."]
+    return "\n".join(lines)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from .config import apply_override, from_dict
     from .experiments.pipeline import PipelineConfig, run_pipeline
@@ -50,11 +100,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for o in args.overrides:
         cfg = apply_override(cfg, o)
     summary = run_pipeline(cfg, echo=lambda m: print(m, file=sys.stderr))
+    found = pictures_and_probes(cfg, Path(cfg.out))
+    print(_summary_text(found, cfg.envs[0]))
     rep = summary.get("report", {})
     print("\nResults (success rate of the deterministic policy at the end; a demo budget):")
     print(rep.get("results", "(no rl runs)"))
     print("Executed skill lengths:")
     print(rep.get("skill_lengths", ""))
     print(f"run folders, curves and logs in {args.out}/ ({summary['seconds']:.0f} s)", file=sys.stderr)
-    print(json_line({"out": summary["out"], "seconds": summary["seconds"]}))
+    print(json_line({"out": summary["out"], "seconds": summary["seconds"], "pictures": found["pictures"],
+                     "prior_success": {m: p["success"] for m, p in found["probes"].items()}}))
     return 0
