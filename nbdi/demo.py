@@ -77,7 +77,7 @@ def _summary_text(found: dict, env: str) -> str:
         lines.append(f"  decision points: {100 * labels.get('decision_point_fraction', float('nan')):.1f} % of the "
                      f"demonstrations' transitions (novelty above its 97th percentile); "
                      f"{100 * labels.get('skills_shorter_than_H', float('nan')):.0f} % of NBDI's training skills end "
-                     f"at one before H steps")
+                     f"at a decision point before H steps")
     for method, name in (("nbdi", "NBDI"), ("spirl", "SPiRL")):
         pr = probes[method]
         lines.append(f"  {name} prior alone on {env} ({pr['episodes']} episodes, before RL): goal reached in "
@@ -86,9 +86,9 @@ def _summary_text(found: dict, env: str) -> str:
     lines.append("  pictures: " + ", ".join(found["pictures"]))
     lines += ["",
               "A working run: maze_cells.png lights up the junctions and dead ends of the training maze",
-              "(where the expert's next move is hard to predict) and not the corridors; NBDI's executed",
-              "skills are shorter than H near such places, SPiRL's always run H steps; and each prior alone",
-              "reaches the goal in some episodes. The agents' table below is at a demo's budget."]
+              "(where the expert's next move is hard to predict) rather than the corridors; NBDI's skills",
+              "end before H at such places while SPiRL's always run H steps. At a demo's budget the priors",
+              "and agents seldom reach the far goal; docs/results/maze.md has them at the paper's budget."]
     return "\n".join(lines)
 
 

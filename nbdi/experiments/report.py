@@ -180,7 +180,10 @@ def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np
     ax.set_ylabel(ylabel)
     ax.set_title(env)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    else:  # no method has a finite point (e.g. no training episode finished within the budget)
+        ax.text(0.5, 0.5, "no data in these runs", ha="center", va="center", transform=ax.transAxes)
     save_figure(fig, path, dpi=110)
 
 
