@@ -308,6 +308,14 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     cfg.rl_sac = {"updates_per_choice": 0.5}
     plan = run_pipeline(cfg, dry_run=True, echo=lambda m: None)
     assert plan["to_run"] == ["rl_sac_mazerandom_v0_s0"]
+    # the demo's reading of a pipeline: the novelty pictures and both priors in closed loop
+    from nbdi.demo import _summary_text, pictures_and_probes
+
+    found = pictures_and_probes(cfg, tmp_path / "p", probe_episodes=4)
+    assert {Path(p).name for p in found["pictures"]} >= {"maze_cells.png", "extremes.png"}
+    assert found["probes"]["spirl"]["skill_len_mean"] <= 10 and found["probes"]["nbdi"]["episodes"] == 4
+    assert 0.02 < found["labels"]["decision_point_fraction"] < 0.04  # the 97th percentile
+    assert "SPiRL prior alone on nbdi/MazeRandom-v0 (4 episodes, before RL)" in _summary_text(found, cfg.envs[0])
     # Figure 5 pictures: every counted step is one visit; skill ends happen inside the maze
     from nbdi.analysis.agent_pictures import sample_behaviour
 
