@@ -12,8 +12,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .io import json_line
+
+if TYPE_CHECKING:
+    from .experiments.pipeline import PipelineConfig
 
 DEMO_CONFIG = {
     "collect": {"episodes": 300, "episodes_per_maze": 10},
@@ -42,7 +46,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_demo)
 
 
-def pictures_and_probes(cfg, out: Path, probe_episodes: int = 32) -> dict:
+def pictures_and_probes(cfg: PipelineConfig, out: Path, probe_episodes: int = 32) -> dict:
     """What a newcomer reads after the pipeline: where the novelty module puts decision points
     (pictures of the novelty over the data's maze cells and positions, and its extremes), and each
     skill prior alone in closed loop on the downstream maze, before any RL (`nbdi skills probe`).

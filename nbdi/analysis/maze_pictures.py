@@ -9,13 +9,17 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..io import json_line
 
+if TYPE_CHECKING:
+    from ..data.dataset import TrajectoryDataset
 
-def mazes_in_data(ds) -> dict[str, int]:
+
+def mazes_in_data(ds: TrajectoryDataset) -> dict[str, int]:
     """The mazes a dataset's episodes were recorded in (``train:SEED``, ``maze30``...), in order of
     first appearance, with their episode counts."""
     counts: dict[str, int] = {}
