@@ -9,11 +9,12 @@ OUT=runs/kitchen_results
 $NBDI pipeline configs/kitchen_results.yaml
 for m in nbdi spirl; do  # each prior alone in closed loop, sampled z and mean z, 64 episodes
     for z in sample mean; do
-        $NBDI --threads 1 skills probe --skills $OUT/skills_$m --env nbdi/KitchenMKBL-v0 --episodes 64 \
-            --z $z --out $OUT/probe_${m}_$z > /dev/null
+        [ -f $OUT/probe_${m}_$z/probe.json ] || $NBDI --threads 1 skills probe --skills $OUT/skills_$m \
+            --env nbdi/KitchenMKBL-v0 --episodes 64 --z $z --out $OUT/probe_${m}_$z > /dev/null
     done
 done
 python docs/results/kitchen_probes.py $OUT > docs/results/kitchen_probes.md
+python docs/results/kitchen_diagnostics.py $OUT/rl > docs/results/kitchen_diagnostics.md
 $NBDI kitchen timeline --data $OUT/data.h5 --labels $OUT/novelty/labels.h5 \
     --out docs/figures/kitchen_timeline.png --episodes 4
 $NBDI kitchen filmstrip --out docs/figures/kitchen_filmstrip.png
