@@ -11,6 +11,7 @@ import contextlib
 import errno
 import glob
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -81,7 +82,7 @@ def write_text_atomic(target: str | os.PathLike, text: str) -> None:
 
 def _finite_or_none(obj: Any) -> Any:
     if isinstance(obj, float):
-        return obj if obj == obj and obj not in (float("inf"), float("-inf")) else None
+        return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
         return {k: _finite_or_none(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
