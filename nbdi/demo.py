@@ -61,8 +61,6 @@ def pictures_and_probes(cfg: PipelineConfig, out: Path, probe_episodes: int = 32
     pictures = out / "pictures"
     if not (pictures / "maze_cells.png").exists():
         novelty_figures(NoveltyModel.load(out / "novelty"), load_dataset(out / "data.h5"), pictures)
-    labels_summary = out / "novelty" / "labels.json"
-    labels = json.loads(labels_summary.read_text()) if labels_summary.exists() else {}
     probes = {}
     for method in ("nbdi", "spirl"):
         folder = out / f"probe_{method}"
@@ -71,6 +69,8 @@ def pictures_and_probes(cfg: PipelineConfig, out: Path, probe_episodes: int = 32
                                      env_kwargs=dict(cfg.rl.get("env_kwargs", {})), episodes=probe_episodes),
                          folder, progress=False)
         probes[method] = json.loads((folder / "probe.json").read_text())
+    # the NBDI probe carries its labelled data's statistics (decision-point share, skills shorter than H)
+    labels = probes["nbdi"].get("labelled_data", {})
     return {"pictures": sorted(str(p) for p in pictures.glob("*.png")), "labels": labels, "probes": probes}
 
 
