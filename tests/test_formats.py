@@ -240,3 +240,63 @@ def test_convert_checks_a_native_index_as_inspect_does(tmp_path, episodes, capsy
         assert main(argv) == 2
         messages.append(capsys.readouterr().err.strip())
     assert messages[0] == messages[1] and "does not follow" in messages[0] and not dst.exists()
+
+
+# ---------------------------------------------------------------- export to Minari
+def check_minari_export(src, folder, monkeypatch) -> None:
+    """``src`` written as the Minari dataset ``folder`` opens with ``minari.load_dataset`` and holds
+    the same episodes: T + 1 observations (the last one the native final), actions, rewards,
+    flags, per-step extras as infos and the episode metadata as options."""
+    import json
+
+    import minari
+
+    src_ds = load_dataset(src)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(folder.parent))
+    dataset = minari.load_dataset(folder.name)
+    assert dataset.total_episodes == src_ds.num_episodes and dataset.total_steps == src_ds.num_transitions
+    images = "images" in src_ds
+    for i, ep in enumerate(dataset.iterate_episodes()):
+        want = src_ds.episode(i)
+        as_dict = isinstance(ep.observations, dict)  # with images or other final keys
+        assert as_dict == (len(src_ds.final) > 1)
+        obs = ep.observations["observation"] if as_dict else ep.observations
+        np.testing.assert_array_equal(obs[:-1], want["observations"])
+        np.testing.assert_array_equal(obs[-1], src_ds.final["observations"][i])
+        if images:
+            np.testing.assert_array_equal(ep.observations["images"][:-1], want["images"])  # lossless
+        np.testing.assert_array_equal(ep.actions, want["actions"])
+        np.testing.assert_array_equal(ep.rewards, want["rewards"])
+        np.testing.assert_array_equal(ep.terminations, want["terminals"])
+        np.testing.assert_array_equal(ep.truncations, want["truncations"])
+        for k in set(want) - {"observations", "images", "actions", "rewards", "terminals", "truncations"}:
+            if k in src_ds.final:
+                np.testing.assert_array_equal(ep.observations[k][:-1], want[k])
+            else:
+                np.testing.assert_array_equal(ep.infos[k][1:], want[k])
+    with h5py.File(folder / "data" / "main_data.hdf5") as f:
+        assert json.loads(f["episode_0"].attrs["options/nbdi_metadata"]) == json.loads(
+            json.dumps(src_ds.metadata[0], default=str))
+    # and nbdi reads it back
+    back = load_dataset(str(folder))
+    np.testing.assert_array_equal(back["observations"], src_ds["observations"])
+    np.testing.assert_array_equal(back["actions"], src_ds["actions"])
+
+
+def test_maze_data_exports_to_minari(tmp_path, monkeypatch, capsys):
+    from nbdi.cli import main
+    from nbdi.collect.maze import MazeCollectConfig, collect_maze
+
+    src = tmp_path / "maze.h5"
+    collect_maze(MazeCollectConfig(episodes=3, episodes_per_maze=2, max_episode_steps=80), src, progress=False)
+    dst = tmp_path / "minari" / "maze-v0"
+    assert main(["data", "convert", str(src), str(dst), "--to", "minari"]) == 0
+    assert "minari.load_dataset('maze-v0')" in capsys.readouterr().out
+    check_minari_export(src, dst, monkeypatch)
+    # an existing output needs --overwrite; a folder name that is no Minari id is named
+    assert main(["data", "convert", str(src), str(dst), "--to", "minari"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main(["data", "convert", str(src), str(dst), "--to", "minari", "--overwrite"]) == 0
+    assert main(["data", "convert", str(src), str(tmp_path / "maze"), "--to", "minari"]) == 2
+    assert "not a Minari dataset id" in capsys.readouterr().err and not (tmp_path / "maze").exists()
+    assert sorted(p.name for p in dst.parent.iterdir()) == ["maze-v0"]  # no temporary left

@@ -68,7 +68,7 @@ def test_task_sampler_excludes_the_downstream_order():
     assert not valid_order(DOWNSTREAM_TASKS) and valid_order(["kettle", "microwave", "bottom burner", "light switch"])
 
 
-def test_collected_dataset(tmp_path):
+def test_collected_dataset(tmp_path, monkeypatch):
     from nbdi.data.formats import load_dataset
 
     cfg = KitchenCollectConfig(episodes=2, chunk=1, seed=5, action_noise=(0.1, 0.15), start_posture=0.15)
@@ -100,6 +100,12 @@ def test_collected_dataset(tmp_path):
         diff = (executed - actions)[~closed, :7]
         assert 0.3 * meta["action_noise"] < diff.std() < 1.5 * meta["action_noise"]
     assert (tmp_path / "k.collect" / "summary.json").exists()
+    # shared in the ecosystem's format: Minari, with the 59-d observation and the extras kept
+    from nbdi.data.formats.minari_writer import write_minari
+    from tests.test_formats import check_minari_export
+
+    write_minari(tmp_path / "k.h5", tmp_path / "minari" / "kitchen-v0")
+    check_minari_export(tmp_path / "k.h5", tmp_path / "minari" / "kitchen-v0", monkeypatch)
 
 
 def test_arm_noise_statistics():

@@ -42,15 +42,25 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.set_defaults(func=cmd_inspect)
 
-    p = gsub.add_parser("convert", help="convert any supported format to nbdi's native HDF5",
+    p = gsub.add_parser("convert", help="convert any supported format to nbdi's native HDF5, or to Minari",
                         description="Stream SRC (any supported format) into the native HDF5 file DST, "
                                     "episode by episode (so data larger than RAM converts), then "
-                                    "validate it. DST appears only once complete.")
+                                    "validate it. DST appears only once complete. With --to minari, DST "
+                                    "is a Minari dataset folder written with Minari's own writer, which "
+                                    "minari.load_dataset opens (MINARI_DATASETS_PATH=DST's parent) and "
+                                    "other tools read: observations are Minari's 'observation' (with "
+                                    "images, a Dict observation), per-step extras are infos, per-episode "
+                                    "metadata the episode's options, images lossless.")
     p.add_argument("src", metavar="SRC")
-    p.add_argument("dst", metavar="DST", help="output .h5 file")
+    p.add_argument("dst", metavar="DST", help="output .h5 file (--to native) or dataset folder (--to minari)")
     p.add_argument("--format", help=FORMAT_HELP)
+    p.add_argument("--to", default="native", choices=["native", "minari"],
+                   help="output format (default native)")
+    p.add_argument("--dataset-id", metavar="ID",
+                   help="--to minari: the dataset id, NAME-vN or NAMESPACE/NAME-vN (default: DST's folder name, "
+                        "e.g. runs/minari/maze-v0 -> maze-v0)")
     p.add_argument("--compression", default="lzf", choices=["lzf", "gzip", "none"],
-                   help="compression of image arrays (default lzf: fast to decode)")
+                   help="compression of image arrays (default lzf: fast to decode; --to native)")
     p.add_argument("--state", choices=["kitchen30"],
                    help="map the observations on the way: kitchen30 = the paper's 30-d kitchen state (robot "
                         "and object joint positions) from D4RL kitchen files (60-d) or FrankaKitchen-v1 / "
@@ -119,9 +129,27 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 def cmd_convert(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from . import convert
+    from . import convert, load_dataset
     from .errors import DatasetError
 
+    if args.to == "minari":
+        from .formats.minari_writer import write_minari
+
+        if args.state is not None:
+            raise DatasetError("--state maps observations into nbdi's format; it does not apply to --to minari",
+                               path=args.dst)
+        dst = write_minari(args.src, args.dst, dataset_id=args.dataset_id, format=args.format,
+                           overwrite=args.overwrite, progress=True)
+        info = load_dataset(str(dst), "minari").describe()
+        dataset_id = args.dataset_id or dst.name
+        opens = (f"MINARI_DATASETS_PATH={dst.parent} and minari.load_dataset('{dataset_id}')"
+                 if dst.name == dataset_id.split("/")[-1] and "/" not in dataset_id
+                 else f"minari.MinariDataset('{dst / 'data'}')")
+        print(f"wrote {dst} (Minari dataset '{dataset_id}'): {info['episodes']} episodes, "
+              f"{info['transitions']} transitions; open it with {opens}")
+        return 0
+    if args.dataset_id is not None:
+        raise DatasetError("--dataset-id names a Minari dataset: add --to minari", path=args.dst)
     if Path(args.dst).is_dir():
         raise DatasetError("is a folder; the output is a file (e.g. DST/data.h5)", path=args.dst)
     if Path(args.dst).exists() and not args.overwrite:
