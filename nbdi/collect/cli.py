@@ -54,6 +54,25 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_config_arguments(p)
     p.set_defaults(func=cmd_collect_kitchen)
 
+    p = gsub.add_parser(
+        "stacking", help="block-stacking demonstrations: one tower of 2-4 blocks per random 5-block scene",
+        description="Run the scripted pick-and-place expert on nbdi/StackingData-v0 (5 blocks at random "
+                    "positions, a gripper in the vertical plane): in each episode it builds one tower of a "
+                    "random height (2-4 blocks) from blocks in a random order (approach, descend, grasp, lift, "
+                    "carry, lower, release), with a random top speed, placement jitter and grip timing. Never "
+                    "the downstream layout (11 blocks in a row). Writes the gripper's 5-d state, 32x32 views, "
+                    "the blocks' poses, actions, the stack height as reward and the expert's phase per step to "
+                    "a native dataset; failed towers are kept and flagged. A run folder PATH.collect/ holds "
+                    "the config, per-episode metrics and the log. About 1,000 steps/s per worker.")
+    p.add_argument("--episodes", type=int, help="number of episodes (default 1000)")
+    p.add_argument("--out", required=True, metavar="PATH", help="output dataset (.h5)")
+    p.add_argument("--seed", type=int)
+    p.add_argument("--workers", type=int, help="parallel processes (default 1)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+    _write_flags(p)
+    add_config_arguments(p)
+    p.set_defaults(func=cmd_collect_stacking)
+
 
 def _write_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
@@ -114,5 +133,21 @@ def cmd_collect_kitchen(args: argparse.Namespace) -> int:
         per = ", ".join(f"{t} {v:.2f}" for t, v in summary["subtask_success"].items() if v is not None)
         print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
               f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures); per subtask: {per}; "
+              f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
+    return 0
+
+
+def cmd_collect_stacking(args: argparse.Namespace) -> int:
+    from ..cli_args import config_from_args
+    from .stacking import StackingCollectConfig, collect_stacking
+
+    cfg = config_from_args(StackingCollectConfig, args, {k: k for k in ("episodes", "seed", "workers")})
+    summary = _check_output(args) or collect_stacking(cfg, args.out, overwrite=args.overwrite or args.resume)
+    if args.json:
+        print(json_line(summary))
+    else:
+        per = ", ".join(f"{h} blocks {v:.3f}" for h, v in summary["success_by_height"].items() if v is not None)
+        print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
+              f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures); towers of {per}; "
               f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
     return 0

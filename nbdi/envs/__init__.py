@@ -17,6 +17,11 @@ ENV_IDS = {
     "nbdi/MazeRandom-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "train:0"}),
     # Franka kitchen: microwave -> kettle -> bottom burner -> light switch, ordered, 280 steps
     "nbdi/KitchenMKBL-v0": ("nbdi.envs.kitchen:KitchenTaskEnv", {}),
+    # block stacking: 5 random blocks (the data's scenes); the downstream row of 11, 1,000 steps
+    "nbdi/StackingData-v0": ("nbdi.envs.stacking:StackingEnv", {"n_blocks": 5, "layout": "random"}),
+    "nbdi/StackingSparse-v0": ("nbdi.envs.stacking:StackingEnv",
+                               {"n_blocks": 11, "layout": "row", "table_half": 1.2, "max_episode_steps": 1000,
+                                "random_gripper": False}),
 }
 
 
