@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "nbdi.analysis.agent_pictures",  # nbdi behaviour
     "nbdi.analysis.kitchen_pictures",  # nbdi kitchen filmstrip | timeline
     "nbdi.analysis.maze_pictures",  # nbdi maze render | info
+    "nbdi.analysis.stacking_pictures",  # nbdi stacking filmstrip | views
     "nbdi.experiments.grid_study",  # nbdi grid-study
     "nbdi.demo",  # nbdi demo
 ]

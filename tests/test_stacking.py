@@ -187,3 +187,15 @@ def test_collected_dataset(tmp_path):
         np.testing.assert_array_equal(ep["rewards"][:-1], [stack_height(p) for p in ep["blocks"][1:]])
     with pytest.raises(ValueError, match="max_height"):
         StackingCollectConfig(max_height=6)
+
+
+def test_pictures_render_the_expert(tmp_path, capsys):
+    from nbdi.cli import main
+
+    assert main(["stacking", "filmstrip", "--out", str(tmp_path / "film.png"), "--height", "2", "--frames", "4",
+                 "--json"]) == 0
+    r = __import__("json").loads(capsys.readouterr().out)
+    assert r["final_stack_height"] == 1 and sorted(r["events"].values()) == ["grasp", "release"]
+    assert (tmp_path / "film.png").stat().st_size > 10_000
+    assert main(["stacking", "views", "--out", str(tmp_path / "views.png"), "--height", "2", "--frames", "4"]) == 0
+    assert (tmp_path / "views.png").stat().st_size > 5_000

@@ -17,7 +17,6 @@ from ..envs.stacking import BLOCK_HALF, FRAME_SKIP, MAX_SPEED, StackingEnv
 
 GRASP_DZ = 0.065  # the gripper's origin above a block's centre when grasping it
 CLEARANCE = 0.06  # a carried block's bottom over the highest top it passes
-STEP_DT = FRAME_SKIP * 0.004
 
 
 @dataclass
@@ -63,7 +62,7 @@ class StackingExpert:
 
     def _move(self, target_y: float, target_z: float, grip: float) -> np.ndarray:
         y, z = self.env.gripper_joints[:2]
-        per_step = MAX_SPEED * STEP_DT  # the distance of a full-scale action in one step
+        per_step = MAX_SPEED * FRAME_SKIP * self.env.model.opt.timestep  # a full-scale action's step
         a = np.array([(target_y - y) / per_step, (target_z - z) / per_step]) * 0.7
         return np.array([*np.clip(a, -self.style.speed, self.style.speed), grip])
 

@@ -4,7 +4,7 @@ The paper's third environment (SPiRL's block stacking, rebuilt: SPiRL's runs on 
 mujoco-py). The model is ``assets/stacking.xml``: a table, invisible walls at its edges, a gripper
 whose body slides in y and z (velocity servos, gravity compensated) with two fingers that squeeze
 with a bounded force (position servos, 8 N each), and ``n_blocks`` cubes of side 8 cm that move in
-the same plane (slide y, slide z, hinge about x). Control at 20.8 Hz (12 physics steps of 4 ms).
+the same plane (slide y, slide z, hinge about x). Control at 20.8 Hz (6 physics steps of 8 ms).
 
 * ``nbdi/StackingData-v0``: 5 blocks at random positions on a 1.2 m table, random gripper start
   (the data environment of ``nbdi collect stacking``).
@@ -37,7 +37,7 @@ import gymnasium as gym
 import numpy as np
 
 BLOCK_HALF = 0.04  # half the side of a cube, m
-FRAME_SKIP = 12  # physics steps of 4 ms per control step
+FRAME_SKIP = 6  # physics steps of 8 ms per control step (a 6-block tower settles 0.8 mm; 4 ms: 0.2 mm, 2.1x slower)
 MAX_SPEED = 0.6  # m/s at |action| = 1
 FINGER_TRAVEL = 0.058  # each finger's joint range, m (0 = open)
 FINGER_INNER_OPEN = 0.065  # a finger's inner face from the gripper's centre line when open, m
@@ -56,6 +56,7 @@ TABLE = (140, 102, 64)
 OUTSIDE = (70, 70, 76)
 BLOCK = (242, 217, 89)
 GRIPPER = (51, 77, 153)
+PALETTE = np.array([SKY, TABLE, OUTSIDE, BLOCK, GRIPPER], np.uint8)
 
 
 # ---------------------------------------------------------------- the MJCF model
@@ -132,29 +133,31 @@ def rasterise_views(gripper: np.ndarray, blocks: np.ndarray, table_half: float, 
     ``gripper``: (B, 4) = (y, z, left finger joint, right finger joint); ``blocks``: (B, n, 3) poses
     (y, z, angle). A pixel takes the colour of the last shape (table, blocks, gripper) that contains
     its centre, on the sky."""
-    gripper = np.asarray(gripper, np.float64)
+    gripper = np.asarray(gripper, np.float64).reshape(-1, 4)
     blocks = np.asarray(blocks, np.float64)
+    # only the blocks that can reach some frame of the batch (in the 11-block row, two or three)
+    reach = span / 2 + BLOCK_HALF * math.sqrt(2)
+    near = (np.abs(blocks[:, :, :2] - gripper[:, None, :2]) < reach).all(axis=2).any(axis=0)
+    blocks = blocks[:, near]
     py, pz = _view_grid(gripper, size, span)  # (B, W), (B, H)
-    img = np.empty((len(gripper), size, size, 3), np.uint8)
-    img[:] = SKY
-    table = (pz[:, :, None] < 0) & (np.abs(py[:, None, :]) <= table_half)
-    img[table] = TABLE
-    img[np.broadcast_to(np.abs(py[:, None, :]) > table_half, table.shape)] = OUTSIDE
+    # a label per pixel (0 sky, 1 table, 2 outside, 3 block, 4 gripper), coloured once at the end
+    on_table = np.abs(py) <= table_half  # (B, W)
+    label = np.where(on_table[:, None, :], (pz < 0)[:, :, None].astype(np.uint8), np.uint8(2))
     if blocks.shape[1]:
         dy = py[:, None, None, :] - blocks[:, :, 0, None, None]  # (B, n, 1, W)
         dz = pz[:, None, :, None] - blocks[:, :, 1, None, None]  # (B, n, H, 1)
         c, s = np.cos(blocks[:, :, 2])[:, :, None, None], np.sin(blocks[:, :, 2])[:, :, None, None]
         # the pixel in the block's frame (rotated back by its angle)
-        u, v = c * dy + s * dz, c * dz - s * dy
-        img[((np.abs(u) <= BLOCK_HALF) & (np.abs(v) <= BLOCK_HALF)).any(axis=1)] = BLOCK
-    gy, gz = gripper[:, 0, None, None], gripper[:, 1, None, None]
-    rel_y, rel_z = py[:, None, :] - gy, pz[:, :, None] - gz
-    hand = (np.abs(rel_y) <= PALM_HALF[0]) & (np.abs(rel_z) <= PALM_HALF[1])
-    finger_z = np.abs(rel_z + FINGER_DROP) <= FINGER_HALF[1]
-    for centre in finger_centres(gripper[:, 2], gripper[:, 3]):
-        hand |= finger_z & (np.abs(rel_y - centre[:, None, None]) <= FINGER_HALF[0])
-    img[hand] = GRIPPER
-    return img
+        inside = (np.abs(c * dy + s * dz) <= BLOCK_HALF) & (np.abs(c * dz - s * dy) <= BLOCK_HALF)
+        label[inside.any(axis=1)] = 3
+    gy, gz = gripper[:, 0, None], gripper[:, 1, None]
+    rel_y, rel_z = py - gy, pz - gz  # (B, W), (B, H)
+    hand = (np.abs(rel_z) <= PALM_HALF[1])[:, :, None] & (np.abs(rel_y) <= PALM_HALF[0])[:, None, :]
+    left, right = finger_centres(gripper[:, 2, None], gripper[:, 3, None])
+    fingers_y = (np.abs(rel_y - left) <= FINGER_HALF[0]) | (np.abs(rel_y - right) <= FINGER_HALF[0])
+    hand |= (np.abs(rel_z + FINGER_DROP) <= FINGER_HALF[1])[:, :, None] & fingers_y[:, None, :]
+    label[hand] = 4
+    return PALETTE[label]
 
 
 def finger_centres(left_joint: np.ndarray, right_joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -3,7 +3,7 @@
      in the table's half-width (TABLE_HALF), the walls' positions and one body per block (BLOCKS). -->
 <mujoco model="nbdi-stacking">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.004" integrator="implicitfast" cone="elliptic" impratio="5"/>
+  <option timestep="0.008" integrator="implicitfast" cone="elliptic" impratio="5"/>
   <size memory="4M"/>
   <visual><global offwidth="640" offheight="480"/></visual>
   <asset>
@@ -21,7 +21,10 @@
   </default>
   <worldbody>
     <light pos="0 0 2" dir="0 0 -1" directional="true"/>
-    <geom name="table" type="box" pos="0 0 -0.05" size="0.3 TABLE_HALF 0.05" rgba="0.55 0.4 0.25 1"/>
+    <!-- the table is drawn as a box and collides as a plane (cheaper contacts; the walls bound it) -->
+    <geom name="table" type="box" pos="0 0 -0.05" size="0.3 TABLE_HALF 0.05" rgba="0.55 0.4 0.25 1" contype="0"
+          conaffinity="0"/>
+    <geom name="floor" type="plane" size="0 0 1" rgba="0 0 0 0"/>
     <geom name="wall_left" type="box" pos="0 -WALL_Y 0.4" size="0.3 0.01 0.45" rgba="0 0 0 0"/>
     <geom name="wall_right" type="box" pos="0 WALL_Y 0.4" size="0.3 0.01 0.45" rgba="0 0 0 0"/>
     <body name="gripper" pos="0 0 0" gravcomp="1">
