@@ -297,11 +297,19 @@ class StackingEnv(gym.Env):
 
     # ------------------------------------------------------------------ pictures
     def _render_camera(self, size: int, follow: bool) -> np.ndarray:
+        # gymnasium's offscreen viewer picks its OpenGL backend from MUJOCO_GL when it is made
+        # (mujoco.Renderer picks it when mujoco is first imported, often before anyone set it)
+        import os
+
+        from gymnasium.envs.mujoco.mujoco_rendering import OffScreenViewer
+
         mj = self._mj
         if size not in self._renderers:
-            self._renderers[size] = mj.Renderer(self.model, size, size)
-        renderer = self._renderers[size]
-        cam = mj.MjvCamera()
+            os.environ.setdefault("MUJOCO_GL", "egl")
+            self._renderers[size] = OffScreenViewer(self.model, self.data, width=size, height=size)
+        viewer = self._renderers[size]
+        viewer.make_context_current()
+        cam = viewer.cam
         cam.type, cam.azimuth, cam.elevation = mj.mjtCamera.mjCAMERA_FREE, 180.0, 0.0
         if follow:  # looking along -x at the gripper, VIEW_SPAN across at its distance (fovy 45)
             cam.lookat[:] = (0.0, *self.data.qpos[self._gripper_q[:2]])
@@ -309,8 +317,7 @@ class StackingEnv(gym.Env):
         else:  # the whole table from the side, a little from above
             cam.lookat[:] = (0.0, 0.0, 0.2)
             cam.distance, cam.elevation = 1.15 * self.table_half / math.tan(math.radians(22.5)), -12.0
-        renderer.update_scene(self.data, camera=cam)
-        return renderer.render().copy()
+        return viewer.render(render_mode="rgb_array").copy()
 
     def render(self) -> Optional[np.ndarray]:
         if self.render_mode != "rgb_array":
@@ -318,6 +325,6 @@ class StackingEnv(gym.Env):
         return self._render_camera(self.render_size, follow=False)
 
     def close(self) -> None:
-        for r in self._renderers.values():
-            r.close()
+        for viewer in self._renderers.values():
+            viewer.close()
         self._renderers = {}
