@@ -47,3 +47,14 @@ def env_family(env_id: str) -> str:
         if family in name:
             return family
     return "maze"
+
+
+def dataset_family(attrs: dict, has_images: bool) -> str:
+    """The family of a dataset, for the presets of the stages that learn from it: that of the
+    environment it was collected on (``attrs["env"]``, written by ``nbdi collect``) when that names
+    a family, else ``maze`` for data with views and ``kitchen`` for state-only data."""
+    env = str(attrs.get("env") or "").lower()
+    for family in ("kitchen", "stacking", "maze"):
+        if family in env:
+            return family
+    return "maze" if has_images else "kitchen"

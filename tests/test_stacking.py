@@ -199,3 +199,74 @@ def test_pictures_render_the_expert(tmp_path, capsys):
     assert (tmp_path / "film.png").stat().st_size > 10_000
     assert main(["stacking", "views", "--out", str(tmp_path / "views.png"), "--height", "2", "--frames", "4"]) == 0
     assert (tmp_path / "views.png").stat().st_size > 5_000
+
+
+def test_dataset_family_picks_the_presets():
+    from nbdi.defaults import dataset_family
+
+    assert dataset_family({"env": "nbdi/StackingData-v0"}, True) == "stacking"
+    assert dataset_family({"env": "nbdi/KitchenMKBL-v0"}, False) == "kitchen"
+    assert dataset_family({"env": "nbdi/MazeRandom-v0"}, True) == "maze"
+    assert dataset_family({}, True) == "maze" and dataset_family({}, False) == "kitchen"  # users' files
+
+
+class _ScoredCountdown(gym.Env):
+    """Ends after 3 steps; its score is the sum of the actions' signs so far (a known answer)."""
+
+    observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.total = 0, 0.0
+        return np.zeros(2, np.float32), {"score": 0.0}
+
+    def step(self, action):
+        self.t += 1
+        self.total += float(np.sign(action[0]))
+        return np.zeros(2, np.float32), 0.0, False, self.t >= 3, {"score": self.total}
+
+
+def test_collector_reads_the_episode_score_at_the_last_step():
+    from nbdi.rl.collector import EnvBatch, SMDPCollector
+
+    envs = EnvBatch(lambda i: _ScoredCountdown(), 2, seed=0)
+    assert "score" in envs.first_reset()[1]
+    signs = np.array([[1.0], [-1.0]])
+    col = SMDPCollector(envs, lambda u, s, v: (u, np.ones(len(u))), horizon=1, gamma=0.99, choice_dim=1)
+    col.reset()
+    for _ in range(6):
+        col.set_choices(np.flatnonzero(col.need_choice), signs[np.flatnonzero(col.need_choice)])
+        col.step()
+    assert col.stats.scores == [3.0, -3.0, 3.0, -3.0] and col.stats.envs == [0, 1, 0, 1]
+
+
+def test_stacking_pipeline_end_to_end(tmp_path):
+    """collect stacking -> novelty (image + state, stacking preset) -> label -> skills (stacking KL
+    weight) -> rl on the 11-block task -> report, whose metric is the episode score (blocks stacked)."""
+    import yaml
+
+    from nbdi.experiments.pipeline import PipelineConfig, run_pipeline
+    from nbdi.runs import read_metrics
+
+    out = tmp_path / "p"
+    cfg = PipelineConfig(
+        out=str(out), collector="stacking", collect={"episodes": 4, "chunk": 2},
+        novelty={"steps": 60, "eval_every": 30, "val_transitions": 256, "state_novelty_steps": 0},
+        skills={"epochs": 1, "steps_per_epoch": 10, "val_segments": 32},
+        envs=["nbdi/StackingSparse-v0"],
+        rl={"steps": 200, "envs": 2, "sac": {"batch_size": 32}, "learning_starts": 100, "log_interval": 100,
+            "eval_interval": 200, "eval_episodes": 2, "checkpoint_interval": 200,
+            "env_kwargs": {"max_episode_steps": 60}},
+        rl_sac={"updates_per_choice": 0.25}, methods=["nbdi", "sac"], seeds=[0], parallel=2)
+    s = run_pipeline(cfg, echo=lambda m: None)
+    assert {"collect", "novelty", "label", "skills_nbdi", "rl_nbdi_stackingsparse_v0_s0",
+            "rl_sac_stackingsparse_v0_s0"} <= set(s["ran"])
+    novelty = yaml.safe_load((out / "novelty" / "config.yaml").read_text())
+    assert novelty["icm"]["forward_hidden"] == 70 and novelty["icm"]["obs"] == "both"
+    skills = yaml.safe_load((out / "skills_nbdi" / "config.yaml").read_text())
+    assert skills["model"]["alpha"] == 1e-4
+    for m in ("nbdi", "sac"):
+        rows = read_metrics(out / "rl" / f"{m}_stackingsparse_v0_s0")
+        assert int(rows[-1]["env_steps"]) == 200 and float(rows[-1]["eval_score"]) >= 0
+    assert "nbdi/StackingSparse-v0, score" in (out / "report" / "results.md").read_text()

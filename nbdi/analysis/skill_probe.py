@@ -128,7 +128,8 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
                     finished[i] += 1
                     bar.update(1)
                     episodes.append({"episode": len(episodes), "env": i, "return": col.stats.returns[j],
-                                     "success": col.stats.successes[j], "length": col.stats.lengths[j]})
+                                     "success": col.stats.successes[j], "score": col.stats.scores[j],
+                                     "length": col.stats.lengths[j]})
     bar.close()
     envs.close()
     lengths = np.asarray(skill_lengths)
@@ -139,11 +140,14 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
     rate = [float(fired[which == b].mean()) if (which == b).any() else math.nan for b in range(cfg.time_bins)]
     rets = np.array([e["return"] for e in episodes])
     succ = np.array([e["success"] for e in episodes], float)
+    scores = np.array([e["score"] for e in episodes], float)
     summary = {
         "skills": str(cfg.skills), "mode": meta.get("mode"), "env": cfg.env, "z": cfg.z,
         "termination": cfg.termination, "horizon": h, "episodes": len(episodes),
         "return_mean": float(rets.mean()), "return_max": float(rets.max()),
         "success": float(np.nanmean(succ)) if np.isfinite(succ).any() else math.nan,
+        # the environment's episode score (e.g. blocks stacked), NaN where it has none
+        "score": float(np.nanmean(scores)) if np.isfinite(scores).any() else math.nan,
         "skills_executed": len(lengths),
         "skill_len_mean": float(lengths.mean()) if len(lengths) else math.nan,
         "skill_frac_short": float((lengths < h).mean()) if len(lengths) else math.nan,

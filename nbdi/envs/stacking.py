@@ -23,7 +23,8 @@ rasterised from the poses with NumPy (:func:`rasterise_views`, batched) or, with
 ``view="mujoco"``, rendered by MuJoCo from a camera that follows the gripper.
 
 ``info["stack_height"]``: the height of the highest stack now; the episode's "blocks stacked"
-(the paper's metric) is its value at the end.
+(the paper's metric) is its value at the end, which ``info["score"]`` carries to ``nbdi rl``'s
+evaluations and ``nbdi report`` (an environment's episode score: the last step's ``score``).
 """
 
 from __future__ import annotations
@@ -260,7 +261,8 @@ class StackingEnv(gym.Env):
         return obs
 
     def _info(self) -> dict:
-        return {"stack_height": stack_height(self.block_poses)}
+        height = stack_height(self.block_poses)
+        return {"stack_height": height, "score": float(height)}
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[dict, dict]:

@@ -37,14 +37,14 @@ from ..config import to_dict
 from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
 
-COLLECTORS = ("maze", "kitchen")
+COLLECTORS = ("maze", "kitchen", "stacking")
 
 
 @dataclass
 class PipelineConfig:
     out: str = "runs/pipeline"
     data: str = ""  # an existing dataset (any supported format) instead of collecting one
-    collector: str = "maze"  # `nbdi collect COLLECTOR`: maze | kitchen
+    collector: str = "maze"  # `nbdi collect COLLECTOR`: maze | kitchen | stacking
     collect: dict[str, Any] = field(default_factory=dict)  # its config values
     novelty: dict[str, Any] = field(default_factory=dict)  # `nbdi novelty fit` config values
     label_percentile: float = DECISION_PERCENTILE
@@ -92,6 +92,10 @@ def _stage_config_class(name: str, cfg: PipelineConfig) -> type:
             from ..collect.kitchen import KitchenCollectConfig
 
             return KitchenCollectConfig
+        if cfg.collector == "stacking":
+            from ..collect.stacking import StackingCollectConfig
+
+            return StackingCollectConfig
         from ..collect.maze import MazeCollectConfig
 
         return MazeCollectConfig

@@ -80,10 +80,23 @@ def _fresh_evaluations(steps: np.ndarray, cfg: dict) -> np.ndarray:
     return fresh
 
 
+# what the table and the curves report, the first the runs have: the environment's episode score
+# (info["score"], e.g. blocks stacked), else the success rate, else the return
+METRICS = {"eval_score": ("evaluation score", "training score"),
+           "eval_success": ("evaluation success rate", "training success rate"),
+           "eval_return": ("evaluation return", "training return")}
+
+
+def headline_metric(runs: list[dict]) -> str:
+    for metric in ("eval_score", "eval_success"):
+        if any(np.isfinite(_series(r["rows"], metric)).any() for r in runs):
+            return metric
+    return "eval_return"
+
+
 def summarise_group(runs: list[dict]) -> dict:
     horizon_steps = min(_num(r["rows"][-1]["env_steps"]) for r in runs)
-    has_success = any(np.isfinite(_series(r["rows"], "eval_success")).any() for r in runs)
-    metric = "eval_success" if has_success else "eval_return"
+    metric = headline_metric(runs)
     sampled_metric = metric.replace("eval_", "eval_sample_")  # eval_policy both
     finals, trains, late_evals, sampled_finals, sampled_late = [], [], [], [], []
     bins_total: dict[str, float] = {}
@@ -100,7 +113,7 @@ def summarise_group(runs: list[dict]) -> dict:
             sev = _series(rows, sampled_metric)[_fresh_evaluations(steps, r["cfg"]) & (steps > 0.5 * horizon_steps)]
             sampled_late.append(float(np.nanmean(sev)) if np.isfinite(sev).any() else math.nan)
         late = steps > 0.9 * horizon_steps
-        series = _series(rows, "success" if has_success else "return")
+        series = _series(rows, metric.replace("eval_", ""))
         tr = series[late]
         if not np.isfinite(tr).any():  # no episode ended in the last 10 %: the last one that did
             tr = series[np.isfinite(series)][-1:]
@@ -233,9 +246,8 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
     plots = []
     for e in envs:
         slug = e.split("/")[-1].lower()
-        has_success = any(table[f"{e}|{m}"]["metric"] == "eval_success" for m in methods if f"{e}|{m}" in table)
-        kinds = ((("eval_success", "evaluation success rate"), ("success", "training success rate"))
-                 if has_success else (("eval_return", "evaluation return"), ("return", "training return")))
+        metric = headline_metric([r for (env, _), rs in groups.items() if env == e for r in rs])
+        kinds = ((metric, METRICS[metric][0]), (metric.replace("eval_", ""), METRICS[metric][1]))
         sampled = kinds[0][0].replace("eval_", "eval_sample_")
         if any(np.isfinite(_series(r["rows"], sampled)).any() for (env, _), rs in groups.items() if env == e
                for r in rs):  # eval_policy both: the sampled policy's curve too

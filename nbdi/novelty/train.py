@@ -22,6 +22,7 @@ import torch
 from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
+from ..defaults import dataset_family
 from .data import TransitionData, discrete_action_count
 from .icm import ICM, ICMConfig, StateNovelty
 
@@ -58,7 +59,7 @@ def resolve_icm_config(cfg: NoveltyFitConfig, ds: TrajectoryDataset) -> ICMConfi
     icm = dataclasses.replace(cfg.icm)
     preset = cfg.preset
     if preset == "auto":
-        preset = "maze" if "images" in ds else "kitchen"
+        preset = dataset_family(ds.attrs, "images" in ds)
     if preset not in ("none", *PRESETS):
         raise ValueError(f"unknown preset '{cfg.preset}' (auto, none, {', '.join(PRESETS)})")
     if preset != "none":

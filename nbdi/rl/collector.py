@@ -79,7 +79,12 @@ class EnvBatch:
 
     def first_observation(self) -> np.ndarray | dict:
         """Environment 0's observation after ``reset(seed=0)`` (to read shapes before a run)."""
-        return self._reset([(0, 0)])[0][0]
+        return self.first_reset()[0]
+
+    def first_reset(self) -> tuple[np.ndarray | dict, dict]:
+        """Environment 0's ``reset(seed=0)``: its observation and info (an info with ``score`` says
+        that the environment scores its episodes)."""
+        return self._reset([(0, 0)])[0]
 
     def _next_seed(self) -> int:
         self._episode += 1
@@ -140,6 +145,8 @@ class EpisodeStats:
     returns: list = field(default_factory=list)
     lengths: list = field(default_factory=list)
     successes: list = field(default_factory=list)
+    # the environment's episode score: the last step's info["score"] (e.g. blocks stacked), NaN without
+    scores: list = field(default_factory=list)
     envs: list = field(default_factory=list)  # which environment each episode ran in
 
 
@@ -228,6 +235,7 @@ class SMDPCollector:
             self.stats.returns.append(float(self.ep_return[i]))
             self.stats.lengths.append(int(self.ep_length[i]))
             self.stats.successes.append(float(infos[i].get("success", np.nan)))
+            self.stats.scores.append(float(infos[i].get("score", np.nan)))
             self.stats.envs.append(int(i))
             self.ep_return[i] = 0.0
             self.ep_length[i] = 0

@@ -125,6 +125,10 @@ def check_skills_fit_env(skills: LoadedSkills, where: str, state0: np.ndarray, v
                              f"the environment gives {tuple(view0.shape)}")
 
 
+def _num_or_nan(v: str) -> float:
+    return float(v) if v not in ("", "nan", None) else math.nan
+
+
 class Learner:
     """Everything of one run that a checkpoint holds; built from an :class:`RLConfig`."""
 
@@ -140,7 +144,9 @@ class Learner:
         self.envs = EnvBatch(make, cfg.envs, derive_seed(cfg.seed, "train-env"), workers=cfg.env_workers)
         self.eval_envs = EnvBatch(make, cfg.eval_episodes, derive_seed(cfg.seed, "eval-env"),
                                   workers=cfg.env_workers)
-        probe = self.envs.first_observation()
+        probe, probe_info = self.envs.first_reset()
+        # an environment that scores its episodes (info["score"], e.g. blocks stacked) gets score columns
+        self.scored = "score" in probe_info
         state0, view0 = split_obs(probe, cfg.env)
         action_dim = self.envs.action_low.shape[0]
         self.skills = None
@@ -227,7 +233,7 @@ class Learner:
         col.reset(episode_offset=self.env_steps)  # a new set of episodes for every evaluation
         n = self.eval_envs.n
         done = np.zeros(n, bool)
-        returns, successes = np.zeros(n), np.full(n, np.nan)
+        returns, successes, scores = np.zeros(n), np.full(n, np.nan), np.full(n, np.nan)
         while not done.all():
             idx = np.flatnonzero(col.need_choice)
             if len(idx):
@@ -239,8 +245,12 @@ class Learner:
                 if not done[i]:
                     done[i] = True
                     returns[i], successes[i] = col.stats.returns[j], col.stats.successes[j]
-        return {"eval_return": float(returns.mean()), "eval_success": float(np.nanmean(successes))
-                if np.isfinite(successes).any() else math.nan}
+                    scores[i] = col.stats.scores[j]
+        out = {"eval_return": float(returns.mean()), "eval_success": float(np.nanmean(successes))
+               if np.isfinite(successes).any() else math.nan}
+        if self.scored:
+            out["eval_score"] = float(np.nanmean(scores)) if np.isfinite(scores).any() else math.nan
+        return out
 
     @property
     def episodes(self) -> int:
@@ -363,9 +373,10 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     losses: dict[str, list[float]] = {}
     t0, steps0, upd0 = time.perf_counter(), learner.env_steps, learner.sac.updates
     last_log, ep_seen = learner.env_steps, 0
-    last_eval = {k: math.nan for k in ("eval_return", "eval_success")}
+    eval_keys = ("eval_return", "eval_success", "eval_score") if learner.scored else ("eval_return", "eval_success")
+    last_eval = {k: math.nan for k in eval_keys}
     if cfg.eval_policy == "both":
-        last_eval.update({"eval_sample_return": math.nan, "eval_sample_success": math.nan})
+        last_eval.update({k.replace("eval_", "eval_sample_"): math.nan for k in eval_keys})
     previous = read_metrics(run.path) if learner.env_steps else []
     if previous:  # a resumed run's rows carry the last evaluation on, as the uninterrupted run's do
         last_eval.update({k: float(previous[-1][k]) for k in last_eval if previous[-1].get(k) not in (None, "")})
@@ -396,6 +407,8 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
             row = {"env_steps": s, "episodes": learner.episodes, "updates": learner.sac.updates,
                    "return": float(np.mean(rets)) if rets else math.nan,
                    "success": float(np.nanmean(succ)) if rets and np.isfinite(succ).any() else math.nan,
+                   **({"score": float(np.nanmean(st.scores[ep_seen:])) if rets else math.nan} if learner.scored
+                      else {}),
                    **last_eval, "choices": len(col.skill_lengths),
                    **_length_histogram(col.skill_lengths, learner.horizon),
                    **{k: float(np.mean(losses[k])) if losses.get(k) else math.nan
@@ -419,11 +432,15 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
                 xlabel="env steps", ylabel="episode return", title=f"{cfg.method} on {cfg.env}")
     plot_curves(run.path / "plots" / "success.png", x, {"train": series("success"), "eval": series("eval_success")},
                 xlabel="env steps", ylabel="success rate", title=f"{cfg.method} on {cfg.env}")
+    if learner.scored:
+        plot_curves(run.path / "plots" / "score.png", x, {"train": series("score"), "eval": series("eval_score")},
+                    xlabel="env steps", ylabel="episode score", title=f"{cfg.method} on {cfg.env}")
     final = rows[-1]
     summary = {"method": cfg.method, "env": cfg.env, "seed": cfg.seed, "env_steps": learner.env_steps,
                "episodes": int(final["episodes"]), "updates": learner.sac.updates,
                "final_eval_return": float(final["eval_return"]), "final_eval_success": float(final["eval_success"])
                if final["eval_success"] not in ("", "nan") else math.nan,
+               **({"final_eval_score": _num_or_nan(final["eval_score"])} if learner.scored else {}),
                "run_folder": str(run.path)}
     run.log(f"done: {summary}")
     run.close()

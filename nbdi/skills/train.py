@@ -23,7 +23,7 @@ import torch
 from ..config import require_ranges
 from ..data import DatasetError, load_dataset
 from ..data.preprocess import Normaliser
-from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
+from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH, dataset_family
 from ..precision import resolve_precision
 from ..seeding import derive_seed
 from .data import SkillData, fixed_segments, nbdi_segments
@@ -138,7 +138,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     h = horizon(cfg)
     ds = load_dataset(cfg.data)
     model_cfg = dataclasses.replace(cfg.model)
-    preset = cfg.preset if cfg.preset != "auto" else ("maze" if "images" in ds else "kitchen")
+    preset = cfg.preset if cfg.preset != "auto" else dataset_family(ds.attrs, "images" in ds)
     if preset not in ("none", *FAMILIES):
         raise ValueError(f"unknown preset '{cfg.preset}'")
     if model_cfg.alpha is None:  # a value the user set is kept, whatever the preset
