@@ -187,6 +187,22 @@ def test_collected_dataset(tmp_path):
         np.testing.assert_array_equal(ep["rewards"][:-1], [stack_height(p) for p in ep["blocks"][1:]])
     with pytest.raises(ValueError, match="max_height"):
         StackingCollectConfig(max_height=6)
+    # where decision points fall: labels that mark exactly the grasps are all near grasps
+    from nbdi.analysis.stacking_pictures import decisions_by_phase
+    from nbdi.collect.stacking import PHASES
+    from nbdi.novelty.io import SkillLabels
+
+    phases = np.asarray(ds["phases"][:], int)
+    grasp = (phases == PHASES.index("close")) & (np.r_[-1, phases[:-1]] != PHASES.index("close"))
+    empty = np.zeros(0, int)
+    labels = SkillLabels(novelty=grasp.astype(np.float32), decision_point=grasp, termination=grasp,
+                         starts=ds.starts, lengths=ds.lengths, skill_episode=empty, skill_start=empty,
+                         skill_length=empty, ended_by_rule=empty.astype(bool), summary={})
+    r = decisions_by_phase(ds, labels, window=2)
+    assert r["by_phase"]["close"] > 0 and r["by_phase"]["carry"] == 0.0
+    assert r["moments"]["grasp"]["share_of_decision_points"] == 1.0
+    assert r["moments"]["grasp"]["rate"] == pytest.approx(1 / 5, abs=0.02)  # 1 in each 5-step window
+    assert r["moments"]["release"]["share_of_decision_points"] == 0.0
 
 
 def test_pictures_render_the_expert(tmp_path, capsys):
@@ -270,3 +286,7 @@ def test_stacking_pipeline_end_to_end(tmp_path):
         rows = read_metrics(out / "rl" / f"{m}_stackingsparse_v0_s0")
         assert int(rows[-1]["env_steps"]) == 200 and float(rows[-1]["eval_score"]) >= 0
     assert "nbdi/StackingSparse-v0, score" in (out / "report" / "results.md").read_text()
+    from nbdi.analysis.stacking_pictures import decisions_picture
+
+    r = decisions_picture(out / "data.h5", out / "novelty" / "labels.h5", tmp_path / "d.png", frames=4)
+    assert 0.01 < r["overall_rate"] < 0.05 and (tmp_path / "d.png").stat().st_size > 5_000  # the 97th percentile

@@ -3,6 +3,7 @@ views.
 
   nbdi stacking filmstrip --out film.png [--height 3] [--frames 8] [--seed 0]
   nbdi stacking views --out views.png [--height 3] [--frames 12] [--seed 0] [--no-mujoco]
+  nbdi stacking decisions --data DATA.h5 --labels LABELS.h5 --out decisions.png
 
 Rendering is MuJoCo's offscreen renderer (``MUJOCO_GL=egl`` unless set; ``osmesa`` works too after
 ``apt-get install libosmesa6``). The views are the rasterised 32x32 frames the agent sees, beside
@@ -14,10 +15,15 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..io import json_line
+
+if TYPE_CHECKING:
+    from ..data.dataset import TrajectoryDataset
+    from ..novelty.io import SkillLabels
 
 
 def record_expert(height: int = 3, *, seed: int = 0, max_steps: int = 600) -> tuple:
@@ -141,10 +147,82 @@ def view_montage(out: str | Path, *, height: int = 3, frames: int = 12, seed: in
     return {"png": str(out), "frames": picks, "mujoco": mujoco}
 
 
+def decisions_by_phase(ds: TrajectoryDataset, labels: SkillLabels, window: int = 3) -> dict:
+    """Where the decision points fall in stacking data (``phases`` from ``nbdi collect stacking``):
+    the share of each expert phase's steps that are decision points, and the share of the steps
+    within ``window`` of a grasp (the fingers start closing) or a release (they start opening),
+    each against the share over all steps (``enrichment``)."""
+    from ..collect.stacking import PHASES
+
+    if "phases" not in ds:
+        raise ValueError("the dataset has no per-step 'phases' (a dataset from `nbdi collect stacking`)")
+    labels.check_matches(ds)
+    phases = np.asarray(ds["phases"][:], int)
+    dp = np.asarray(labels.decision_point, bool)
+    overall = float(dp.mean())
+    per_phase = {name: (float(dp[phases == i].mean()) if (phases == i).any() else None)
+                 for i, name in enumerate(PHASES)}
+    moments = {}
+    for name in ("close", "release"):
+        near = np.zeros(len(phases), bool)
+        for e in range(ds.num_episodes):
+            lo, T = int(ds.starts[e]), int(ds.lengths[e])
+            ph = phases[lo:lo + T]
+            for t in np.flatnonzero((ph == PHASES.index(name)) & (np.r_[-1, ph[:-1]] != PHASES.index(name))):
+                near[lo + max(0, t - window):lo + min(T, t + window + 1)] = True
+        rate = float(dp[near].mean()) if near.any() else float("nan")
+        moments["grasp" if name == "close" else "release"] = {
+            "rate": rate, "enrichment": rate / overall if overall else float("nan"),
+            "share_of_decision_points": float(dp[near].sum() / max(1, dp.sum()))}
+    return {"overall_rate": overall, "window": window, "by_phase": per_phase, "moments": moments}
+
+
+def decisions_picture(data: str | Path, labels_path: str | Path, out: str | Path, *, frames: int = 12) -> dict:
+    """The decision points' share per expert phase (bars, the overall share dashed) and the
+    ``frames`` most novel transitions' views, captioned with their phase."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..collect.stacking import PHASES
+    from ..data.formats import load_dataset
+    from ..novelty.io import read_labels
+    from ..plots import save_figure
+
+    ds = load_dataset(data)
+    labels = read_labels(labels_path)
+    stats = decisions_by_phase(ds, labels)
+    top = np.argsort(-np.nan_to_num(np.asarray(labels.novelty, float), nan=-np.inf))[:frames]
+    phases = np.asarray(ds["phases"][:], int)
+    fig = plt.figure(figsize=(1.3 * frames, 4.6))
+    grid = fig.add_gridspec(2, frames, height_ratios=[2.2, 1])
+    bars = fig.add_subplot(grid[0, :])
+    names = [n for n in PHASES if stats["by_phase"][n] is not None]
+    bars.bar(names, [stats["by_phase"][n] for n in names], color="tab:blue")
+    bars.axhline(stats["overall_rate"], color="0.3", ls="--", lw=1, label=f"all steps {stats['overall_rate']:.1%}")
+    bars.set_ylabel("decision points / steps")
+    m = stats["moments"]
+    bars.set_title(f"decision points per expert phase; within {stats['window']} steps of a grasp "
+                   f"{m['grasp']['rate']:.1%} ({m['grasp']['enrichment']:.1f}x), of a release "
+                   f"{m['release']['rate']:.1%} ({m['release']['enrichment']:.1f}x)", fontsize=9)
+    bars.legend(fontsize=8)
+    images = ds["images"]
+    for j, row in enumerate(sorted(top.tolist())):
+        ax = fig.add_subplot(grid[1, j])
+        ax.imshow(images[row], interpolation="nearest")
+        ax.set_title(PHASES[phases[row]], fontsize=7)
+        ax.set_axis_off()
+    fig.suptitle("where the novelty module puts decision points in the stacking data (bottom: the most novel "
+                 "transitions' views)", fontsize=9)
+    save_figure(fig, out)
+    return {"png": str(out), **stats}
+
+
 def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_group
 
-    gsub = add_group(sub, "stacking", help="block-stacking pictures: expert filmstrip, view montage",
+    gsub = add_group(sub, "stacking", help="block-stacking pictures: expert filmstrip, view montage, decision points",
                      description="Pictures of the block-stacking environment: a rendered filmstrip of the "
                                  "scripted expert, and the agent's views.")
     p = gsub.add_parser("filmstrip", help="render an expert episode as a strip of frames",
@@ -169,6 +247,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-mujoco", dest="mujoco", action="store_false", help="skip MuJoCo's rendering")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_views)
+    p = gsub.add_parser("decisions", help="where the decision points fall: per expert phase, and the most novel views",
+                        description="For a stacking dataset (from `nbdi collect stacking`) and its labels (from "
+                                    "`nbdi novelty label`): the share of each expert phase's steps that are "
+                                    "decision points, the share near grasps and releases against all steps "
+                                    "(the paper reads the decision points as grasp / release moments), and the "
+                                    "views of the most novel transitions.")
+    p.add_argument("--data", required=True, metavar="DATA")
+    p.add_argument("--labels", required=True, metavar="LABELS", help="labels.h5 from `nbdi novelty label`")
+    p.add_argument("--out", required=True, metavar="PNG")
+    p.add_argument("--frames", type=int, default=12)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_decisions)
 
 
 def cmd_filmstrip(args: argparse.Namespace) -> int:
@@ -182,4 +272,16 @@ def cmd_filmstrip(args: argparse.Namespace) -> int:
 def cmd_views(args: argparse.Namespace) -> int:
     r = view_montage(args.out, height=args.height, frames=args.frames, seed=args.seed, mujoco=args.mujoco)
     print(json_line(r) if args.json else f"wrote {r['png']}: views at steps {r['frames']}")
+    return 0
+
+
+def cmd_decisions(args: argparse.Namespace) -> int:
+    r = decisions_picture(args.data, args.labels, args.out, frames=args.frames)
+    if args.json:
+        print(json_line(r))
+    else:
+        m = r["moments"]
+        print(f"wrote {r['png']}: {r['overall_rate']:.1%} of steps are decision points; within {r['window']} steps "
+              f"of a grasp {m['grasp']['rate']:.1%} ({m['grasp']['enrichment']:.1f}x), of a release "
+              f"{m['release']['rate']:.1%} ({m['release']['enrichment']:.1f}x)")
     return 0
