@@ -20,7 +20,7 @@ import numpy as np
 
 def steps_per_second(env, n: int = 5000) -> float:
     env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, (n, 2))
+    actions = np.random.default_rng(0).uniform(-1, 1, (n, *env.action_space.shape))
     t0 = time.perf_counter()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)

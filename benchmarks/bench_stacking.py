@@ -16,17 +16,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-
-
-def steps_per_second(env, n: int = 4000) -> float:
-    env.reset(seed=0)
-    actions = np.random.default_rng(0).uniform(-1, 1, (n, 3))
-    t0 = time.perf_counter()
-    for a in actions:
-        _, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            env.reset()
-    return n / (time.perf_counter() - t0)
+from bench_maze import steps_per_second  # the same loop (benchmarks/ is on the path of its scripts)
 
 
 def per_frame_us(fn, reps: int) -> float:

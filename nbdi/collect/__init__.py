@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
 
 if TYPE_CHECKING:
+    from ..data.native import NativeWriter
     from ..runs import Run
 
 
@@ -30,6 +31,28 @@ def ordered_map(fn: Callable, items: Iterable, workers: int) -> Iterator[Iterato
         pool.close()
     finally:
         pool.join()
+
+
+def write_chunks(results: Iterable[list], writer: NativeWriter, run: Run, bar: Any,
+                 row: Callable[[int, dict], dict]) -> tuple[list[int], int]:
+    """Append every chunk's ``(steps, metadata, final)`` episodes to ``writer`` in order, log
+    ``row(index, metadata)`` (plus the elapsed seconds) as one metrics row per episode and move
+    ``bar`` a chunk at a time. Returns the episode lengths and the number of successes."""
+    import time
+
+    t0 = time.perf_counter()
+    lengths: list[int] = []
+    n_success = 0
+    for episodes in results:
+        for steps, meta, final in episodes:
+            writer.append(steps, meta, final)
+            n_success += bool(meta["success"])
+            run.log_metrics({**row(len(lengths), meta), "elapsed_s": time.perf_counter() - t0})
+            lengths.append(meta["length"])
+        bar.update(len(episodes))
+        bar.set_postfix(success=f"{n_success / len(lengths):.3f}")
+    bar.close()
+    return lengths, n_success
 
 
 def finish_collection(run: Run, path: str | Path, run_dir: str | Path, lengths: list[int], n_success: int,

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Callable
 
 from ..io import json_line
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    from ..cli_args import add_config_arguments, add_group
+    from ..cli_args import add_group
 
     gsub = add_group(sub, "collect", help="collect demonstration datasets with scripted experts",
                      description="Collect task-agnostic demonstrations with scripted experts into "
@@ -22,14 +23,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                     "(layout seed, start, goal, success) to a native dataset. Failed episodes are kept, "
                     "flagged and counted. A run folder PATH.collect/ holds the config, per-maze metrics "
                     "and the log.")
-    p.add_argument("--episodes", type=int, help="number of episodes (default 1000)")
-    p.add_argument("--out", required=True, metavar="PATH", help="output dataset (.h5)")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--workers", type=int, help="parallel processes (default 1)")
+    _common_arguments(p, 1000)
     p.add_argument("--noise", type=float, help="std of Gaussian action noise (default 0)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    _write_flags(p)
-    add_config_arguments(p)
     p.set_defaults(func=cmd_collect_maze)
 
     p = gsub.add_parser(
@@ -45,13 +40,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                     "state, the 59-d observation, actions, rewards and per-step subtask flags to a native "
                     "dataset; failed episodes are kept and flagged. A run folder PATH.collect/ holds the "
                     "config, per-episode metrics and the log. About 1 s per episode per worker.")
-    p.add_argument("--episodes", type=int, help="number of episodes (default 600)")
-    p.add_argument("--out", required=True, metavar="PATH", help="output dataset (.h5)")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--workers", type=int, help="parallel processes (default 1)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
-    _write_flags(p)
-    add_config_arguments(p)
+    _common_arguments(p, 600)
     p.set_defaults(func=cmd_collect_kitchen)
 
     p = gsub.add_parser(
@@ -64,14 +53,20 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                     "the blocks' poses, actions, the stack height as reward and the expert's phase per step to "
                     "a native dataset; failed towers are kept and flagged. A run folder PATH.collect/ holds "
                     "the config, per-episode metrics and the log. About 1,000 steps/s per worker.")
-    p.add_argument("--episodes", type=int, help="number of episodes (default 1000)")
+    _common_arguments(p, 1000)
+    p.set_defaults(func=cmd_collect_stacking)
+
+
+def _common_arguments(p: argparse.ArgumentParser, default_episodes: int) -> None:
+    from ..cli_args import add_config_arguments
+
+    p.add_argument("--episodes", type=int, help=f"number of episodes (default {default_episodes})")
     p.add_argument("--out", required=True, metavar="PATH", help="output dataset (.h5)")
     p.add_argument("--seed", type=int)
     p.add_argument("--workers", type=int, help="parallel processes (default 1)")
     p.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
     _write_flags(p)
     add_config_arguments(p)
-    p.set_defaults(func=cmd_collect_stacking)
 
 
 def _write_flags(p: argparse.ArgumentParser) -> None:
@@ -106,48 +101,44 @@ def _check_output(args: argparse.Namespace) -> dict | None:
     return None
 
 
-def cmd_collect_maze(args: argparse.Namespace) -> int:
+def _collect(args: argparse.Namespace, cfg_cls: type, collect: Callable, keys: tuple[str, ...],
+             detail: Callable[[dict], str] = lambda summary: "") -> int:
+    """One collect command: the config from the flags, the collection (or, with --resume, the
+    finished one kept), and its summary: one JSON line, or one sentence with ``detail`` in it."""
     from ..cli_args import config_from_args
-    from .maze import MazeCollectConfig, collect_maze
 
-    cfg = config_from_args(MazeCollectConfig, args, {k: k for k in ("episodes", "seed", "workers", "noise")})
-    summary = _check_output(args) or collect_maze(cfg, args.out, overwrite=args.overwrite or args.resume)
+    cfg = config_from_args(cfg_cls, args, {k: k for k in keys})
+    summary = _check_output(args) or collect(cfg, args.out, overwrite=args.overwrite or args.resume)
     if args.json:
         print(json_line(summary))
     else:
         print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
-              f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures), "
+              f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures){detail(summary)}, "
               f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
     return 0
+
+
+def cmd_collect_maze(args: argparse.Namespace) -> int:
+    from .maze import MazeCollectConfig, collect_maze
+
+    return _collect(args, MazeCollectConfig, collect_maze, ("episodes", "seed", "workers", "noise"))
 
 
 def cmd_collect_kitchen(args: argparse.Namespace) -> int:
-    from ..cli_args import config_from_args
     from .kitchen import KitchenCollectConfig, collect_kitchen
 
-    cfg = config_from_args(KitchenCollectConfig, args, {k: k for k in ("episodes", "seed", "workers")})
-    summary = _check_output(args) or collect_kitchen(cfg, args.out, overwrite=args.overwrite or args.resume)
-    if args.json:
-        print(json_line(summary))
-    else:
-        per = ", ".join(f"{t} {v:.2f}" for t, v in summary["subtask_success"].items() if v is not None)
-        print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
-              f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures); per subtask: {per}; "
-              f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
-    return 0
+    def per_subtask(summary: dict) -> str:
+        return "; per subtask: " + ", ".join(f"{t} {v:.2f}" for t, v in summary["subtask_success"].items()
+                                            if v is not None)
+
+    return _collect(args, KitchenCollectConfig, collect_kitchen, ("episodes", "seed", "workers"), per_subtask)
 
 
 def cmd_collect_stacking(args: argparse.Namespace) -> int:
-    from ..cli_args import config_from_args
     from .stacking import StackingCollectConfig, collect_stacking
 
-    cfg = config_from_args(StackingCollectConfig, args, {k: k for k in ("episodes", "seed", "workers")})
-    summary = _check_output(args) or collect_stacking(cfg, args.out, overwrite=args.overwrite or args.resume)
-    if args.json:
-        print(json_line(summary))
-    else:
-        per = ", ".join(f"{h} blocks {v:.3f}" for h, v in summary["success_by_height"].items() if v is not None)
-        print(f"wrote {summary['path']}: {summary['episodes']} episodes, {summary['transitions']} transitions, "
-              f"success rate {summary['success_rate']:.3f} ({summary['failures']} failures); towers of {per}; "
-              f"{summary['transitions_per_second']:.0f} transitions/s, {summary['bytes'] / 1e6:.1f} MB")
-    return 0
+    def per_height(summary: dict) -> str:
+        return "; towers of " + ", ".join(f"{h} blocks {v:.3f}" for h, v in summary["success_by_height"].items()
+                                          if v is not None)
+
+    return _collect(args, StackingCollectConfig, collect_stacking, ("episodes", "seed", "workers"), per_height)

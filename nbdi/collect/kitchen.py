@@ -202,7 +202,7 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
     from ..envs.kitchen import ALL_TASKS
     from ..progress import progress_bar
     from ..runs import Run
-    from . import finish_collection, ordered_map
+    from . import finish_collection, ordered_map, write_chunks
 
     if cfg.episodes < 1:
         raise ValueError("episodes must be >= 1")
@@ -217,8 +217,15 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
                                "object qvel 20",
              "tasks": list(ALL_TASKS)}
     t0 = time.perf_counter()
-    n_success = n_episodes = 0
-    lengths, per_task = [], {t: [0, 0] for t in ALL_TASKS}
+    per_task = {t: [0, 0] for t in ALL_TASKS}
+
+    def row(i: int, meta: dict) -> dict:
+        for t in meta["tasks"]:
+            per_task[t][1] += 1
+            per_task[t][0] += t in meta["completed"]
+        return {"episode": i, "tasks": "|".join(meta["tasks"]), "completed": len(meta["completed"]),
+                "success": int(meta["success"]), "length": meta["length"]}
+
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} kitchen episodes with {cfg.workers} worker(s) -> {path}")
         with ordered_map(_collect_chunk, chunks, cfg.workers) as results, NativeWriter(path, attrs=attrs) as writer:
@@ -227,21 +234,7 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
                       f"solves the expert's home postures (about 20 s), so the bar starts after that and moves "
                       f"a chunk at a time", file=sys.stderr)
             bar = progress_bar(total=cfg.episodes, desc="collecting kitchen", unit="ep", disable=not progress)
-            for episodes in results:
-                for steps, meta, final in episodes:
-                    writer.append(steps, meta, final)
-                    n_episodes += 1
-                    n_success += meta["success"]
-                    lengths.append(meta["length"])
-                    for t in meta["tasks"]:
-                        per_task[t][1] += 1
-                        per_task[t][0] += t in meta["completed"]
-                    run.log_metrics({"episode": n_episodes - 1, "tasks": "|".join(meta["tasks"]),
-                                     "completed": len(meta["completed"]), "success": int(meta["success"]),
-                                     "length": meta["length"], "elapsed_s": time.perf_counter() - t0})
-                bar.update(len(episodes))
-                bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
-            bar.close()
+            lengths, n_success = write_chunks(results, writer, run, bar, row)
         seconds = time.perf_counter() - t0
         subtasks = {t: (c / n if n else None) for t, (c, n) in per_task.items()}
         return finish_collection(run, path, run_dir, lengths, n_success, seconds, {"subtask_success": subtasks})

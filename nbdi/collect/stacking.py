@@ -127,7 +127,7 @@ def collect_stacking(cfg: StackingCollectConfig, path: str | os.PathLike, *, pro
     from ..envs.stacking import VIEW_SPAN
     from ..progress import progress_bar
     from ..runs import Run
-    from . import finish_collection, ordered_map
+    from . import finish_collection, ordered_map, write_chunks
 
     chunks = [(asdict(cfg), s, min(cfg.chunk, cfg.episodes - s)) for s in range(0, cfg.episodes, cfg.chunk)]
     path = Path(path)
@@ -138,28 +138,19 @@ def collect_stacking(cfg: StackingCollectConfig, path: str | os.PathLike, *, pro
                        "for the observation",
              "blocks": "per block: y, z (m), angle about x (rad)", "phases": list(PHASES)}
     t0 = time.perf_counter()
-    n_success = n_episodes = 0
-    lengths: list[int] = []
     per_height: dict[int, list[int]] = {h: [0, 0] for h in range(cfg.min_height, cfg.max_height + 1)}
+
+    def row(i: int, meta: dict) -> dict:
+        per_height[meta["height"]][0] += meta["success"]
+        per_height[meta["height"]][1] += 1
+        return {"episode": i, "height": meta["height"], "final_stack_height": meta["final_stack_height"],
+                "success": int(meta["success"]), "length": meta["length"]}
+
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} stacking episodes with {cfg.workers} worker(s) -> {path}")
         with ordered_map(_collect_chunk, chunks, cfg.workers) as results, NativeWriter(path, attrs=attrs) as writer:
             bar = progress_bar(total=cfg.episodes, desc="collecting stacking", unit="ep", disable=not progress)
-            for episodes in results:
-                for steps, meta, final in episodes:
-                    writer.append(steps, meta, final)
-                    n_episodes += 1
-                    n_success += meta["success"]
-                    lengths.append(meta["length"])
-                    per_height[meta["height"]][0] += meta["success"]
-                    per_height[meta["height"]][1] += 1
-                    run.log_metrics({"episode": n_episodes - 1, "height": meta["height"],
-                                     "final_stack_height": meta["final_stack_height"],
-                                     "success": int(meta["success"]), "length": meta["length"],
-                                     "elapsed_s": time.perf_counter() - t0})
-                bar.update(len(episodes))
-                bar.set_postfix(success=f"{n_success / n_episodes:.3f}")
-            bar.close()
+            lengths, n_success = write_chunks(results, writer, run, bar, row)
         seconds = time.perf_counter() - t0
         heights = {str(h): (c / n if n else None) for h, (c, n) in per_height.items()}
         return finish_collection(run, path, run_dir, lengths, n_success, seconds,
