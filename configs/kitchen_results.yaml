@@ -4,10 +4,10 @@
 # Data: 600 scripted-expert episodes of 3-4 subtasks in varied orders, never the downstream order,
 # the clean expert (noise injection did not help the priors at 200 episodes: docs/skills.md).
 # Skills: NBDI with its separate termination head (H 30, the default), SPiRL (H 10), 10 epochs each.
-# Agents: 500k env steps for the skill agents (evaluated every 50k), 150k for flat SAC (every 25k;
-# it completes nothing, as in the paper), 3 seeds, delta 5, each evaluation with the mean and the
-# sampled policy on the same 8 episodes. On a 2-core CPU with two stages at a time: data ~40 min,
-# novelty and skills ~15 min, each pair of skill agents ~45 min (~200 kitchen env steps/s each).
+# Agents: 200k env steps for the skill agents, 150k for flat SAC, 3 seeds, delta 5, each evaluation
+# with the mean and the sampled policy on the same 8 episodes. A budget that fits a 2-core CPU:
+# about 2 hours with two stages at a time (data ~40 min, novelty and skills ~15 min, each pair of
+# agents ~15-25 min at ~400 kitchen env steps/s per process).
 out: runs/kitchen_results
 collector: kitchen
 collect:
@@ -21,13 +21,13 @@ skills:
   epochs: 10                     # alpha 5e-4 (kitchen preset); H = 30 (nbdi), 10 (spirl)
 envs: [nbdi/KitchenMKBL-v0]      # 280 steps, +1 per subtask in order
 rl:
-  steps: 500000
+  steps: 200000
   envs: 8
   learning_starts: 5000
   log_interval: 10000
-  eval_interval: 50000
+  eval_interval: 25000
   eval_episodes: 8
-  checkpoint_interval: 50000
+  checkpoint_interval: 25000
   eval_policy: both
 rl_nbdi:
   sac: {target_divergence: 5.0}  # delta for the kitchen (SPEC)
@@ -36,8 +36,6 @@ rl_spirl:
 rl_sac:
   steps: 150000
   updates_per_choice: 0.125      # one update per lock-step of the 8 environments
-  eval_interval: 25000
-  checkpoint_interval: 25000
 methods: [nbdi, spirl, sac]
 seeds: [0, 1, 2]
 parallel: 2

@@ -1,8 +1,8 @@
 #!/bin/sh
 # Regenerates docs/results/kitchen*: the kitchen experiment (configs/kitchen_results.yaml: 600
-# expert episodes, NBDI vs SPiRL vs flat SAC on nbdi/KitchenMKBL-v0, 500k env steps per skill
+# expert episodes, NBDI vs SPiRL vs flat SAC on nbdi/KitchenMKBL-v0, 200k env steps per skill
 # agent, 150k for flat SAC, 3 seeds), the priors' closed-loop probes and the kitchen pictures.
-# Run from the repository root; about 3 hours on 2 cores.
+# Run from the repository root; about 2 hours on 2 cores.
 set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 OUT=runs/kitchen_results
