@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import logging
 import os
+import shutil
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -25,6 +26,11 @@ from .io import write_text_atomic
 
 class RunFolderError(ValueError):
     pass
+
+
+# what a run folder holds, which --overwrite replaces
+RUN_SUBFOLDERS = ("checkpoints", "plots", "tb")
+RUN_FILES = ("metrics.csv", "log.txt", "config.yaml", "summary.json")
 
 
 class Run:
@@ -39,11 +45,16 @@ class Run:
                 f"{self.path}: run folder exists and is not empty; pass --resume to continue it "
                 f"or --overwrite to replace its results")
         self.path.mkdir(parents=True, exist_ok=True)
+        if overwrite and not resume:
+            # the previous run's results go, checkpoints included: a stale last.pt would be resumed
+            # as this run's after an interrupt, a stale policy.pt read as its result. Files a run
+            # folder does not make (a user's notes) stay.
+            for sub in RUN_SUBFOLDERS:
+                shutil.rmtree(self.path / sub, ignore_errors=True)
+            for f in RUN_FILES:
+                (self.path / f).unlink(missing_ok=True)
         (self.path / "checkpoints").mkdir(exist_ok=True)
         (self.path / "plots").mkdir(exist_ok=True)
-        if overwrite and not resume:
-            for f in ("metrics.csv", "log.txt"):
-                (self.path / f).unlink(missing_ok=True)
         if config is not None:
             write_text_atomic(self.path / "config.yaml", dump_config(config))
         self.metrics_path = self.path / "metrics.csv"

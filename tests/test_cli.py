@@ -77,8 +77,14 @@ def test_run_folder_not_overwritten_by_accident(native_file, tmp_path):
     args = ["data", "sample", str(native_file), "--out", str(tmp_path / "r"), "--batches", "2", "--length", "4"]
     assert main(args) == 0
     assert main(args) == 2  # refuses: folder exists
+    # --overwrite replaces the previous run's results, checkpoints included (a stale last.pt would be
+    # resumed as the new run's), and leaves what the run did not make
+    stale = tmp_path / "r" / "checkpoints" / "last.pt"
+    stale.write_text("the previous run's")
+    (tmp_path / "r" / "notes.txt").write_text("mine")
     assert main(args + ["--overwrite"]) == 0
     assert len(read_metrics(tmp_path / "r")) == 2
+    assert not stale.exists() and (tmp_path / "r" / "notes.txt").read_text() == "mine"
 
 
 def test_sample_config_file_and_set(native_file, tmp_path):

@@ -286,6 +286,11 @@ def test_stacking_pipeline_end_to_end(tmp_path):
         rows = read_metrics(out / "rl" / f"{m}_stackingsparse_v0_s0")
         assert int(rows[-1]["env_steps"]) == 200 and float(rows[-1]["eval_score"]) >= 0
     assert "nbdi/StackingSparse-v0, score" in (out / "report" / "results.md").read_text()
+    from nbdi.analysis.skill_probe import ProbeConfig, probe_skills
+
+    with pytest.raises(ValueError, match="own run folder"):  # it would replace the model's checkpoints
+        probe_skills(ProbeConfig(skills=str(out / "skills_nbdi"), env="nbdi/StackingSparse-v0"), out / "skills_nbdi")
+    assert (out / "skills_nbdi" / "checkpoints" / "best.pt").exists()
     from nbdi.analysis.stacking_pictures import decisions_picture
 
     r = decisions_picture(out / "data.h5", out / "novelty" / "labels.h5", tmp_path / "d.png", frames=4)

@@ -73,6 +73,8 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
         raise ValueError(f"episodes and envs must be >= 1, got {cfg.episodes} and {cfg.envs}")
     if not cfg.skills:
         raise ValueError("probe needs --skills RUN (a run of `nbdi skills fit`)")
+    if out is not None and Path(out).resolve() == Path(cfg.skills).resolve():  # the probe replaces checkpoints/
+        raise ValueError(f"--out {out} is the skill model's own run folder; give the probe a folder of its own")
     sk = LoadedSkills.load(cfg.skills)
     model, h = sk.model, sk.horizon
     envs = EnvBatch(make_env_fn(RLConfig(env=cfg.env, env_kwargs=cfg.env_kwargs)), cfg.envs,
