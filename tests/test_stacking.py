@@ -285,6 +285,8 @@ def test_stacking_pipeline_end_to_end(tmp_path):
     for m in ("nbdi", "sac"):
         rows = read_metrics(out / "rl" / f"{m}_stackingsparse_v0_s0")
         assert int(rows[-1]["env_steps"]) == 200 and float(rows[-1]["eval_score"]) >= 0
+        ran = yaml.safe_load((out / "rl" / f"{m}_stackingsparse_v0_s0" / "config.yaml").read_text())
+        assert ran["sac"]["update"] == "reference" and ran["sac"]["precision"] == "fp32"  # as it ran (views)
     assert "nbdi/StackingSparse-v0, score" in (out / "report" / "results.md").read_text()
     from nbdi.analysis.skill_probe import ProbeConfig, probe_skills
 

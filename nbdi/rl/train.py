@@ -30,6 +30,7 @@ import torch
 from ..config import require_ranges
 from ..defaults import SKILL_LENGTH_TABLE, env_family
 from ..io import atomic_path
+from ..precision import resolve_precision
 from ..seeding import derive_seed
 from .collector import EnvBatch, SMDPCollector, split_obs
 from .executor import RolloutPolicy, check_backend, make_skill_executor
@@ -354,9 +355,12 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
                          f"--envs)")
     for problem in budget_problems(cfg):
         print(f"nbdi rl: warning: {problem}", file=sys.stderr)
+    # the config as it ran: the implementation and precision "auto" resolved to on this machine
+    # (bf16 only where the CPU computes it natively; the reference update is float32)
+    precision = "fp32" if learner.update_name == "reference" else resolve_precision(cfg.sac.precision)
     saved = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
                                                              target_divergence=learner.sac.delta,
-                                                             update=learner.update_name))
+                                                             update=learner.update_name, precision=precision))
     run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
     ckpt_dir = run.path / "checkpoints"
     if resume and (ckpt_dir / "last.pt").exists():
