@@ -442,8 +442,8 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     final = rows[-1]
     summary = {"method": cfg.method, "env": cfg.env, "seed": cfg.seed, "env_steps": learner.env_steps,
                "episodes": int(final["episodes"]), "updates": learner.sac.updates,
-               "final_eval_return": float(final["eval_return"]), "final_eval_success": float(final["eval_success"])
-               if final["eval_success"] not in ("", "nan") else math.nan,
+               "final_eval_return": float(final["eval_return"]),
+               "final_eval_success": _num_or_nan(final["eval_success"]),
                **({"final_eval_score": _num_or_nan(final["eval_score"])} if learner.scored else {}),
                "run_folder": str(run.path)}
     run.log(f"done: {summary}")

@@ -68,6 +68,35 @@ def _episode_buffer(step: dict, meta: dict, final: dict, where: str, episode: in
         options={"nbdi_metadata": json.dumps(meta, default=str)} if meta else None)
 
 
+def _create_dataset(dataset_id: str, buffers: list, root: Path, bounded: bool, attrs: dict, where: str):
+    """``minari.create_dataset_from_buffers`` into ``root / dataset_id`` (Minari writes under
+    ``MINARI_DATASETS_PATH``, set to ``root`` for the call), spaces from the first episode."""
+    import warnings
+
+    import gymnasium as gym
+    import minari
+
+    obs, actions = buffers[0].observations, buffers[0].actions
+    observation_space = (_space_of(obs) if isinstance(obs, np.ndarray) else
+                         gym.spaces.Dict({k: _space_of(v) for k, v in obs.items()}))
+    action_space = _space_of(actions, -1.0, 1.0) if bounded else _space_of(actions)
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(root)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # minari's reminders of the optional metadata
+            return minari.create_dataset_from_buffers(
+                dataset_id, buffers, observation_space=observation_space, action_space=action_space,
+                algorithm_name=str(attrs.get("generator", "nbdi")), author="nbdi",
+                description=f"converted by nbdi from {where} ({attrs.get('format', 'native')}); attributes: {attrs}",
+                jpeg_encoding=False)
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
 def write_minari(src_path: str | os.PathLike, dst: str | os.PathLike, *, dataset_id: str | None = None,
                  format: str | None = None, overwrite: bool = False, progress: bool = False,
                  chunk_episodes: int = 32) -> Path:
@@ -85,15 +114,11 @@ def write_minari(src_path: str | os.PathLike, dst: str | os.PathLike, *, dataset
     import contextlib
     import shutil
     import tempfile
-    import warnings
-
-    import gymnasium as gym
 
     from ...progress import progress_bar
     from . import open_source
 
     try:
-        import minari
         from minari.dataset.minari_dataset import parse_dataset_id
     except ImportError:  # pragma: no cover - minari is a core dependency
         raise DatasetError("writing Minari datasets needs the 'minari' package (pip install minari)",
@@ -114,45 +139,25 @@ def write_minari(src_path: str | os.PathLike, dst: str | os.PathLike, *, dataset
     try:
         dataset = None
         chunk: list = []
-        spaces: dict = {}
+        bounded: bool | None = None  # [-1, 1] actions when every action of the first episode is inside
 
         def flush() -> None:
             nonlocal dataset
             if not chunk:
                 return
             if dataset is None:
-                first = chunk[0]
-                obs = first.observations
-                observation_space = (_space_of(obs) if isinstance(obs, np.ndarray) else
-                                     gym.spaces.Dict({k: _space_of(v) for k, v in obs.items()}))
-                spaces["action"] = _space_of(first.actions, -1.0, 1.0) if spaces["bounded"] else _space_of(
-                    first.actions)
-                old = os.environ.get("MINARI_DATASETS_PATH")
-                os.environ["MINARI_DATASETS_PATH"] = str(root)
-                try:
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")  # minari's reminders of the optional metadata
-                        dataset = minari.create_dataset_from_buffers(
-                            dataset_id, chunk, observation_space=observation_space, action_space=spaces["action"],
-                            algorithm_name=str(src.attrs.get("generator", "nbdi")), author="nbdi",
-                            description=f"converted by nbdi from {where} ({src.attrs.get('format', 'native')}); "
-                                        f"attributes: {src.attrs}", jpeg_encoding=False)
-                finally:
-                    if old is None:
-                        os.environ.pop("MINARI_DATASETS_PATH", None)
-                    else:
-                        os.environ["MINARI_DATASETS_PATH"] = old
+                dataset = _create_dataset(dataset_id, chunk, root, bool(bounded), src.attrs, where)
             else:
                 dataset.update_dataset_from_buffer(chunk)
             chunk.clear()
 
-        # the action space is [-1, 1] when every action of the first episode is inside, else unbounded
         for i, (step, meta, final) in enumerate(progress_bar(src.episodes, desc="converting", unit="ep",
                                                              total=src.num_episodes, disable=not progress)):
             buf = _episode_buffer(dict(step), dict(meta or {}), dict(final or {}), where, i)
-            if "bounded" not in spaces:
-                spaces["bounded"] = bool(np.all(np.abs(buf.actions) <= 1.0))
-            elif spaces["bounded"] and not np.all(np.abs(buf.actions) <= 1.0):
+            inside = bool(np.all(np.abs(buf.actions) <= 1.0))
+            if bounded is None:
+                bounded = inside
+            elif bounded and not inside:
                 raise DatasetError("actions leave [-1, 1] after the first episode, whose actions set the action "
                                    "space's bounds", path=where, episode=i, key="actions")
             chunk.append(buf)
