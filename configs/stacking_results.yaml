@@ -5,7 +5,8 @@
 # Data: 1,000 scripted-expert episodes, one tower of 2-4 blocks each in a random 5-block scene
 # (never the downstream row). Novelty: image + state ICM (stacking preset, forward width 70);
 # decision points at the 97th percentile. Skills: NBDI H 30, SPiRL H 10, KL weight 1e-4 (the
-# stacking preset), 10 epochs. Agents: 300k env steps each (the paper trains for millions), 3 seeds,
+# stacking preset), 10 epochs. Agents: 200k env steps each (the paper trains for millions; 200k fits a 2-core
+# machine in about 2 hours for the nine agents), 3 seeds,
 # delta 1, each evaluation with the mean and the sampled policy on the same 8 episodes.
 out: runs/stacking_results
 collector: stacking
@@ -19,11 +20,11 @@ skills:
   steps_per_epoch: 150
 envs: [nbdi/StackingSparse-v0]   # 11 blocks in a row, 1,000 steps
 rl:
-  steps: 300000
+  steps: 200000
   envs: 8
   learning_starts: 5000
   log_interval: 10000
-  eval_interval: 50000
+  eval_interval: 25000
   eval_episodes: 8
   checkpoint_interval: 50000
   eval_policy: both
