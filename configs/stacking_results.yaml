@@ -5,9 +5,10 @@
 # Data: 1,000 scripted-expert episodes, one tower of 2-4 blocks each in a random 5-block scene
 # (never the downstream row). Novelty: image + state ICM (stacking preset, forward width 70);
 # decision points at the 97th percentile. Skills: NBDI H 30, SPiRL H 10, KL weight 1e-4 (the
-# stacking preset), 10 epochs. Agents: 200k env steps each (the paper trains for millions; 200k fits a 2-core
-# machine in about 2 hours for the nine agents), 3 seeds,
-# delta 1, each evaluation with the mean and the sampled policy on the same 8 episodes.
+# stacking preset), 10 epochs. Agents: 100k env steps each, 3 seeds, delta 1, each evaluation with
+# the mean and the sampled policy on the same 8 episodes (the paper trains for millions of steps;
+# the 32x32 views keep the agents on the reference update, 12-25 min per agent here, two side by
+# side). keep_replay: a finished agent can go on (`nbdi rl --out RUN --resume --steps N`).
 out: runs/stacking_results
 collector: stacking
 collect:
@@ -20,13 +21,14 @@ skills:
   steps_per_epoch: 150
 envs: [nbdi/StackingSparse-v0]   # 11 blocks in a row, 1,000 steps
 rl:
-  steps: 200000
+  steps: 100000
   envs: 8
   learning_starts: 5000
   log_interval: 10000
   eval_interval: 25000
   eval_episodes: 8
-  checkpoint_interval: 50000
+  checkpoint_interval: 25000
+  keep_replay: true
   eval_policy: both
 rl_sac:
   updates_per_choice: 0.125      # one update per lock-step of the 8 environments

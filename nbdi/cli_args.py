@@ -25,18 +25,28 @@ def add_config_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--resume", action="store_true", help="continue an existing run folder")
+    g.add_argument("--resume", action="store_true", help="continue an existing run folder (without --config, "
+                   "from the config.yaml it recorded: only the values to change need flags)")
     g.add_argument("--overwrite", action="store_true", help="replace the results in an existing run folder")
 
 
 def config_from_args(cls: type, args: argparse.Namespace, flags: dict[str, str], extra: tuple[str, ...] = ()) -> Any:
     """The typed config of a command: defaults, then ``--config FILE``, then ``--set k=v``, then
-    ``extra`` and the command's own flags (``{attribute of args: config key}``) that were given."""
+    ``extra`` and the command's own flags (``{attribute of args: config key}``) that were given.
+    ``--resume`` without ``--config`` starts from the run folder's own ``config.yaml`` (the config
+    it ran with), so that ``--resume --steps N`` continues a run as it was."""
+    from pathlib import Path
+
     from .config import load_config
+
+    config = getattr(args, "config", None)
+    out = getattr(args, "out", None)
+    if config is None and getattr(args, "resume", False) and out and (Path(out) / "config.yaml").is_file():
+        config = Path(out) / "config.yaml"
 
     overrides = list(getattr(args, "overrides", [])) + list(extra)
     for flag, key in flags.items():
         value = getattr(args, flag, None)
         if value is not None:
             overrides.append(f"{key}={value}")
-    return load_config(cls, getattr(args, "config", None), overrides)
+    return load_config(cls, config, overrides)

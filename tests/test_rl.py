@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from nbdi.rl.collector import EnvBatch, SMDPCollector
 from nbdi.rl.replay import ReplayBuffer
@@ -245,6 +246,21 @@ def test_resume_after_sigkill(tmp_path):
     # rows between evaluations carry the last one on, across the resume too
     evals = [r["eval_return"] for r in rows]
     assert evals[0] == "nan" and all(e != "nan" for e in evals[1:]), evals
+
+
+def test_resume_without_config_continues_the_run_as_recorded(tmp_path):
+    """``--resume`` alone takes the run's own config.yaml: only what changes needs a flag."""
+    from nbdi.cli import main
+
+    run = tmp_path / "run"
+    assert main(["rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(run), "--steps", "400", "--envs", "1",
+                 "--set", "learning_starts=200", "--set", "log_interval=200", "--set", "eval_interval=400",
+                 "--set", "eval_episodes=1", "--set", "keep_replay=true", "--set", "sac.batch_size=32"]) == 0
+    assert main(["rl", "--out", str(run), "--resume", "--steps", "600"]) == 0
+    rows = read_metrics(run)
+    assert [int(r["env_steps"]) for r in rows] == [200, 400, 600]
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert (cfg["env"], cfg["steps"], cfg["envs"], cfg["sac"]["batch_size"]) == ("Pendulum-v1", 600, 1, 32)
 
 
 def test_bad_method_and_skills(tmp_path, capsys):
