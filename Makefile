@@ -17,10 +17,16 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# the tests also run the Ray backend (tests/test_scale_out.py), which the default install leaves out
+TEST_STAMP := $(VENV)/.nbdi-test-installed
+$(TEST_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -e ".[dev,ray]"
+	touch $(TEST_STAMP)
+
 demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/nbdi demo --out runs/demo
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest
 
 # ruff: pycodestyle, pyflakes, import order, bugbear (config in pyproject.toml)

@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "nbdi.skills.cli",  # nbdi skills fit
     "nbdi.rl.cli",  # nbdi rl
     "nbdi.experiments.pipeline",  # nbdi pipeline
+    "nbdi.experiments.sweep",  # nbdi sweep
     "nbdi.experiments.report",  # nbdi report
     "nbdi.analysis.agent_pictures",  # nbdi behaviour
     "nbdi.analysis.kitchen_pictures",  # nbdi kitchen filmstrip | timeline

@@ -363,7 +363,7 @@ def test_an_interrupted_pipeline_stops_its_running_stages(tmp_path):
     stages = make_plan(load_config(PipelineConfig, tmp_path / "p.yaml", []))
     assert [st.name for st in stages] == ["rl_sac_pendulum_v1_s0", "rl_sac_pendulum_v1_s1"]
     for st in stages:
-        assert "--resume" in _command(out, st, threads_one=True)
+        assert "--resume" in _command(out, st, threads=1)
 
 
 def _children(pid: int) -> list[int]:

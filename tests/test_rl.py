@@ -20,7 +20,7 @@ from nbdi.rl.sac import SAC, SACConfig, critic_target, squashed_log_prob
 from nbdi.runs import read_metrics
 from nbdi.tensorboard import read_scalars
 
-from conftest import random_batch
+from conftest import random_batch, tiny_pipeline
 
 
 class CounterEnv(gym.Env):
@@ -283,27 +283,12 @@ def test_bad_method_and_skills(tmp_path, capsys):
         capsys.readouterr().err
 
 
-def _tiny_pipeline(out, methods=("nbdi", "spirl", "sac"), seeds=(0,)):
-    from nbdi.experiments.pipeline import PipelineConfig
-
-    return PipelineConfig(
-        out=str(out), collect={"episodes": 12, "episodes_per_maze": 6, "max_episode_steps": 200},
-        novelty={"steps": 100, "eval_every": 50, "val_transitions": 256, "state_novelty_steps": 0},
-        skills={"epochs": 1, "steps_per_epoch": 15, "val_segments": 64},
-        envs=["nbdi/MazeRandom-v0"],
-        rl={"steps": 1200, "envs": 4, "sac": {"batch_size": 32}, "learning_starts": 400, "log_interval": 400,
-            "eval_interval": 1200,
-            "eval_episodes": 2, "checkpoint_interval": 1200, "env_kwargs": {"max_episode_steps": 150,
-                                                                             "max_goal_distance": 4}},
-        rl_sac={"updates_per_choice": 0.25}, methods=list(methods), seeds=list(seeds), parallel=2)
-
-
 def test_pipeline_end_to_end_then_reuse(tmp_path):
     """collect -> novelty -> label -> skills (both modes) -> rl (3 methods) -> report on a tiny
     maze problem; a second call reuses every stage."""
     from nbdi.experiments.pipeline import run_pipeline
 
-    cfg = _tiny_pipeline(tmp_path / "p")
+    cfg = tiny_pipeline(tmp_path / "p")
     s = run_pipeline(cfg, echo=lambda m: None)
     assert set(s["ran"]) == {"collect", "novelty", "label", "skills_nbdi", "skills_spirl",
                              "rl_nbdi_mazerandom_v0_s0", "rl_spirl_mazerandom_v0_s0", "rl_sac_mazerandom_v0_s0"}

@@ -20,7 +20,6 @@ Layout::
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import subprocess
 import sys
@@ -29,13 +28,14 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Callable
 
 import yaml
 
 from ..config import to_dict
 from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
+from .stages import Stage, _command, _record_path, reused_stages, stage_log, stage_record
 
 COLLECTORS = ("maze", "kitchen", "stacking")
 
@@ -60,17 +60,6 @@ class PipelineConfig:
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     parallel: int = 2
     report: bool = True
-
-
-@dataclass
-class Stage:
-    name: str
-    argv: list[str]
-    config: Optional[dict]  # written to OUT/configs/NAME.yaml and passed as --config
-    outputs: list[Path]
-    deps: list[str]
-    resumable: bool
-    torch: bool  # uses torch (one thread when run beside others)
 
 
 def _deep_merge(*dicts: dict) -> dict:
@@ -184,48 +173,6 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
     return stages
 
 
-def _record_path(out: Path, st: Stage) -> Path:
-    return out / "stages" / f"{st.name}.json"
-
-
-def is_done(out: Path, st: Stage) -> bool:
-    rec = _record_path(out, st)
-    if not rec.exists():
-        return False
-    try:
-        r = json.loads(rec.read_text())
-    except json.JSONDecodeError:
-        return False
-    return r.get("argv") == st.argv and r.get("config") == st.config and all(p.exists() for p in st.outputs)
-
-
-def _command(out: Path, st: Stage, threads_one: bool) -> list[str]:
-    argv = list(st.argv)
-    config = dict(st.config or {})
-    if threads_one and st.torch and st.name != "label":
-        config["threads"] = 1
-    if config:
-        path = out / "configs" / f"{st.name}.yaml"
-        write_text_atomic(path, yaml.safe_dump(config, sort_keys=False))
-        argv += ["--config", str(path)]
-    started = any(p.exists() for p in st.outputs) or any(
-        (Path(a) / "config.yaml").exists() for a in _out_args(st))
-    # a stage that runs although it finished before (its command, config or an input changed)
-    # is redone from scratch; one that never finished continues
-    finished_before = _record_path(out, st).exists()
-    if st.resumable and started and not finished_before:
-        argv.append("--resume")
-    elif st.name == "collect":
-        argv.append("--overwrite")
-    elif st.resumable:
-        argv.append("--overwrite")
-    return argv
-
-
-def _out_args(st: Stage) -> list[str]:
-    return [st.argv[i + 1] for i, a in enumerate(st.argv[:-1]) if a == "--out"]
-
-
 class _StageProcesses:
     """The stage subprocesses running now, so that an interrupt of the pipeline reaches them: each
     gets the same signal, checkpoints nothing partial and stops, and the pipeline stops after them
@@ -264,7 +211,7 @@ class _StageProcesses:
 
 
 def _run_stage(out: Path, st: Stage, argv: list[str], procs: _StageProcesses) -> dict:
-    log = out / "logs" / f"{st.name}.log"
+    log = stage_log(out, st)
     log.parent.mkdir(parents=True, exist_ok=True)
     _record_path(out, st).unlink(missing_ok=True)  # until it finishes, the stage counts as interrupted
     t0 = time.time()
@@ -279,30 +226,21 @@ def _run_stage(out: Path, st: Stage, argv: list[str], procs: _StageProcesses) ->
     if proc.returncode != 0:
         tail = log.read_text()[-1500:]
         raise RuntimeError(f"stage {st.name} failed (exit {proc.returncode}); see {log}:\n{tail}")
-    summary: Any = None
-    for line in reversed(stdout.strip().splitlines()):
-        try:
-            summary = json.loads(line)
-            break
-        except json.JSONDecodeError:
-            continue
-    rec = {"argv": st.argv, "config": st.config, "command": "nbdi " + " ".join(argv), "summary": summary,
-           "seconds": round(time.time() - t0, 1)}
+    rec = stage_record(st, argv, stdout, time.time() - t0)
     write_json_atomic(_record_path(out, st), rec)
     return rec
 
 
-def _schedule(out: Path, cfg: PipelineConfig, pending: list, running: dict, done: set, ran: dict, pool,
+def _schedule(out: Path, parallel: int, pending: list, running: dict, done: set, ran: dict, pool,
               procs: _StageProcesses, echo: Callable[[str], None]) -> None:
-    """Start every stage whose inputs are ready, up to ``cfg.parallel`` at a time, until all ran."""
+    """Start every stage whose inputs are ready, up to ``parallel`` at a time, until all ran."""
     while pending or running:
         ready = [st for st in pending if all(d in done for d in st.deps)]
-        while ready and len(running) < max(1, cfg.parallel):
+        while ready and len(running) < max(1, parallel):
             st = ready.pop(0)
             pending.remove(st)
             # with stages side by side, each torch stage gets one thread
-            threads_one = cfg.parallel > 1
-            argv = _command(out, st, threads_one)
+            argv = _command(out, st, 1 if parallel > 1 else None)
             echo(f"start  {st.name}: nbdi {' '.join(argv)}")
             running[pool.submit(_run_stage, out, st, argv, procs)] = st
         if not running:
@@ -317,38 +255,19 @@ def _schedule(out: Path, cfg: PipelineConfig, pending: list, running: dict, done
             echo(f"done   {st.name} ({rec['seconds']:.0f} s)")
 
 
-def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[str], None] = print) -> dict:
+def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[str], None] = print,
+                 backend: str = "local", ray_options: Any = None) -> dict:
+    """Plan the stages of ``cfg``, run those not reused (``backend``: ``local`` subprocesses, or
+    ``ray`` tasks with ``ray_options``, a :class:`nbdi.experiments.ray_backend.RayOptions`) and
+    write the report over the rl runs."""
     out = Path(cfg.out)
     stages = plan(cfg)
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "pipeline.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    # reused: finished with the same command and config, and every input stage reused too (a
-    # stage downstream of one that runs again runs again); plan order lists inputs first
-    done: set[str] = set()
-    for st in stages:
-        if is_done(out, st) and all(d in done for d in st.deps):
-            done.add(st.name)
-    for name in sorted(done):
-        echo(f"reuse  {name}")
-    pending = [st for st in stages if st.name not in done]
+    summary = execute(stages, out, parallel=cfg.parallel, dry_run=dry_run, echo=echo, backend=backend,
+                      ray_options=ray_options)
     if dry_run:
-        for st in pending:
-            echo(f"would run  {st.name}: nbdi {' '.join(st.argv)}")
-        return {"reused": sorted(done), "to_run": [st.name for st in pending]}
-    t0 = time.time()
-    ran: dict[str, float] = {}
-    running: dict = {}
-    procs = _StageProcesses()
-    with ThreadPoolExecutor(max_workers=max(1, cfg.parallel)) as pool:
-        try:
-            _schedule(out, cfg, pending, running, done, ran, pool, procs, echo)
-        except KeyboardInterrupt:
-            from .. import interrupts
-
-            procs.stop_all(interrupts.received() or signal.SIGINT)
-            raise
-    summary = {"out": str(out), "ran": ran, "reused": sorted(set(done) - set(ran)),
-               "seconds": round(time.time() - t0, 1)}
+        return summary
     if cfg.report:
         from .report import write_report
 
@@ -357,6 +276,46 @@ def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[
             summary["report"] = write_report(rl_runs, out / "report")
     write_json_atomic(out / "pipeline_summary.json", summary)
     return summary
+
+
+BACKENDS = ("local", "ray")
+
+
+def execute(stages: list[Stage], out: Path, *, parallel: int = 2, dry_run: bool = False,
+            echo: Callable[[str], None] = print, backend: str = "local", ray_options: Any = None) -> dict:
+    """Run the stages that are not reused, inputs first. ``local``: up to ``parallel`` subprocesses
+    at a time, the first failure stops the run. ``ray``: every stage a Ray task as soon as its
+    inputs exist; a failed stage is retried, then reported, while independent stages go on."""
+    if backend not in BACKENDS:
+        raise ValueError(f"pipeline: unknown backend '{backend}'; known: {', '.join(BACKENDS)}")
+    done = reused_stages(out, stages)
+    for name in sorted(done):
+        echo(f"reuse  {name}")
+    pending = [st for st in stages if st.name not in done]
+    if dry_run:
+        for st in pending:
+            echo(f"would run  {st.name}: nbdi {' '.join(st.argv)}")
+        return {"reused": sorted(done), "to_run": [st.name for st in pending]}
+    t0 = time.time()
+    reused = sorted(done)
+    if backend == "ray":
+        from .ray_backend import RayOptions, run_on_ray
+
+        result = run_on_ray(out, stages, pending, done, ray_options or RayOptions(), echo)
+        return {"out": str(out), "ran": result["ran"], "reused": reused, "seconds": round(time.time() - t0, 1),
+                "stages": result["table"], **({"failed": result["failed"]} if result["failed"] else {})}
+    ran: dict[str, float] = {}
+    running: dict = {}
+    procs = _StageProcesses()
+    with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
+        try:
+            _schedule(out, parallel, pending, running, done, ran, pool, procs, echo)
+        except KeyboardInterrupt:
+            from .. import interrupts
+
+            procs.stop_all(interrupts.received() or signal.SIGINT)
+            raise
+    return {"out": str(out), "ran": ran, "reused": reused, "seconds": round(time.time() - t0, 1)}
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -372,7 +331,36 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dry-run", action="store_true", help="list the stages that would run, run nothing")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config value, e.g. --set parallel=1 (repeatable)")
+    add_backend_arguments(p)
     p.set_defaults(func=cmd_pipeline)
+
+
+def add_backend_arguments(p: argparse.ArgumentParser) -> None:
+    """``--backend local|ray`` and the Ray backend's options (docs/scale-out.md)."""
+    g = p.add_argument_group("backend", "where the stages run (docs/scale-out.md)")
+    g.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local (default): subprocesses here, `parallel` at a time; ray: one Ray task per "
+                        "stage, started as soon as its inputs exist (needs `pip install nbdi[ray]`)")
+    g.add_argument("--address", metavar="ADDR", help="Ray: the cluster to join (e.g. auto, or HOST:6379 from "
+                   "`ray start --head`); default: start a local Ray instance on this machine's CPUs")
+    g.add_argument("--cpus-per-stage", type=float, default=1.0, metavar="N",
+                   help="Ray: CPUs each stage asks for (its torch threads; default 1)")
+    g.add_argument("--sync", action="store_true", help="Ray: for a cluster without shared storage, ship each "
+                   "stage's inputs to its node and copy its run folder back to this machine when it ends")
+
+
+def backend_options(args: argparse.Namespace) -> Any:
+    """The :class:`~nbdi.experiments.ray_backend.RayOptions` of ``--backend ray`` (None for local);
+    the Ray flags with the local backend are an error rather than silently ignored."""
+    if args.backend != "ray":
+        given = [flag for flag, on in (("--address", args.address is not None), ("--sync", args.sync),
+                                       ("--cpus-per-stage", args.cpus_per_stage != 1.0)) if on]
+        if given:
+            raise ValueError(f"{', '.join(given)}: options of --backend ray (this run uses the local backend)")
+        return None
+    from .ray_backend import RayOptions
+
+    return RayOptions(address=args.address, cpus_per_stage=args.cpus_per_stage, sync=args.sync)
 
 
 def cmd_pipeline(args: argparse.Namespace) -> int:
@@ -388,6 +376,7 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
                               "(see configs/maze_results.yaml)")
     overrides = list(args.overrides) + ([f"out={args.out}"] if args.out else [])
     cfg = load_config(PipelineConfig, args.config, overrides)
-    summary = run_pipeline(cfg, dry_run=args.dry_run, echo=lambda m: print(m, file=sys.stderr))
+    summary = run_pipeline(cfg, dry_run=args.dry_run, echo=lambda m: print(m, file=sys.stderr),
+                           backend=args.backend, ray_options=backend_options(args))
     print(json_line(summary))
-    return 0
+    return 1 if summary.get("failed") else 0

@@ -17,6 +17,7 @@ import math
 import sys
 import warnings
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import yaml
@@ -167,6 +168,17 @@ def curves(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
     return x, mean, np.nan_to_num(half)
 
 
+def group_order(groups: dict) -> list[str]:
+    """The table's columns: the methods in the paper's order, then other groups (a sweep's
+    members) in the order they came."""
+    names = list(dict.fromkeys(g for _, g in groups))
+    return [m for m in METHOD_ORDER if m in names] + [g for g in names if g not in METHOD_ORDER]
+
+
+def display_name(group: str) -> str:
+    return METHOD_NAMES.get(group, group)
+
+
 def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np.inf, np.inf)) -> None:
     """Mean and 95 % CI over seeds; the band is clipped to ``bounds`` (a success rate's t
     interval over 3 seeds can reach far outside [0, 1])."""
@@ -176,7 +188,7 @@ def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    for method in METHOD_ORDER:
+    for method in group_order(groups):
         runs = groups.get((env, method))
         if not runs:
             continue
@@ -186,7 +198,7 @@ def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np
             continue
         # markers where the points are few (a one-point curve is otherwise invisible)
         line, = ax.plot(x[ok], m[ok], marker="o" if ok.sum() <= 20 else None, markersize=3,
-                        label=f"{METHOD_NAMES[method]} ({len(runs)} seed{'s' if len(runs) != 1 else ''})")
+                        label=f"{display_name(method)} ({len(runs)} seed{'s' if len(runs) != 1 else ''})")
         lo, hi = np.clip(m - h, *bounds), np.clip(m + h, *bounds)
         ax.fill_between(x[ok], lo[ok], hi[ok], alpha=0.2, color=line.get_color())
     ax.set_xlabel("environment steps")
@@ -200,17 +212,20 @@ def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np
     save_figure(fig, path, dpi=110)
 
 
-def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
+def write_report(run_paths: list[Path | str], out: Path | str, group_of: Optional[dict[str, str]] = None) -> dict:
+    """The report over ``run_paths``, grouped by (env, method), or by (env, ``group_of[str(path)]``)
+    where given (a sweep groups its runs by their swept values)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     runs = [load_run(Path(p)) for p in run_paths]
     groups: dict[tuple[str, str], list[dict]] = {}
-    for r in runs:
-        groups.setdefault((r["cfg"]["env"], r["cfg"]["method"]), []).append(r)
+    for p, r in zip(run_paths, runs):
+        group = (group_of or {}).get(str(p), r["cfg"]["method"])
+        groups.setdefault((r["cfg"]["env"], group), []).append(r)
     envs = sorted({e for e, _ in groups})
     table = {f"{e}|{m}": summarise_group(rs) for (e, m), rs in groups.items()}
-    methods = [m for m in METHOD_ORDER if any((e, m) in groups for e in envs)]
-    lines = ["| task | " + " | ".join(METHOD_NAMES[m] for m in methods) + " |",
+    methods = group_order(groups)
+    lines = ["| task | " + " | ".join(display_name(m) for m in methods) + " |",
              "|---|" + "---|" * len(methods)]
     for e in envs:
         cells = []
@@ -230,9 +245,10 @@ def write_report(run_paths: list[Path | str], out: Path | str) -> dict:
     for e in envs:
         for m in methods:
             s = table.get(f"{e}|{m}")
-            if s is None or m == "sac" or not s["skill_lengths"]:
+            flat = all(r["cfg"]["method"] == "sac" for r in groups.get((e, m), []))
+            if s is None or flat or not s["skill_lengths"]:
                 continue
-            sl.append(f"| {e} | {METHOD_NAMES[m]} | " + " | ".join(
+            sl.append(f"| {e} | {display_name(m)} | " + " | ".join(
                 f"{100 * s['skill_lengths'].get(b, 0.0):.1f} %" for b in bins) + " |")
     results_md = "\n".join(lines) + "\n"
     # no skill agents (flat SAC only): no skill-length table, rather than a header over nothing

@@ -1,0 +1,113 @@
+"""A pipeline's stages and their records, shared by the backends that run them
+(:mod:`nbdi.experiments.pipeline` locally, :mod:`nbdi.experiments.ray_backend` on Ray) and by
+sweeps (:mod:`nbdi.experiments.sweep`).
+
+A stage is one ``nbdi`` command. Its config goes to ``HOME/configs/STAGE.yaml``, its log to
+``HOME/logs/STAGE.log`` and, once it finishes, its record (the command, the config and the JSON
+summary it printed) to ``HOME/stages/STAGE.json``; ``HOME`` is the pipeline's folder. A stage is
+reused when its record matches its command and config and its outputs exist.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import yaml
+
+from ..io import write_text_atomic
+
+
+@dataclass
+class Stage:
+    name: str
+    argv: list[str]
+    config: Optional[dict]  # written to OUT/configs/NAME.yaml and passed as --config
+    outputs: list[Path]
+    deps: list[str]
+    resumable: bool
+    torch: bool  # uses torch (one thread when run beside others)
+    # the pipeline folder that holds its record, log and config (None: the pipeline's out; a sweep
+    # runs the stages of several pipelines together)
+    home: Optional[Path] = None
+
+    @property
+    def short(self) -> str:
+        """The name within its pipeline (a sweep names stages ``MEMBER/STAGE``): its record's,
+        log's and config's file name."""
+        return self.name.rsplit("/", 1)[-1]
+
+
+def _record_path(out: Path, st: Stage) -> Path:
+    return (st.home or out) / "stages" / f"{st.short}.json"
+
+
+def is_done(out: Path, st: Stage) -> bool:
+    rec = _record_path(out, st)
+    if not rec.exists():
+        return False
+    try:
+        r = json.loads(rec.read_text())
+    except json.JSONDecodeError:
+        return False
+    return r.get("argv") == st.argv and r.get("config") == st.config and all(p.exists() for p in st.outputs)
+
+
+def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
+    """The stage's command line: its argv, ``--config`` with its config section (and ``threads``
+    torch threads where given), and ``--resume`` or ``--overwrite`` as its state asks."""
+    argv = list(st.argv)
+    config = dict(st.config or {})
+    if threads and st.torch and st.short != "label":
+        config["threads"] = int(threads)
+    if config:
+        path = (st.home or out) / "configs" / f"{st.short}.yaml"
+        write_text_atomic(path, yaml.safe_dump(config, sort_keys=False))
+        argv += ["--config", str(path)]
+    started = any(p.exists() for p in st.outputs) or any(
+        (Path(a) / "config.yaml").exists() for a in _out_args(st))
+    # a stage that runs although it finished before (its command, config or an input changed)
+    # is redone from scratch; one that never finished continues
+    finished_before = _record_path(out, st).exists()
+    if st.resumable and started and not finished_before:
+        argv.append("--resume")
+    elif st.short == "collect":
+        argv.append("--overwrite")
+    elif st.resumable:
+        argv.append("--overwrite")
+    return argv
+
+
+def _out_args(st: Stage) -> list[str]:
+    return [st.argv[i + 1] for i, a in enumerate(st.argv[:-1]) if a == "--out"]
+
+
+def stage_log(out: Path, st: Stage) -> Path:
+    return (st.home or out) / "logs" / f"{st.short}.log"
+
+
+def stage_record(st: Stage, argv: list[str], summary_stdout: str, seconds: float, **extra: Any) -> dict:
+    """The record of a finished stage (``OUT/stages/STAGE.json``): what reuse compares, the exact
+    command and the JSON summary line it printed."""
+    summary: Any = None
+    for line in reversed(summary_stdout.strip().splitlines()):
+        try:
+            summary = json.loads(line)
+            break
+        except json.JSONDecodeError:
+            continue
+    return {"argv": st.argv, "config": st.config, "command": "nbdi " + " ".join(argv), "summary": summary,
+            "seconds": round(seconds, 1), **extra}
+
+
+def reused_stages(out: Path, stages: list[Stage]) -> set[str]:
+    """The stages that need not run: finished with the same command and config, outputs present,
+    every input stage reused too (a stage downstream of one that runs again runs again); the list
+    is in plan order, inputs first."""
+    done: set[str] = set()
+    for st in stages:
+        if is_done(out, st) and all(d in done for d in st.deps):
+            done.add(st.name)
+    return done
