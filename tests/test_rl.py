@@ -156,13 +156,14 @@ def test_replay_save_load_keeps_order(tmp_path):
         buf.add({"state": np.zeros((1, 2))})
 
 
-@pytest.mark.parametrize("update", ["auto", "analytic"])
-def test_flat_sac_learns_pendulum(tmp_path, update):
-    """The default update (compiled, bf16 where native, when a C++ compiler is installed) and the
-    analytic float32 one both learn Pendulum."""
+def test_flat_sac_learns_pendulum(tmp_path):
+    """The default update (compiled, bf16 where native, when a C++ compiler is installed) learns
+    Pendulum. The other implementations are not trained here too: tests/test_sac_updates.py pins
+    them to the reference update by update, and over 2,000 kitchen updates they drift from it no
+    further than a 1e-6 perturbation of the reference does (benchmarks/sac_drift.py)."""
     from nbdi.rl.train import RLConfig, train_rl
 
-    sac = SACConfig(omega_init=1.0) if update == "auto" else SACConfig(omega_init=1.0, update=update, precision="fp32")
+    sac = SACConfig(omega_init=1.0)
     cfg = RLConfig(env="Pendulum-v1", method="sac", steps=10_000, envs=1, seed=0, learning_starts=1000,
                    log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000, sac=sac)
     s = train_rl(cfg, tmp_path / "pend", progress=False)
