@@ -3,7 +3,9 @@
 # the end, the episode score).
 #   nbdi pipeline configs/stacking_results.yaml     (resumable: rerun the same command after a stop)
 # Data: 1,000 scripted-expert episodes, one tower of 2-4 blocks each in a random 5-block scene
-# (never the downstream row). Novelty: image + state ICM (stacking preset, forward width 70);
+# (never the downstream row), with DART-style noise on the executed dy, dz (std 0.3; the data
+# records the expert's own action): without it the skills cannot follow even their own
+# demonstrations in closed loop (docs/stacking.md, "Closed loop"). Novelty: image + state ICM (stacking preset, forward width 70);
 # decision points at the 97th percentile. Skills: NBDI H 30, SPiRL H 10, KL weight 1e-4 (the
 # stacking preset), 10 epochs. Agents: 100k env steps each, 3 seeds, delta 1, each evaluation with
 # the mean and the sampled policy on the same 8 episodes (the paper trains for millions of steps;
@@ -14,6 +16,7 @@ collector: stacking
 collect:
   episodes: 1000
   workers: 2
+  action_noise: 0.3
 novelty: {}                      # stacking preset (from the data's environment), early stopping
 label_percentile: 97.0
 skills:
