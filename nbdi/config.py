@@ -172,19 +172,26 @@ def yaml_problem(exc: yaml.YAMLError) -> str:
     return f"{problem}{where}"
 
 
+def read_yaml_mapping(path: Path, what: str = "config file") -> dict:
+    """The YAML mapping at ``path`` (an empty file: ``{}``), or a clear error naming the file,
+    ``what`` it is and the problem."""
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {what} not found") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({yaml_problem(exc)})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, found {type(data).__name__}")
+    return data
+
+
 def load_config(cls: type[C], path: str | Path | None = None, overrides: Iterable[str] = ()) -> C:
     """Defaults of ``cls``, then the YAML file at ``path`` (if any), then ``overrides``."""
     cfg = cls()
     if path is not None:
         p = Path(path)
-        try:
-            data = yaml.safe_load(p.read_text()) or {}
-        except FileNotFoundError:
-            raise ConfigError(f"{p}: config file not found") from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"{p}: not valid YAML ({yaml_problem(exc)})") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"{p}: expected a mapping at the top level, found {type(data).__name__}")
+        data = read_yaml_mapping(p)
         try:
             cfg = from_dict(cls, {**to_dict(cfg), **data})
         except ConfigError as exc:

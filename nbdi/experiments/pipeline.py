@@ -326,13 +326,18 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                    "every method x seed x environment with `nbdi rl`, then `nbdi report`. "
                                    "Stages whose outputs exist and whose command is unchanged are reused; "
                                    "interrupted ones continue; independent stages run in parallel.")
-    p.add_argument("config", metavar="CONFIG", help="pipeline YAML")
-    p.add_argument("--out", metavar="DIR", help="output folder (overrides the config's out)")
-    p.add_argument("--dry-run", action="store_true", help="list the stages that would run, run nothing")
+    add_plan_arguments(p, "pipeline YAML")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config value, e.g. --set parallel=1 (repeatable)")
     add_backend_arguments(p)
     p.set_defaults(func=cmd_pipeline)
+
+
+def add_plan_arguments(p: argparse.ArgumentParser, config_help: str) -> None:
+    """``CONFIG``, ``--out`` and ``--dry-run``: what `nbdi pipeline` and `nbdi sweep` share."""
+    p.add_argument("config", metavar="CONFIG", help=config_help)
+    p.add_argument("--out", metavar="DIR", help="output folder (overrides the config's out)")
+    p.add_argument("--dry-run", action="store_true", help="list the stages that would run, run nothing")
 
 
 def add_backend_arguments(p: argparse.ArgumentParser) -> None:

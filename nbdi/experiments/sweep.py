@@ -35,7 +35,7 @@ from typing import Any, Callable
 
 import yaml
 
-from ..config import ConfigError, from_dict, to_dict
+from ..config import ConfigError, from_dict, read_yaml_mapping, to_dict
 from ..io import json_line, write_json_atomic, write_text_atomic
 from .pipeline import PipelineConfig, execute, plan
 from .stages import Stage
@@ -91,11 +91,7 @@ def members(cfg: SweepConfig, base_dir: Path = Path(".")) -> list[tuple[str, dic
     """``(name, overrides, pipeline config)`` per member, in grid (or list) order."""
     base = cfg.pipeline
     if isinstance(base, str):
-        path = Path(base) if Path(base).is_absolute() else base_dir / base
-        try:
-            base = yaml.safe_load(path.read_text()) or {}
-        except FileNotFoundError:
-            raise ConfigError(f"sweep: base pipeline {path} not found") from None
+        base = read_yaml_mapping(Path(base) if Path(base).is_absolute() else base_dir / base, "base pipeline")
     if not isinstance(base, dict):
         raise ConfigError(f"sweep: 'pipeline' must be a path or a mapping, got {type(base).__name__}")
     base = to_dict(from_dict(PipelineConfig, base))  # the base is a valid pipeline config on its own
@@ -207,7 +203,7 @@ def run_sweep(cfg: SweepConfig, *, base_dir: Path = Path("."), dry_run: bool = F
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
-    from .pipeline import add_backend_arguments
+    from .pipeline import add_backend_arguments, add_plan_arguments
 
     p = sub.add_parser("sweep", help="run a pipeline under a grid or list of overrides, sharing common stages",
                        description="Expand a sweep config (a base pipeline config and a grid or list of "
@@ -215,9 +211,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                                    "member in OUT/<member>/, that share the stages they have in common (the "
                                    "data, the novelty module, ...), run them on either backend, and write "
                                    "OUT/report/ grouped by the swept values. See docs/scale-out.md.")
-    p.add_argument("config", metavar="CONFIG", help="sweep YAML")
-    p.add_argument("--out", metavar="DIR", help="output folder (overrides the config's out)")
-    p.add_argument("--dry-run", action="store_true", help="list the stages that would run, run nothing")
+    add_plan_arguments(p, "sweep YAML")
     p.add_argument("--parallel", type=int, help="local backend: stages at a time (default: the base config's)")
     add_backend_arguments(p)
     p.set_defaults(func=cmd_sweep)
@@ -227,12 +221,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .pipeline import backend_options
 
     path = Path(args.config)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: sweep config not found") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping (pipeline, out, grid or variants)")
+    data = read_yaml_mapping(path, "sweep config (pipeline, out, grid or variants)")
     if args.out:
         data["out"] = args.out
     try:
