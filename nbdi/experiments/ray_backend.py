@@ -35,7 +35,7 @@ from typing import Any, Callable, Optional
 
 from ..io import write_json_atomic
 from .progress import LiveLines, stage_line
-from .stages import Stage, _command, _record_path, stage_log, stage_record
+from .stages import Stage, _command, _record_path, out_args, stage_log, stage_record
 
 # the argv flags whose values are files or folders a stage reads or writes
 PATH_FLAGS = ("--data", "--labels", "--model", "--skills", "--out", "--config")
@@ -113,17 +113,20 @@ def unpack(blob: bytes, root: Path) -> list[str]:
     return tops
 
 
+def _relative_path(path: str, root: Path) -> str:
+    """``path`` relative to ``root`` (a scratch folder mirrors ``root``); an error outside it."""
+    if not Path(path).is_absolute():
+        return path
+    try:
+        return str(Path(path).relative_to(root))
+    except ValueError:
+        raise ValueError(f"--sync: {path} is outside {root}; with --sync every file a stage reads or writes "
+                         "must lie under the current folder") from None
+
+
 def _relative(argv: list[str], root: Path) -> list[str]:
-    """Path arguments under ``root`` made relative to it (a scratch folder mirrors ``root``)."""
-    out = list(argv)
-    for i, a in enumerate(argv[:-1]):
-        if a in PATH_FLAGS and Path(argv[i + 1]).is_absolute():
-            try:
-                out[i + 1] = str(Path(argv[i + 1]).relative_to(root))
-            except ValueError:
-                raise ValueError(f"--sync: {argv[i + 1]} is outside {root}; with --sync every file a stage "
-                                 "reads or writes must lie under the current folder") from None
-    return out
+    """The command line with its path arguments made relative to ``root``."""
+    return [_relative_path(a, root) if i > 0 and argv[i - 1] in PATH_FLAGS else a for i, a in enumerate(argv)]
 
 
 # ---------------------------------------------------------------------- the task
@@ -270,14 +273,14 @@ def run_on_ray(out: Path, stages: list[Stage], pending: list[Stage], done: set[s
         argv = _command(out, st, threads)
         for p in _path_args(argv):  # a file output's folder (e.g. labels.h5) exists before it runs
             Path(p).parent.mkdir(parents=True, exist_ok=True)
-        log_rel, run_rel = str(stage_log(out, st)), next((a for a in _out_args_of(argv)), None)
+        log_rel, run_rel = str(stage_log(out, st)), next(iter(out_args(argv)), None)
         bundle, returned, cmd = None, [], argv
         if opts.sync:
             cmd = _relative(argv, root)
-            log_rel = str(_relative(["--out", log_rel], root)[1])
-            run_rel = _relative(["--out", run_rel], root)[1] if run_rel else None
+            log_rel = _relative_path(log_rel, root)
+            run_rel = _relative_path(run_rel, root) if run_rel else None
             bundle = pack(_path_args(cmd), root)
-            returned = [*_out_args_of(cmd), log_rel]
+            returned = [*out_args(cmd), log_rel]
         ref = task.options(num_cpus=opts.cpus_per_stage, max_retries=0).remote(
             st.name, cmd, str(root), log_rel, run_rel, board, bundle, returned)
         running[ref] = (st, time.time(), argv)
@@ -349,10 +352,6 @@ def run_on_ray(out: Path, stages: list[Stage], pending: list[Stage], done: set[s
                       "attempts": attempts.get(st.name, 0), "status": status})
     echo(format_table(table))
     return {"ran": ran, "failed": failed, "table": table}
-
-
-def _out_args_of(argv: list[str]) -> list[str]:
-    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--out"]
 
 
 def format_table(rows: list[dict]) -> str:

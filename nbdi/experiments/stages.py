@@ -67,7 +67,7 @@ def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
         write_text_atomic(path, yaml.safe_dump(config, sort_keys=False))
         argv += ["--config", str(path)]
     started = any(p.exists() for p in st.outputs) or any(
-        (Path(a) / "config.yaml").exists() for a in _out_args(st))
+        (Path(a) / "config.yaml").exists() for a in out_args(st.argv))
     # a stage that runs although it finished before (its command, config or an input changed)
     # is redone from scratch; one that never finished continues
     finished_before = _record_path(out, st).exists()
@@ -80,8 +80,9 @@ def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
     return argv
 
 
-def _out_args(st: Stage) -> list[str]:
-    return [st.argv[i + 1] for i, a in enumerate(st.argv[:-1]) if a == "--out"]
+def out_args(argv: list[str]) -> list[str]:
+    """The values of ``--out`` in a command line: what the stage writes."""
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--out"]
 
 
 def stage_log(out: Path, st: Stage) -> Path:

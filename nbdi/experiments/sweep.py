@@ -38,7 +38,7 @@ import yaml
 from ..config import ConfigError, from_dict, read_yaml_mapping, to_dict
 from ..io import json_line, write_json_atomic, write_text_atomic
 from .pipeline import PipelineConfig, execute, plan
-from .stages import Stage
+from .stages import Stage, out_args
 
 
 @dataclass
@@ -139,7 +139,7 @@ def sweep_stages(cfg: SweepConfig, base_dir: Path = Path(".")) -> tuple[list[Sta
             key = _stage_key(st, argv, deps)
             if key in unique:
                 shared = unique[key]
-                for mine, theirs in zip(_outs(st), _outs(shared)):
+                for mine, theirs in zip(out_args(st.argv), out_args(shared.argv)):
                     path_map[mine] = theirs
                 name_map[st.name] = shared.name
             else:
@@ -149,14 +149,10 @@ def sweep_stages(cfg: SweepConfig, base_dir: Path = Path(".")) -> tuple[list[Sta
                 stages.append(new)
                 name_map[st.name] = new.name
             if st.name.startswith("rl_"):
-                run = _outs(unique[key])[0]
+                run = out_args(unique[key].argv)[0]
                 rl_runs[name_map[st.name]] = run
         info.append({"member": name, "overrides": overrides, "out": pcfg.out, "rl": rl_runs})
     return stages, info
-
-
-def _outs(st: Stage) -> list[str]:
-    return [st.argv[i + 1] for i, a in enumerate(st.argv[:-1]) if a == "--out"]
 
 
 def run_sweep(cfg: SweepConfig, *, base_dir: Path = Path("."), dry_run: bool = False,
