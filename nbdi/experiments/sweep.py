@@ -123,17 +123,21 @@ def _stage_key(st: Stage, argv: list[str], deps: list[str]) -> str:
                       sort_keys=True, default=str)
 
 
-def sweep_stages(cfg: SweepConfig, base_dir: Path = Path(".")) -> tuple[list[Stage], list[dict]]:
-    """The sweep's stages, each once (named ``MEMBER/STAGE``), inputs first, and per member its
-    name, overrides, folder and the rl run folders it reports (``rl``: ``{stage name: run}``)."""
+def sweep_stages(member_list: list[tuple[str, dict[str, Any], PipelineConfig]]) -> tuple[list[Stage], list[dict], int]:
+    """The stages of ``member_list`` (from :func:`members`), each once (named ``MEMBER/STAGE``),
+    inputs first; per member its name, overrides, folder and the rl run folders it reports
+    (``rl``: ``{stage name: run}``); and how many stages the members planned before sharing."""
     unique: dict[str, Stage] = {}
     stages: list[Stage] = []
     info = []
-    for name, overrides, pcfg in members(cfg, base_dir):
+    planned = 0
+    for name, overrides, pcfg in member_list:
         path_map: dict[str, str] = {}  # this member's output path -> the shared stage's
         name_map: dict[str, str] = {}  # this member's stage name -> the sweep's
         rl_runs = {}
-        for st in plan(pcfg):
+        member_plan = plan(pcfg)
+        planned += len(member_plan)
+        for st in member_plan:
             argv = [a if i > 0 and st.argv[i - 1] == "--out" else path_map.get(a, a) for i, a in enumerate(st.argv)]
             deps = [name_map[d] for d in st.deps]
             key = _stage_key(st, argv, deps)
@@ -152,7 +156,7 @@ def sweep_stages(cfg: SweepConfig, base_dir: Path = Path(".")) -> tuple[list[Sta
                 run = out_args(unique[key].argv)[0]
                 rl_runs[name_map[st.name]] = run
         info.append({"member": name, "overrides": overrides, "out": pcfg.out, "rl": rl_runs})
-    return stages, info
+    return stages, info, planned
 
 
 def run_sweep(cfg: SweepConfig, *, base_dir: Path = Path("."), dry_run: bool = False,
@@ -161,13 +165,13 @@ def run_sweep(cfg: SweepConfig, *, base_dir: Path = Path("."), dry_run: bool = F
     """Plan, merge and run the sweep's stages (``backend`` as for ``nbdi pipeline``; ``parallel``:
     the local backend's stages at a time, default the base config's), then the report over every
     member's rl runs, grouped by method and swept values."""
-    stages, info = sweep_stages(cfg, base_dir)
+    member_list = members(cfg, base_dir)
+    stages, info, planned = sweep_stages(member_list)
     if parallel is None:
-        parallel = members(cfg, base_dir)[0][2].parallel
+        parallel = member_list[0][2].parallel
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "sweep.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    planned = sum(len(plan(p)) for _, _, p in members(cfg, base_dir))
     echo(f"sweep: {len(info)} members, {planned} stages planned, {len(stages)} after sharing")
     summary = execute(stages, out, parallel=parallel, dry_run=dry_run, echo=echo, backend=backend,
                       ray_options=ray_options)
