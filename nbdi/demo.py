@@ -1,10 +1,13 @@
 """``nbdi demo``: the README's main job — a small maze pipeline end to end on built-in parts.
 
 Collect expert demonstrations on random 20x20 PointMazes, fit the novelty module, label decision
-points, fit NBDI and SPiRL skill models, train NBDI, SPiRL and flat SAC agents on the unseen
-downstream maze, and print the results table and the skill-length table. Nothing is downloaded.
-The budget is small (about 10 minutes on 2 cores): the table shows that the whole pipeline runs,
-not the paper's numbers; `docs/results/` has the real experiment and its command.
+points, fit NBDI and SPiRL skill models, train NBDI, SPiRL and flat SAC agents (24k env steps) on
+``nbdi/Maze20-v0`` (an unseen 20x20 maze, goal 9 moves away round a wall, 500-step episodes,
+reward only at the goal), and print what a newcomer reads: where the decision points fall (pictures), how
+often each skill prior alone reaches the goal, how often each agent reached it while training and
+in its evaluations, the results table and the skill-length table. Nothing is downloaded. The
+budget is small (under 10 minutes on 2 cores): it shows skills against flat SAC on a small
+task, not the paper's numbers; `docs/results/` has the real experiment and its command.
 """
 
 from __future__ import annotations
@@ -19,28 +22,35 @@ from .io import json_line
 if TYPE_CHECKING:
     from .experiments.pipeline import PipelineConfig
 
+DEMO_ENV = "nbdi/Maze20-v0"
 DEMO_CONFIG = {
-    "collect": {"episodes": 300, "episodes_per_maze": 10},
-    "novelty": {"steps": 2000, "eval_every": 250, "state_novelty_steps": 500},
-    "skills": {"epochs": 4, "steps_per_epoch": 100, "val_segments": 512},
-    "envs": ["nbdi/Maze30-v0"],
-    "rl": {"steps": 24_000, "envs": 8, "learning_starts": 2_000, "log_interval": 4_000, "eval_interval": 8_000,
-           "eval_episodes": 4, "checkpoint_interval": 8_000},
+    "collect": {"episodes": 300, "episodes_per_maze": 10, "workers": 2, "compression": "gzip"},  # 9 MB, not 23
+    "novelty": {"steps": 1500, "eval_every": 250, "state_novelty_steps": 400},
+    "skills": {"epochs": 3, "steps_per_epoch": 100, "val_segments": 512},
+    "envs": [DEMO_ENV],
+    # batch 128 (the paper's 256 halves the agents' speed here): a demo's budget, the same for every method
+    "rl": {"steps": 24_000, "envs": 8, "learning_starts": 2_000, "log_interval": 2_000, "eval_interval": 8_000,
+           "eval_episodes": 8, "checkpoint_interval": 8_000, "sac": {"batch_size": 128}},
     "rl_sac": {"updates_per_choice": 0.125},  # one update per lock-step of 8 environments
     "methods": ["nbdi", "spirl", "sac"],
     "seeds": [0],
     "parallel": 2,
 }
+METHOD_NAMES = {"nbdi": "NBDI", "spirl": "SPiRL", "sac": "flat SAC"}
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run a small maze pipeline end to end on built-in data",
                        description="Run NBDI end to end on built-in parts (no downloads): collect maze "
                                    "demonstrations, novelty, decision points, NBDI and SPiRL skills, then "
-                                   "NBDI / SPiRL / flat SAC on the unseen 30x30 maze; prints the results "
-                                   "table. About 10 minutes on 2 cores. Re-running reuses finished stages.")
+                                   "NBDI / SPiRL / flat SAC (24k env steps each) on nbdi/Maze20-v0, an "
+                                   "unseen 20x20 maze; prints what it found (pictures, the priors alone, the "
+                                   "agents' goals reached) and the results table. Under 10 minutes on 2 cores. "
+                                   "Re-running reuses finished stages.")
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder (default runs/demo)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the agents (data and skills use 0)")
+    p.add_argument("--seeds", type=int, nargs="+", default=DEMO_CONFIG["seeds"], metavar="SEED",
+                   help="seeds of the agents (default 0; each more seed adds about 4 minutes; "
+                        "data and skills use 0)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a pipeline config value, e.g. --set rl.steps=48000")
     p.set_defaults(func=cmd_demo)
@@ -74,6 +84,43 @@ def pictures_and_probes(cfg: PipelineConfig, out: Path, probe_episodes: int = 32
     return {"pictures": sorted(str(p) for p in pictures.glob("*.png")), "labels": labels, "probes": probes}
 
 
+def goals_reached(out: Path, envs: list[str]) -> dict[str, dict]:
+    """Per method, over its seeds' rl runs in ``out/rl``: training episodes that reached the goal
+    (of those finished), and the evaluations' success (deterministic and sampled policy) over the
+    second half of training. Training episodes are the steadier count at a demo's budget: a run
+    finishes tens of them, an evaluation 8."""
+    import math
+
+    from .experiments.pipeline import env_slug
+    from .runs import read_metrics
+
+    def num(v: str) -> float:
+        return float(v) if v not in ("", "nan", None) else math.nan
+
+    found: dict[str, dict] = {}
+    for method in METHOD_NAMES:
+        reached = finished = 0
+        evals: dict[str, list[float]] = {"eval_success": [], "eval_sample_success": []}
+        runs = sorted(p for env in envs for p in (out / "rl").glob(f"{method}_{env_slug(env)}_s*")
+                      if (p / "metrics.csv").exists())
+        for run in runs:
+            rows = read_metrics(run)
+            last_episodes, steps = 0, max(num(r["env_steps"]) for r in rows)
+            for r in rows:
+                new = int(num(r["episodes"])) - last_episodes
+                last_episodes += new
+                if new and math.isfinite(num(r["success"])):
+                    reached += round(num(r["success"]) * new)
+                    finished += new
+                for key in evals:
+                    if key in r and num(r["env_steps"]) > steps / 2 and math.isfinite(num(r[key])):
+                        evals[key].append(num(r[key]))
+        if runs:
+            found[method] = {"seeds": len(runs), "train_reached": reached, "train_episodes": finished,
+                             **{k: (sum(v) / len(v) if v else math.nan) for k, v in evals.items()}}
+    return found
+
+
 def _summary_text(found: dict, env: str) -> str:
     labels, probes = found["labels"], found["probes"]
     lines = ["", "What the demo found:"]
@@ -87,12 +134,22 @@ def _summary_text(found: dict, env: str) -> str:
         lines.append(f"  {name} prior alone on {env} ({pr['episodes']} episodes, before RL): goal reached in "
                      f"{100 * pr['success']:.0f} % of episodes; executed skills {pr['skill_len_mean']:.1f} steps on "
                      f"average ({100 * pr['skill_frac_short']:.0f} % shorter than H)")
+    for method, g in found.get("agents", {}).items():
+        seeds = f"{g['seeds']} seed" + "s" * (g["seeds"] != 1)
+        lines.append(f"  {METHOD_NAMES[method]} agent on {env} ({seeds}): goal reached in "
+                     f"{g['train_reached']} of {g['train_episodes']} training episodes; second-half evaluations "
+                     f"{100 * g['eval_success']:.0f} % (deterministic), "
+                     f"{100 * g['eval_sample_success']:.0f} % (sampled)")
     lines.append("  pictures: " + ", ".join(found["pictures"]))
     lines += ["",
-              "A working run: maze_cells.png lights up the junctions and dead ends of the training maze",
-              "(where the expert's next move is hard to predict) rather than the corridors; NBDI's skills",
-              "end before H at such places while SPiRL's always run H steps. At a demo's budget the priors",
-              "and agents seldom reach the far goal; docs/results/maze.md has them at the paper's budget."]
+              "A working run: maze_cells.png lights up the junctions and doors of the training maze (where",
+              "the expert's next move is hard to predict) rather than the corridors. The flat SAC agent",
+              "explores one action at a time and almost never reaches the goal in its 24k steps; the skill",
+              "agents, which move skill by skill along the corridors, reach it in a share of their training",
+              "episodes and evaluations. One seed at 24k steps does not tell NBDI from SPiRL, and NBDI's",
+              "termination head is still young (its executed skills end before H far less often than its",
+              "training skills do): telling them apart takes the budget of docs/results/maze.md",
+              "(commands there)."]
     return "\n".join(lines)
 
 
@@ -100,11 +157,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .config import apply_override, from_dict
     from .experiments.pipeline import PipelineConfig, run_pipeline
 
-    cfg = from_dict(PipelineConfig, {**DEMO_CONFIG, "out": str(Path(args.out)), "seeds": [args.seed]})
+    cfg = from_dict(PipelineConfig, {**DEMO_CONFIG, "out": str(Path(args.out)), "seeds": list(args.seeds)})
     for o in args.overrides:
         cfg = apply_override(cfg, o)
     summary = run_pipeline(cfg, echo=lambda m: print(m, file=sys.stderr))
     found = pictures_and_probes(cfg, Path(cfg.out))
+    found["agents"] = goals_reached(Path(cfg.out), cfg.envs)
     print(_summary_text(found, cfg.envs[0]))
     rep = summary.get("report", {})
     print("\nResults (success rate of the deterministic policy at the end; a demo budget):")
@@ -113,5 +171,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(rep.get("skill_lengths", ""))
     print(f"run folders, curves and logs in {args.out}/ ({summary['seconds']:.0f} s)", file=sys.stderr)
     print(json_line({"out": summary["out"], "seconds": summary["seconds"], "pictures": found["pictures"],
-                     "prior_success": {m: p["success"] for m, p in found["probes"].items()}}))
+                     "prior_success": {m: p["success"] for m, p in found["probes"].items()},
+                     "agents": found["agents"]}))
     return 0

@@ -4,6 +4,7 @@ import json
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import nbdi.envs  # noqa: F401
 from nbdi.cli import main
@@ -68,11 +69,16 @@ def test_all_pairs_distances_match_bfs():
 
 
 def test_downstream_mazes_fixed_far_apart_and_solvable():
-    for size in (30, 40):
+    for size in (20, 30, 40):
         m = downstream_maze(size)
-        again = random_walls_layout(size, {30: 30_000, 40: 40_000}[size])
+        again = random_walls_layout(size, {20: 20_000, 30: 30_000, 40: 40_000}[size])
         assert m.layout == again and m.layout.shape == (size + 2, size + 2)
-        assert m.path_length >= 0.6 * m.diameter
+        if size > 20:
+            assert m.path_length >= 0.6 * m.diameter
+    # the demo's task: a near goal round a wall (the path is longer than the straight line)
+    m = downstream_maze(20)
+    assert m.start == (1, 1) and m.goal == (7, 4) and m.path_length == 9 < m.diameter
+    assert gym.make("nbdi/Maze20-v0", view="none").unwrapped.max_episode_steps == 500
     m = downstream_maze(30)
     env = gym.make("nbdi/Maze30-v0", view="none")
     obs, info = env.reset(seed=1)
@@ -139,13 +145,20 @@ def test_collect_round_trip_and_worker_independence(tmp_path):
     # the final state lies within the success distance of the goal
     assert np.linalg.norm(ds.final["observations"][0][:2] - np.array(meta["goal_xy"])) <= 0.45
     ds.close()
-    cfg2 = MazeCollectConfig(episodes=6, episodes_per_maze=3, seed=3, workers=2)
+    # the same data from 2 workers, and with gzip'd views (nbdi demo's setting)
+    cfg2 = MazeCollectConfig(episodes=6, episodes_per_maze=3, seed=3, workers=2, compression="gzip")
     collect_maze(cfg2, tmp_path / "b.h5", progress=False)
     a, b = load_dataset(tmp_path / "a.h5"), load_dataset(tmp_path / "b.h5")
     for k in a.keys:
         np.testing.assert_array_equal(a[k][:], b[k][:])
     a.close()
     b.close()
+    import h5py
+
+    with h5py.File(tmp_path / "a.h5") as fa, h5py.File(tmp_path / "b.h5") as fb:
+        assert (fa["steps/images"].compression, fb["steps/images"].compression) == ("lzf", "gzip")
+    with pytest.raises(ValueError, match="compression"):
+        MazeCollectConfig(compression="zstd")
 
 
 def test_collect_cli_json_and_render(tmp_path, capsys):

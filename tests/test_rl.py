@@ -328,6 +328,32 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     assert res["terminations"].sum() > 0
 
 
+def test_demo_counts_goals_reached_from_metrics(tmp_path):
+    """The demo's downstream reading, on hand-written metrics: training episodes that reached the
+    goal are the per-interval success rates times the episodes finished in each interval; the
+    evaluations are averaged over the second half of training only."""
+    from nbdi.demo import goals_reached
+
+    header = "env_steps,episodes,success,eval_success,eval_sample_success\n"
+    rows = {"nbdi_maze20_v0_s0": ["1000,0,nan,nan,nan", "2000,4,0.5,0.0,0.25", "3000,4,nan,1.0,0.5",
+                                  "4000,10,0.5,0.5,0.0"],
+            "nbdi_maze20_v0_s1": ["2000,2,0.0,0.0,0.0", "4000,3,1.0,0.0,1.0"],
+            "sac_maze20_v0_s0": ["4000,8,0.0,0.0,0.0"],
+            "nbdi_maze30_v0_s0": ["4000,8,1.0,1.0,1.0"]}  # another task: not counted
+    for name, lines in rows.items():
+        (tmp_path / "rl" / name).mkdir(parents=True)
+        (tmp_path / "rl" / name / "metrics.csv").write_text(header + "\n".join(lines) + "\n")
+    found = goals_reached(tmp_path, ["nbdi/Maze20-v0"])
+    assert set(found) == {"nbdi", "sac"}
+    nbdi = found["nbdi"]
+    # s0: 2 of 4, then 3 of 6; s1: 0 of 2, then 1 of 1
+    assert (nbdi["seeds"], nbdi["train_reached"], nbdi["train_episodes"]) == (2, 6, 13)
+    # second half: s0 rows at 3000 and 4000 steps, s1 the row at 4000
+    assert nbdi["eval_success"] == pytest.approx((1.0 + 0.5 + 0.0) / 3)
+    assert nbdi["eval_sample_success"] == pytest.approx((0.5 + 0.0 + 1.0) / 3)
+    assert (found["sac"]["train_reached"], found["sac"]["train_episodes"]) == (0, 8)
+
+
 def test_report_mean_and_confidence_interval(tmp_path):
     """Three seeds with known success curves: the table's mean and std, the curve's 95 % CI."""
     import csv

@@ -40,8 +40,12 @@ class MazeCollectConfig:
     fov_cells: float = 5.0
     seed: int = 0
     workers: int = 1
+    # of the views: lzf (fast to decode when sampled from disk) or gzip (2.4x smaller on maze views;
+    # the skill and novelty fits read the views into memory once)
+    compression: str = "lzf"
 
     def __post_init__(self) -> None:
+        require(self.compression in ("lzf", "gzip"), "compression", "lzf or gzip", self.compression)
         require_ranges(self, at_least_one=("episodes", "episodes_per_maze", "maze_size", "max_episode_steps",
                                            "min_goal_distance", "max_goal_distance", "view_size", "workers"),
                        positive_finite=("success_distance", "fov_cells"))
@@ -122,7 +126,8 @@ def collect_maze(cfg: MazeCollectConfig, path: str | os.PathLike, *, progress: b
     lengths = []
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} episodes in {len(groups)} mazes with {cfg.workers} worker(s) -> {path}")
-        with ordered_map(_collect_group, groups, cfg.workers) as results, NativeWriter(path, attrs=attrs) as writer:
+        with ordered_map(_collect_group, groups, cfg.workers) as results, \
+                NativeWriter(path, attrs=attrs, compression=cfg.compression) as writer:
             bar = progress_bar(total=cfg.episodes, desc="collecting maze", unit="ep", disable=not progress)
             for g_index, episodes in enumerate(results):
                 g_success = 0

@@ -11,6 +11,8 @@ ENV_IDS = {
     # id: (entry point, default kwargs)
     "nbdi/GridMaze-v0": ("nbdi.envs.grid_maze:GridMazeEnv", {}),
     # downstream PointMaze tasks: fixed unseen mazes, fixed far-apart start and goal, 2,000 steps
+    # (Maze20: the demo's task, a 20x20 maze with its goal 9 moves away round a wall, 500 steps)
+    "nbdi/Maze20-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "maze20", "max_episode_steps": 500}),
     "nbdi/Maze30-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "maze30"}),
     "nbdi/Maze40-v0": ("nbdi.envs.point_maze:PointMazeNavEnv", {"maze": "maze40"}),
     # a 20x20 training maze (pass maze="train:SEED"), random start and goal

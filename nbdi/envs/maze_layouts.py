@@ -9,7 +9,10 @@ the free space stays connected, so every start can reach every goal.
 
 The downstream mazes (30x30 and 40x40) are generated the same way from fixed seeds, with a
 fixed start and goal far apart: their shortest path is at least 60 % of the longest shortest
-path in that maze.
+path in that maze. The 20x20 downstream maze (``maze20``, an unseen maze of the training mazes'
+size: ``nbdi demo``'s task) has a fixed near goal instead, 9 moves from the start round a wall,
+that a small budget can solve: the demo's skill priors alone reach it in 20-35 % of 500-step
+episodes, uniform random actions in none of 48.
 """
 
 from __future__ import annotations
@@ -21,8 +24,10 @@ import numpy as np
 
 from .grid_maze import Layout
 
-DOWNSTREAM_SEEDS = {30: 30_000, 40: 40_000}  # never a training seed: training mazes are 20x20
+# never a training seed (those are derived by hashing, nbdi.seeding.derive_seed)
+DOWNSTREAM_SEEDS = {20: 20_000, 30: 30_000, 40: 40_000}
 MIN_FAR_FRACTION = 0.6
+FIXED_GOALS = {20: (7, 4)}  # (row, col); the demo's maze: a goal near enough for a 10-minute budget
 
 
 def random_walls_layout(size: int = 20, seed: int = 0, *, coverage: float = 0.25,
@@ -123,9 +128,9 @@ class DownstreamMaze:
 
 @lru_cache(maxsize=None)
 def downstream_maze(size: int) -> DownstreamMaze:
-    """The fixed downstream maze of a given size (30 or 40): generated from a fixed seed; start
+    """The fixed downstream maze of a given size (20, 30 or 40): generated from a fixed seed; start
     in the free cell nearest the top-left corner, goal the cell whose path distance from it is
-    closest to (and at least) 60 % of the maze's diameter."""
+    closest to (and at least) 60 % of the maze's diameter (size 20: the cell of ``FIXED_GOALS``)."""
     if size not in DOWNSTREAM_SEEDS:
         raise ValueError(f"downstream mazes exist for sizes {sorted(DOWNSTREAM_SEEDS)}, not {size}")
     layout = random_walls_layout(size, DOWNSTREAM_SEEDS[size])
@@ -136,7 +141,10 @@ def downstream_maze(size: int) -> DownstreamMaze:
     need = int(np.ceil(MIN_FAR_FRACTION * diameter))
     d = dist[start_i]
     ok = np.flatnonzero(d >= need)
-    if len(ok) == 0:  # the corner is too central: use the diameter's end points
+    if size in FIXED_GOALS:
+        r, c = FIXED_GOALS[size]
+        goal_i = int(np.flatnonzero(cells == r * layout.shape[1] + c)[0])
+    elif len(ok) == 0:  # the corner is too central: use the diameter's end points
         start_i, goal_i = np.unravel_index(int(np.argmax(dist)), dist.shape)
     else:
         goal_i = int(ok[np.argmin(d[ok])])
@@ -149,8 +157,8 @@ def training_maze(seed: int, size: int = 20) -> Layout:
 
 
 def resolve_maze(spec: str) -> tuple[Layout, DownstreamMaze | None]:
-    """``train:SEED`` (a 20x20 training maze), ``maze30`` or ``maze40``."""
-    if spec in ("maze30", "maze40"):
+    """``train:SEED`` (a 20x20 training maze), ``maze20``, ``maze30`` or ``maze40``."""
+    if spec in ("maze20", "maze30", "maze40"):
         m = downstream_maze(int(spec[4:]))
         return m.layout, m
     if spec.startswith("train:"):
@@ -158,4 +166,4 @@ def resolve_maze(spec: str) -> tuple[Layout, DownstreamMaze | None]:
             return training_maze(int(spec.split(":", 1)[1])), None
         except ValueError:
             pass
-    raise ValueError(f"unknown maze '{spec}': use train:SEED, maze30 or maze40")
+    raise ValueError(f"unknown maze '{spec}': use train:SEED, maze20, maze30 or maze40")

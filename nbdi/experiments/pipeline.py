@@ -70,7 +70,8 @@ def _deep_merge(*dicts: dict) -> dict:
     return out
 
 
-def _env_slug(env: str) -> str:
+def env_slug(env: str) -> str:
+    """The part of an rl run's folder name that names its environment: nbdi/Maze40-v0 -> maze40_v0."""
     return env.split("/")[-1].replace("-", "_").lower()
 
 
@@ -160,13 +161,13 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
     for env in cfg.envs:  # seed-major, so that an interrupted pipeline has every method's first seeds
         for seed in cfg.seeds:
             for m in cfg.methods:
-                run = out / "rl" / f"{m}_{_env_slug(env)}_s{seed}"
+                run = out / "rl" / f"{m}_{env_slug(env)}_s{seed}"
                 argv = ["rl", "--env", env, "--method", m, "--seed", str(seed), "--out", str(run)]
                 deps = []
                 if m != "sac":
                     argv += ["--skills", str(out / f"skills_{m}")]
                     deps = [f"skills_{m}"]
-                stages.append(Stage(f"rl_{m}_{_env_slug(env)}_s{seed}", argv,
+                stages.append(Stage(f"rl_{m}_{env_slug(env)}_s{seed}", argv,
                                     _deep_merge(cfg.rl, getattr(cfg, f"rl_{m}")), [run / "checkpoints" / "policy.pt"],
                                     deps, True, True))
     check_stage_configs(cfg, stages)
