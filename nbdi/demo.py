@@ -1,7 +1,7 @@
 """``nbdi demo``: the README's main job — a small maze pipeline end to end on built-in parts.
 
 Collect expert demonstrations on random 20x20 PointMazes, fit the novelty module, label decision
-points, fit NBDI and SPiRL skill models, train NBDI, SPiRL and flat SAC agents (24k env steps) on
+points, fit NBDI and SPiRL skill models, train NBDI, SPiRL and flat SAC agents (20k env steps) on
 ``nbdi/Maze20-v0`` (an unseen 20x20 maze, goal 9 moves away round a wall, 500-step episodes,
 reward only at the goal), and print what a newcomer reads: where the decision points fall (pictures), how
 often each skill prior alone reaches the goal, how often each agent reached it while training and
@@ -25,12 +25,12 @@ if TYPE_CHECKING:
 DEMO_ENV = "nbdi/Maze20-v0"
 DEMO_CONFIG = {
     "collect": {"episodes": 300, "episodes_per_maze": 10, "workers": 2, "compression": "gzip"},  # 9 MB, not 23
-    "novelty": {"steps": 1500, "eval_every": 250, "state_novelty_steps": 400},
+    "novelty": {"steps": 1200, "eval_every": 200, "state_novelty_steps": 400},
     "skills": {"epochs": 3, "steps_per_epoch": 100, "val_segments": 512},
     "envs": [DEMO_ENV],
     # batch 128 (the paper's 256 halves the agents' speed here): a demo's budget, the same for every method
-    "rl": {"steps": 24_000, "envs": 8, "learning_starts": 2_000, "log_interval": 2_000, "eval_interval": 8_000,
-           "eval_episodes": 8, "checkpoint_interval": 8_000, "sac": {"batch_size": 128}},
+    "rl": {"steps": 20_000, "envs": 8, "learning_starts": 2_000, "log_interval": 2_000, "eval_interval": 5_000,
+           "eval_episodes": 8, "checkpoint_interval": 10_000, "sac": {"batch_size": 128}},
     "rl_sac": {"updates_per_choice": 0.125},  # one update per lock-step of 8 environments
     "methods": ["nbdi", "spirl", "sac"],
     "seeds": [0],
@@ -43,7 +43,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="run a small maze pipeline end to end on built-in data",
                        description="Run NBDI end to end on built-in parts (no downloads): collect maze "
                                    "demonstrations, novelty, decision points, NBDI and SPiRL skills, then "
-                                   "NBDI / SPiRL / flat SAC (24k env steps each) on nbdi/Maze20-v0, an "
+                                   "NBDI / SPiRL / flat SAC (20k env steps each) on nbdi/Maze20-v0, an "
                                    "unseen 20x20 maze; prints what it found (pictures, the priors alone, the "
                                    "agents' goals reached) and the results table. Under 10 minutes on 2 cores. "
                                    "Re-running reuses finished stages.")
@@ -144,9 +144,9 @@ def _summary_text(found: dict, env: str) -> str:
     lines += ["",
               "A working run: maze_cells.png lights up the junctions and doors of the training maze (where",
               "the expert's next move is hard to predict) rather than the corridors. The flat SAC agent",
-              "explores one action at a time and almost never reaches the goal in its 24k steps; the skill",
+              "explores one action at a time and almost never reaches the goal in its 20k steps; the skill",
               "agents, which move skill by skill along the corridors, reach it in a share of their training",
-              "episodes and evaluations. One seed at 24k steps does not tell NBDI from SPiRL, and NBDI's",
+              "episodes and evaluations. One seed at 20k steps does not tell NBDI from SPiRL, and NBDI's",
               "termination head is still young (its executed skills end before H far less often than its",
               "training skills do): telling them apart takes the budget of docs/results/maze.md",
               "(commands there)."]
