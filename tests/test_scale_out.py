@@ -175,3 +175,23 @@ def test_the_ray_flags_need_the_ray_backend(tmp_path, capsys):
     cfg.write_text("methods: [sac]\nenvs: [Pendulum-v1]\n")
     assert main(["pipeline", str(cfg), "--sync", "--dry-run"]) == 2
     assert "--sync: options of --backend ray" in capsys.readouterr().err
+
+
+def test_a_node_that_cannot_see_the_run_folder_is_named(tmp_path, local_ray, monkeypatch):
+    """The start-up check: the local node sees the run folder (no error, no token left behind);
+    a node whose file system lacks it (here: a probe that looks under another mount, as a node
+    without the shared disk would) is named in the error, with --sync as the way out."""
+    from nbdi.experiments import ray_backend
+
+    out = tmp_path / "run"
+    ray_backend.check_shared_folder(local_ray, out)
+    assert out.is_dir() and not list(out.glob(".nbdi-ray-check-*"))
+    sees, root = ray_backend._sees, str(tmp_path)
+
+    def without_the_shared_disk(path: str, token: str):
+        return sees(path.replace(root, "/no-shared-disk", 1), token)
+
+    monkeypatch.setattr(ray_backend, "_sees", without_the_shared_disk)
+    with pytest.raises(RuntimeError, match=r"1 of 1 nodes cannot see the run folder .*\(FileNotFoundError: .*--sync"):
+        ray_backend.check_shared_folder(local_ray, out)
+    assert not list(out.glob(".nbdi-ray-check-*"))
