@@ -24,27 +24,18 @@ from a prior that picks bad ones. Run from the repository root:
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import torch
 
 
 def main() -> None:
-    from nbdi.data import load_dataset
+    from replay_setup import load_held_out
+
     from nbdi.envs.kitchen import KitchenTaskEnv
     from nbdi.rl.executor import SkillExecutor
-    from nbdi.skills.train import LoadedSkills
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("skills", help="a skill run folder fit on kitchen data")
-    ap.add_argument("--episodes", type=int, default=16, help="held-out episodes to replay (default 16)")
-    args = ap.parse_args()
-    torch.set_num_threads(1)
-    sk = LoadedSkills.load(args.skills)
-    model, horizon = sk.model.eval(), sk.horizon
-    ds = load_dataset(sk.meta["data"])
-    held_out = sorted(set(range(ds.num_episodes)) - set(sk.meta["train_episodes"]))[: args.episodes]
+    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen")
+    model, horizon = sk.model, sk.horizon
     decoder = SkillExecutor(model)
     sq_err, sq_dev = [], []
     at10, at50, done_live, done_replay, done_demo = [], [], [], [], []
@@ -94,7 +85,7 @@ def main() -> None:
             done_demo.append(len(meta["completed"]))
             env.close()
     err, var = np.concatenate(sq_err).mean(), np.concatenate(sq_dev).mean()
-    print(f"{args.skills}: H {horizon}, {len(held_out)} held-out episodes")
+    print(f"{folder}: H {horizon}, {len(held_out)} held-out episodes")
     print(f"open loop: action MSE {err:.4f}, R^2 {1 - err / var:.3f}")
     print(f"\nsubtasks completed per episode: demonstrations {np.mean(done_demo):.2f}, their executed actions "
           f"replayed {np.mean(done_replay):.2f}, their own skills in closed loop {np.mean(done_live):.2f}")

@@ -23,8 +23,6 @@ by RL over those skills. Run from the repository root:
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import torch
 
@@ -35,20 +33,13 @@ def stacked_views(frames: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
-    from nbdi.data import load_dataset
+    from replay_setup import load_held_out
+
     from nbdi.envs.stacking import StackingEnv
     from nbdi.rl.executor import SkillExecutor
-    from nbdi.skills.train import LoadedSkills
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("skills", help="a skill run folder fit on stacking data")
-    ap.add_argument("--episodes", type=int, default=16, help="held-out episodes to replay (default 16)")
-    args = ap.parse_args()
-    torch.set_num_threads(1)
-    sk = LoadedSkills.load(args.skills)
-    model, horizon = sk.model.eval(), sk.horizon
-    ds = load_dataset(sk.meta["data"])
-    held_out = sorted(set(range(ds.num_episodes)) - set(sk.meta["train_episodes"]))[: args.episodes]
+    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "stacking")
+    model, horizon = sk.model, sk.horizon
     decoder = SkillExecutor(model)
     env = StackingEnv(n_blocks=int(ds.episode(held_out[0])["blocks"].shape[1]), max_episode_steps=10_000)
     sq_err, sq_dev, demo_built = [], [], []
@@ -93,7 +84,7 @@ def main() -> None:
                 built.append(info["stack_height"])
             demo_built.append(meta["final_stack_height"])
     err, var = np.concatenate(sq_err).mean(0), np.concatenate(sq_dev).mean(0)
-    print(f"{args.skills}: H {horizon}, {len(held_out)} held-out episodes")
+    print(f"{folder}: H {horizon}, {len(held_out)} held-out episodes")
     print("| | dy | dz | grip |\n|---|---|---|---|")
     print("| open loop: action MSE | " + " | ".join(f"{x:.4f}" for x in err) + " |")
     print("| open loop: R^2 | " + " | ".join(f"{x:.3f}" for x in 1 - err / var) + " |")
