@@ -11,7 +11,7 @@ The downstream mazes (30x30 and 40x40) are generated the same way from fixed see
 fixed start and goal far apart: their shortest path is at least 60 % of the longest shortest
 path in that maze. The 20x20 downstream maze (``maze20``, an unseen maze of the training mazes'
 size: ``nbdi demo``'s task) has a fixed near goal instead, 9 moves from the start round a wall,
-that a small budget can solve: the demo's skill priors alone reach it in 20-35 % of 500-step
+that a small budget can solve: the demo's skill priors alone reach it in 25-41 % of 500-step
 episodes, uniform random actions in none of 48.
 """
 
