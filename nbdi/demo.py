@@ -36,7 +36,6 @@ DEMO_CONFIG = {
     "seeds": [0],
     "parallel": 2,
 }
-METHOD_NAMES = {"nbdi": "NBDI", "spirl": "SPiRL", "sac": "flat SAC"}
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -92,29 +91,29 @@ def goals_reached(out: Path, envs: list[str]) -> dict[str, dict]:
     import math
 
     from .experiments.pipeline import env_slug
-    from .runs import read_metrics
-
-    def num(v: str) -> float:
-        return float(v) if v not in ("", "nan", None) else math.nan
+    from .experiments.report import METHOD_ORDER
+    from .runs import metric_float, read_metrics
 
     found: dict[str, dict] = {}
-    for method in METHOD_NAMES:
+    for method in METHOD_ORDER:
         reached = finished = 0
         evals: dict[str, list[float]] = {"eval_success": [], "eval_sample_success": []}
         runs = sorted(p for env in envs for p in (out / "rl").glob(f"{method}_{env_slug(env)}_s*")
                       if (p / "metrics.csv").exists())
         for run in runs:
             rows = read_metrics(run)
-            last_episodes, steps = 0, max(num(r["env_steps"]) for r in rows)
+            last_episodes, steps = 0, max(metric_float(r["env_steps"]) for r in rows)
             for r in rows:
-                new = int(num(r["episodes"])) - last_episodes
+                new, success = int(metric_float(r["episodes"])) - last_episodes, metric_float(r["success"])
                 last_episodes += new
-                if new and math.isfinite(num(r["success"])):
-                    reached += round(num(r["success"]) * new)
+                if new and math.isfinite(success):
+                    reached += round(success * new)
                     finished += new
-                for key in evals:
-                    if key in r and num(r["env_steps"]) > steps / 2 and math.isfinite(num(r[key])):
-                        evals[key].append(num(r[key]))
+                if metric_float(r["env_steps"]) > steps / 2:
+                    for key, values in evals.items():
+                        v = metric_float(r.get(key))  # a flat or older run may lack the sampled column
+                        if math.isfinite(v):
+                            values.append(v)
         if runs:
             found[method] = {"seeds": len(runs), "train_reached": reached, "train_episodes": finished,
                              **{k: (sum(v) / len(v) if v else math.nan) for k, v in evals.items()}}
@@ -122,6 +121,8 @@ def goals_reached(out: Path, envs: list[str]) -> dict[str, dict]:
 
 
 def _summary_text(found: dict, env: str) -> str:
+    from .experiments.report import METHOD_NAMES
+
     labels, probes = found["labels"], found["probes"]
     lines = ["", "What the demo found:"]
     if labels:
@@ -129,11 +130,12 @@ def _summary_text(found: dict, env: str) -> str:
                      f"demonstrations' transitions (novelty above its 97th percentile); "
                      f"{100 * labels.get('skills_shorter_than_H', float('nan')):.0f} % of NBDI's training skills end "
                      f"at a decision point before H steps")
-    for method, name in (("nbdi", "NBDI"), ("spirl", "SPiRL")):
+    for method in ("nbdi", "spirl"):
         pr = probes[method]
-        lines.append(f"  {name} prior alone on {env} ({pr['episodes']} episodes, before RL): goal reached in "
-                     f"{100 * pr['success']:.0f} % of episodes; executed skills {pr['skill_len_mean']:.1f} steps on "
-                     f"average ({100 * pr['skill_frac_short']:.0f} % shorter than H)")
+        lines.append(f"  {METHOD_NAMES[method]} prior alone on {env} ({pr['episodes']} episodes, before RL): "
+                     f"goal reached in {100 * pr['success']:.0f} % of episodes; executed skills "
+                     f"{pr['skill_len_mean']:.1f} steps on average "
+                     f"({100 * pr['skill_frac_short']:.0f} % shorter than H)")
     for method, g in found.get("agents", {}).items():
         seeds = f"{g['seeds']} seed" + "s" * (g["seeds"] != 1)
         lines.append(f"  {METHOD_NAMES[method]} agent on {env} ({seeds}): goal reached in "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import math
 import os
 import shutil
 from pathlib import Path
@@ -114,6 +115,14 @@ def best_checkpoint(run: str | os.PathLike, what: str, command: str) -> Path:
         raise RunFolderError(f"{p}: no trained {what} here (expected checkpoints/best.pt; run "
                              f"`{command}` first)")
     return path
+
+
+def metric_float(v: Any) -> float:
+    """A metrics.csv cell as a number: empty, missing or unparsable cells are NaN."""
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def read_metrics(path: str | os.PathLike) -> list[dict[str, str]]:

@@ -29,7 +29,7 @@ import torch
 
 
 def main() -> None:
-    from replay_setup import load_held_out
+    from replay_setup import encode, load_held_out
 
     from nbdi.envs.kitchen import KitchenTaskEnv
     from nbdi.rl.executor import SkillExecutor
@@ -40,13 +40,6 @@ def main() -> None:
     sq_err, sq_dev = [], []
     at10, at50, done_live, done_replay, done_demo = [], [], [], [], []
 
-    def encode(states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        s = torch.from_numpy(sk.normaliser(states.astype(np.float32)))
-        feats = model.dec_obs(s, None)[None]
-        beta = torch.zeros(1, len(actions)) if model.termination else None
-        mu, _ = model.posterior(feats, torch.from_numpy(actions)[None], beta, torch.tensor([len(actions)]))
-        return mu
-
     with torch.no_grad():
         for e in held_out:
             ep, meta = ds.episode(e), ds.metadata[e]
@@ -54,8 +47,8 @@ def main() -> None:
             n = len(actions)
             for t in range(0, n - horizon + 1, horizon):  # open loop: full segments on the demo's states
                 seg = slice(t, t + horizon)
-                z = encode(states[seg], actions[seg])
-                a, _ = model.decode(z, torch.from_numpy(sk.normaliser(states[seg].astype(np.float32))), None)
+                z, s, _ = encode(sk, states[seg], None, actions[seg])
+                a, _ = model.decode(z, s, None)
                 sq_err.append((a.numpy() - actions[seg]) ** 2)
                 sq_dev.append((actions[seg] - actions.mean(0)) ** 2)
             env = KitchenTaskEnv(tasks=meta["tasks"], max_episode_steps=10_000)
@@ -72,7 +65,7 @@ def main() -> None:
             for t in range(n):
                 if t % horizon == 0:
                     seg = slice(t, min(n, t + horizon))
-                    z = encode(states[seg], actions[seg]).numpy()
+                    z = encode(sk, states[seg], None, actions[seg])[0].numpy()
                 a, _ = decoder(z, sk.normaliser(obs[None].astype(np.float32)), None)
                 obs, _, term, _, info = env.step(np.clip(a[0], -1.0, 1.0))
                 path.append(obs[:9])

@@ -1,12 +1,14 @@
 """What the closed-loop replay scripts (``kitchen_closed_loop.py``, ``stacking_closed_loop.py``)
-share: the command line (a skill run folder, how many held-out episodes) and the skill model, its
-dataset and the held-out episodes (those the model did not train on)."""
+share: the command line (a skill run folder, how many held-out episodes), the skill model, its
+dataset and the held-out episodes (those the model did not train on), and the posterior's skill
+for a demonstration's segment."""
 
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import Any, Optional
 
+import numpy as np
 import torch
 
 
@@ -27,3 +29,16 @@ def load_held_out(description: str, data: str) -> tuple[str, Any, Any, list[int]
     ds = load_dataset(sk.meta["data"])
     held_out = sorted(set(range(ds.num_episodes)) - set(sk.meta["train_episodes"]))[: args.episodes]
     return args.skills, sk, ds, held_out
+
+
+def encode(sk: Any, states: np.ndarray, views: Optional[np.ndarray], actions: np.ndarray
+           ) -> tuple[torch.Tensor, torch.Tensor, Optional[torch.Tensor]]:
+    """The posterior's mean skill ``(1, nz)`` for one segment of a demonstration (beta all 0: a
+    segment cut by H, not at a decision point), with the normalised states and the views as
+    tensors for decoding the same segment."""
+    s = torch.from_numpy(sk.normaliser(states.astype(np.float32)))
+    v = torch.from_numpy(views) if views is not None else None
+    feats = sk.model.dec_obs(s, v)[None]
+    beta = torch.zeros(1, len(actions)) if sk.model.termination else None
+    mu, _ = sk.model.posterior(feats, torch.from_numpy(actions)[None], beta, torch.tensor([len(actions)]))
+    return mu, s, v

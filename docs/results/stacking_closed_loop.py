@@ -33,7 +33,7 @@ def stacked_views(frames: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
-    from replay_setup import load_held_out
+    from replay_setup import encode, load_held_out
 
     from nbdi.envs.stacking import StackingEnv
     from nbdi.rl.executor import SkillExecutor
@@ -45,14 +45,6 @@ def main() -> None:
     sq_err, sq_dev, demo_built = [], [], []
     closed = {"live": ([], [], []), "velocity from the demonstration": ([], [], [])}  # at 10, at 50, built
 
-    def encode(states, views, actions):
-        s = torch.from_numpy(sk.normaliser(states.astype(np.float32)))
-        v = torch.from_numpy(views)
-        feats = model.dec_obs(s, v)[None]
-        beta = torch.zeros(1, len(actions)) if model.termination else None
-        mu, _ = model.posterior(feats, torch.from_numpy(actions)[None], beta, torch.tensor([len(actions)]))
-        return mu, s, v
-
     with torch.no_grad():
         for e in held_out:
             ep, meta = ds.episode(e), ds.metadata[e]
@@ -60,7 +52,7 @@ def main() -> None:
             n = len(actions)
             # open loop: every full segment on the demonstration's own states
             for t in range(0, n - horizon + 1, horizon):
-                z, s, v = encode(states[t:t + horizon], views[t:t + horizon], actions[t:t + horizon])
+                z, s, v = encode(sk, states[t:t + horizon], views[t:t + horizon], actions[t:t + horizon])
                 a, _ = model.decode(z, s, v)
                 sq_err.append((a.numpy() - actions[t:t + horizon]) ** 2)
                 sq_dev.append((actions[t:t + horizon] - actions.mean(0)) ** 2)
@@ -71,7 +63,7 @@ def main() -> None:
                 for t in range(n):
                     if t % horizon == 0:
                         seg = slice(t, min(n, t + horizon))
-                        z = encode(states[seg], views[seg], actions[seg])[0].numpy()
+                        z = encode(sk, states[seg], views[seg], actions[seg])[0].numpy()
                     state = obs["state"].astype(np.float32)
                     if variant != "live":
                         state = np.concatenate([state[:2], states[t, 2:4], state[4:]])  # (y, z, vy, vz, opening)

@@ -138,16 +138,15 @@ def downstream_maze(size: int) -> DownstreamMaze:
     diameter = int(dist.max())
     rows, cols = np.divmod(cells, layout.shape[1])
     start_i = int(np.argmin(rows + cols))
-    need = int(np.ceil(MIN_FAR_FRACTION * diameter))
     d = dist[start_i]
-    ok = np.flatnonzero(d >= need)
+    far = np.flatnonzero(d >= int(np.ceil(MIN_FAR_FRACTION * diameter)))
     if size in FIXED_GOALS:
         r, c = FIXED_GOALS[size]
         goal_i = int(np.flatnonzero(cells == r * layout.shape[1] + c)[0])
-    elif len(ok) == 0:  # the corner is too central: use the diameter's end points
+    elif len(far) == 0:  # the corner is too central: use the diameter's end points
         start_i, goal_i = np.unravel_index(int(np.argmax(dist)), dist.shape)
     else:
-        goal_i = int(ok[np.argmin(d[ok])])
+        goal_i = int(far[np.argmin(d[far])])
     return DownstreamMaze(f"maze{size}", layout, layout.rc(int(cells[start_i])),
                           layout.rc(int(cells[goal_i])), int(dist[start_i, goal_i]), diameter)
 

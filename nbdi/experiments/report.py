@@ -25,7 +25,7 @@ import yaml
 from ..defaults import SKILL_LENGTH_TABLE
 from ..io import write_json_atomic, write_text_atomic
 from ..plots import save_figure
-from ..runs import read_metrics
+from ..runs import metric_float, read_metrics
 
 METHOD_ORDER = ["sac", "spirl", "nbdi"]
 METHOD_NAMES = {"sac": "SAC", "spirl": "SPiRL", "nbdi": "NBDI"}
@@ -44,13 +44,6 @@ def t975(dof: int) -> float:
     return 1.96
 
 
-def _num(v) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def load_run(path: Path) -> dict:
     cfg_path = path / "config.yaml"
     if not cfg_path.exists() or not (path / "metrics.csv").exists():
@@ -65,7 +58,7 @@ def load_run(path: Path) -> dict:
 
 
 def _series(rows, key):
-    return np.array([_num(r.get(key)) for r in rows])
+    return np.array([metric_float(r.get(key)) for r in rows])
 
 
 def _fresh_evaluations(steps: np.ndarray, cfg: dict) -> np.ndarray:
@@ -96,21 +89,21 @@ def headline_metric(runs: list[dict]) -> str:
 
 
 def summarise_group(runs: list[dict]) -> dict:
-    horizon_steps = min(_num(r["rows"][-1]["env_steps"]) for r in runs)
+    horizon_steps = min(metric_float(r["rows"][-1]["env_steps"]) for r in runs)
     metric = headline_metric(runs)
     sampled_metric = metric.replace("eval_", "eval_sample_")  # eval_policy both
     finals, trains, late_evals, sampled_finals, sampled_late = [], [], [], [], []
     bins_total: dict[str, float] = {}
     n_choices = 0.0
     for r in runs:
-        rows = [row for row in r["rows"] if _num(row["env_steps"]) <= horizon_steps]
-        finals.append(_num(rows[-1][metric]))
+        rows = [row for row in r["rows"] if metric_float(row["env_steps"]) <= horizon_steps]
+        finals.append(metric_float(rows[-1][metric]))
         steps = _series(rows, "env_steps")
         # every evaluation of the second half: less noisy than the final one alone (8 episodes)
         ev = _series(rows, metric)[_fresh_evaluations(steps, r["cfg"]) & (steps > 0.5 * horizon_steps)]
         late_evals.append(float(np.nanmean(ev)) if np.isfinite(ev).any() else math.nan)
         if sampled_metric in rows[-1]:
-            sampled_finals.append(_num(rows[-1][sampled_metric]))
+            sampled_finals.append(metric_float(rows[-1][sampled_metric]))
             sev = _series(rows, sampled_metric)[_fresh_evaluations(steps, r["cfg"]) & (steps > 0.5 * horizon_steps)]
             sampled_late.append(float(np.nanmean(sev)) if np.isfinite(sev).any() else math.nan)
         late = steps > 0.9 * horizon_steps
@@ -120,15 +113,15 @@ def summarise_group(runs: list[dict]) -> dict:
             tr = series[np.isfinite(series)][-1:]
         trains.append(float(np.nanmean(tr)) if len(tr) else math.nan)
         for row in rows:
-            c = _num(row.get("choices"))
+            c = metric_float(row.get("choices"))
             if not np.isfinite(c) or c == 0:
                 continue
             n_choices += c
             for k, v in row.items():
-                if k.startswith("skill_len_") and k != "skill_len_mean" and np.isfinite(_num(v)):
-                    bins_total[k] = bins_total.get(k, 0.0) + c * _num(v)
-            if np.isfinite(_num(row.get("skill_frac_short"))):
-                bins_total["short"] = bins_total.get("short", 0.0) + c * _num(row["skill_frac_short"])
+                if k.startswith("skill_len_") and k != "skill_len_mean" and np.isfinite(metric_float(v)):
+                    bins_total[k] = bins_total.get(k, 0.0) + c * metric_float(v)
+            if np.isfinite(metric_float(row.get("skill_frac_short"))):
+                bins_total["short"] = bins_total.get("short", 0.0) + c * metric_float(row["skill_frac_short"])
     f = np.array(finals)
     return {"metric": metric, "seeds": len(runs), "env_steps": horizon_steps,
             "final_mean": float(np.nanmean(f)), "final_std": float(np.nanstd(f)),

@@ -126,10 +126,6 @@ def check_skills_fit_env(skills: LoadedSkills, where: str, state0: np.ndarray, v
                              f"the environment gives {tuple(view0.shape)}")
 
 
-def _num_or_nan(v: str) -> float:
-    return float(v) if v not in ("", "nan", None) else math.nan
-
-
 class Learner:
     """Everything of one run that a checkpoint holds; built from an :class:`RLConfig`."""
 
@@ -340,7 +336,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
              progress: bool = True) -> dict:
     from ..plots import plot_curves
     from ..progress import progress_bar
-    from ..runs import Run, read_metrics
+    from ..runs import Run, metric_float, read_metrics
     from ..seeding import seed_everything
     from ..tensorboard import ScalarWriter
 
@@ -443,8 +439,8 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     summary = {"method": cfg.method, "env": cfg.env, "seed": cfg.seed, "env_steps": learner.env_steps,
                "episodes": int(final["episodes"]), "updates": learner.sac.updates,
                "final_eval_return": float(final["eval_return"]),
-               "final_eval_success": _num_or_nan(final["eval_success"]),
-               **({"final_eval_score": _num_or_nan(final["eval_score"])} if learner.scored else {}),
+               "final_eval_success": metric_float(final["eval_success"]),
+               **({"final_eval_score": metric_float(final["eval_score"])} if learner.scored else {}),
                "run_folder": str(run.path)}
     run.log(f"done: {summary}")
     run.close()
