@@ -251,3 +251,23 @@ def test_decision_points_near_subtask_ends_counts_by_hand():
     assert r["window_rate"] == pytest.approx(1 / 22) and r["overall_rate"] == pytest.approx(2 / 40)
     assert r["enrichment"] == pytest.approx((1 / 22) / (2 / 40))
     assert r["chance"] == pytest.approx(1 - (1 - 2 / 40) ** 11)
+
+
+def test_shipped_home_postures_are_the_canonical_scene_solution():
+    """The expert reads its home postures from the shipped table (solving them takes seconds per
+    task); the table must be what the search finds on the canonical scene, for every task."""
+    import json
+
+    from nbdi.collect import kitchen_expert
+
+    table = json.loads(kitchen_expert.HOME_POSTURES.read_text())
+    assert sorted(table) == sorted(kitchen_expert.TASK_SCRIPTS)
+    kitchen_expert._load_home_postures()
+    cached = dict(kitchen_expert._HOMES)
+    solved = kitchen_expert.solve_home_postures(["light switch"])
+    # solving for the table leaves the expert's cache as it was
+    homes = kitchen_expert._HOMES
+    assert homes.keys() == cached.keys() and all(homes[k] is v for k, v in cached.items())
+    q, flipped = solved["light switch"]
+    np.testing.assert_allclose(q, table["light switch"]["posture"], atol=1e-6)
+    assert flipped == table["light switch"]["flipped"]

@@ -39,8 +39,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                     "Writes the 30-d "
                     "state, the 59-d observation, actions, rewards and per-step subtask flags to a native "
                     "dataset; failed episodes are kept and flagged. A run folder PATH.collect/ holds the "
-                    "config, per-episode metrics and the log. About 10 s per episode per worker (most of "
-                    "it the expert's search for its home postures, redone for every chunk of episodes).")
+                    "config, per-episode metrics and the log. About 2.5 s per episode per worker "
+                    "(the MuJoCo kitchen and the expert's inverse kinematics).")
     _common_arguments(p, 600)
     p.set_defaults(func=cmd_collect_kitchen)
 

@@ -24,8 +24,9 @@ ran), ``rewards`` (+1 per subtask of the episode's own list completed in its ord
 elements are at the goal after the step) and ``completed_tasks`` (whether it has counted, in the
 episode's order, by then). Metadata per episode: the task list, the style, the noise's std,
 success, length. Episodes run in chunks (``chunk``) in parallel processes and are written in
-order; each chunk solves the expert's home postures anew, so the dataset does not depend on the
-number of workers (tested).
+order; every episode draws from its own seed and the expert's home postures are the same for all
+(solved once on a canonical scene and shipped), so the dataset does not depend on the number of
+workers (tested).
 """
 
 from __future__ import annotations
@@ -172,9 +173,8 @@ def _collect_chunk(args) -> list[tuple[dict, dict, dict]]:
     cfg = KitchenCollectConfig(**cfg_dict)
     from ..envs.kitchen import KitchenTaskEnv
     from ..seeding import derive_seed
-    from .kitchen_expert import Style, forget_home_postures
+    from .kitchen_expert import Style
 
-    forget_home_postures()  # so that the chunk's episodes do not depend on the chunks run before it
     out = []
     envs: dict[tuple, KitchenTaskEnv] = {}
     for i in range(start, start + n):
@@ -229,10 +229,8 @@ def collect_kitchen(cfg: KitchenCollectConfig, path: str | os.PathLike, *, progr
     with Run(run_dir, cfg, overwrite=overwrite, resume=False) as run:
         run.log(f"collecting {cfg.episodes} kitchen episodes with {cfg.workers} worker(s) -> {path}")
         with ordered_map(_collect_chunk, chunks, cfg.workers) as results, NativeWriter(path, attrs=attrs) as writer:
-            if progress:  # the first minute shows no progress otherwise
-                print(f"collect kitchen: each chunk of {cfg.chunk} episodes first builds the MuJoCo kitchen and "
-                      f"solves the expert's home postures (about 20 s), so the bar starts after that and moves "
-                      f"a chunk at a time", file=sys.stderr)
+            if progress:  # the bar moves only as chunks finish
+                print(f"collect kitchen: the bar moves a chunk of {cfg.chunk} episodes at a time", file=sys.stderr)
             bar = progress_bar(total=cfg.episodes, desc="collecting kitchen", unit="ep", disable=not progress)
             lengths, n_success = write_chunks(results, writer, run, bar, row)
         seconds = time.perf_counter() - t0

@@ -25,7 +25,9 @@ kettle); :class:`KitchenExpert` runs them and reports when the subtask is done.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterator, Optional, Sequence
 
 import mujoco
@@ -227,6 +229,7 @@ class Controller:
         self.style, self.rng = style, rng
         self.obs: Optional[np.ndarray] = None  # the 30-d state; [:9] = the noisy observed robot qpos
         self.fingers = FINGER_OPEN
+        self.canonical = False  # True only on the scene the home postures are solved on
 
     # ---------------------------------------------------------------- reading the world
     @property
@@ -357,14 +360,55 @@ class Controller:
 # ---------------------------------------------------------------------------- postures
 NEUTRAL = np.array([0.148, -1.55, 1.844, -2.477, 0.26, 0.713, 1.595])  # the start pose, off joint 2's limit
 _HOMES: dict[str, tuple[np.ndarray, bool]] = {}
+CANONICAL_SEED = 0  # the kitchen reset the home postures are solved on
+HOME_POSTURES = Path(__file__).with_name("kitchen_homes.json")  # solved once, shipped with the package
 
 
-def forget_home_postures() -> None:
-    """Solve every task's home posture anew from the next episode on. The posture is solved
-    from the state of the first episode that needs it (objects settle a little differently in
-    each), so a collection clears the cache at the start of every chunk of episodes: its dataset
-    then depends on the seed and the chunk size, not on which process ran which chunk."""
-    _HOMES.clear()
+def _solve_home_on_canonical_scene(task: str) -> None:
+    """Solve ``task``'s home posture on a fresh kitchen reset with :data:`CANONICAL_SEED` (the
+    objects where every episode starts them, the waypoints without jitter) into the cache: the
+    task's script is run on that kitchen up to its first action, which it yields only after
+    :func:`home` has solved the posture."""
+    from ..envs.kitchen import KitchenTaskEnv
+
+    env = KitchenTaskEnv(tasks=[task])
+    try:
+        obs, _ = env.reset(seed=CANONICAL_SEED)
+        c = Controller(env, Style(), np.random.default_rng(CANONICAL_SEED))
+        c.obs, c.canonical = obs, True
+        next(TASK_SCRIPTS[task](c))
+    finally:
+        env.close()
+
+
+def solve_home_postures(tasks: Optional[Sequence[str]] = None) -> dict[str, tuple[np.ndarray, bool]]:
+    """Every task's home posture solved on the canonical scene (seconds of IK search per task):
+    ``{task: (posture, flipped)}``. What :data:`HOME_POSTURES` holds."""
+    saved = dict(_HOMES)
+    try:
+        _HOMES.clear()
+        for task in tasks or TASK_SCRIPTS:
+            _solve_home_on_canonical_scene(task)
+        return dict(_HOMES)
+    finally:
+        _HOMES.clear()
+        _HOMES.update(saved)
+
+
+def write_home_postures(path: Path = HOME_POSTURES) -> None:
+    """Solve and write the shipped table (after a change to a task script's waypoints or to the
+    search): ``python -c "from nbdi.collect.kitchen_expert import write_home_postures as w; w()"``."""
+    from ..io import write_text_atomic
+
+    table = {task: {"posture": [float(x) for x in q], "flipped": bool(flip)}
+             for task, (q, flip) in solve_home_postures().items()}
+    write_text_atomic(path, json.dumps(table, indent=1) + "\n")
+
+
+def _load_home_postures() -> None:
+    if HOME_POSTURES.exists():
+        for task, row in json.loads(HOME_POSTURES.read_text()).items():
+            _HOMES.setdefault(task, (np.asarray(row["posture"], float), bool(row["flipped"])))
 
 
 def find_posture(kin: Kinematics, qpos: np.ndarray, waypoints: Sequence[tuple], *, near: np.ndarray,
@@ -399,14 +443,21 @@ def home(ctrl: Controller, task: str, waypoints: Sequence[tuple],
          free_axis: Optional[np.ndarray] = None) -> tuple[np.ndarray, bool]:
     """The task's home posture (IK for its first waypoint, from which the rest can be followed)
     and whether the grasp is taken flipped (fingers swapped: a half turn about the approach axis,
-    which can keep the wrist away from its limits). Solved once and cached (see
-    :func:`forget_home_postures`)."""
+    which can keep the wrist away from its limits). Solved on the canonical scene, the same for
+    every episode and process: read from :data:`HOME_POSTURES` (the search takes seconds per task),
+    solved there for a task the table lacks. A posture solved on an episode's own scene would
+    make the data depend on which episode a process ran first."""
+    if task not in _HOMES and not ctrl.canonical:
+        _load_home_postures()
     if task not in _HOMES:
-        qpos = ctrl.data.qpos.copy()
-        plain = find_posture(ctrl.kin, qpos, waypoints, near=NEUTRAL, free_axis=free_axis)
-        flipped = find_posture(ctrl.kin, qpos, [(p, R @ FLIP) for p, R in waypoints], near=NEUTRAL,
-                               free_axis=free_axis)
-        _HOMES[task] = (flipped[0], True) if flipped[1] < plain[1] else (plain[0], False)
+        if not ctrl.canonical:
+            _solve_home_on_canonical_scene(task)
+        else:
+            qpos = ctrl.data.qpos.copy()
+            plain = find_posture(ctrl.kin, qpos, waypoints, near=NEUTRAL, free_axis=free_axis)
+            flipped = find_posture(ctrl.kin, qpos, [(p, R @ FLIP) for p, R in waypoints], near=NEUTRAL,
+                                   free_axis=free_axis)
+            _HOMES[task] = (flipped[0], True) if flipped[1] < plain[1] else (plain[0], False)
     return _HOMES[task]
 
 

@@ -1,0 +1,92 @@
+"""Where a kitchen skill model loses its own demonstrations: each subtask replayed on its own.
+
+``kitchen_closed_loop.py`` runs a demonstration's posterior skills from the reset to the end, so
+one early slip (the expert's random start-up motions, a missed handle) fails every later subtask.
+This script starts each subtask on the demonstration's own path instead: the kitchen is reset from
+the episode's recorded seed and the recorded executed actions are replayed up to a start step, then
+the demonstration's posterior skills (each H-step segment from the start step on, encoded from the
+demonstration) act from the live state until the subtask counts or twice its demonstrated duration
+(at least 2 H steps) has passed. Start steps:
+
+* the first subtask: from the reset (step 0, through the start-up motions) and from the end of the
+  start-up motions (``style.warmup_steps``);
+* every later subtask: the step after the demonstration completed the one before.
+
+Printed: per subtask name, how often the skills complete it from the demonstration's start, with
+the mean number of steps they took against the demonstration's. Run from the repository root:
+
+  python docs/results/kitchen_subtask_replay.py runs/kitchen_results/skills_spirl [--episodes 16]
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import torch
+
+
+def main() -> None:
+    from replay_setup import encode, load_held_out
+
+    from nbdi.envs.kitchen import KitchenTaskEnv
+    from nbdi.rl.executor import SkillExecutor
+
+    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen")
+    horizon = sk.horizon
+    decoder = SkillExecutor(sk.model)
+    outcome: dict[str, list[tuple[bool, int, int]]] = defaultdict(list)  # name -> (done, steps, demo steps)
+
+    def attempt(env: KitchenTaskEnv, seed: int, ep: dict, start: int, target: int, budget: int
+                ) -> tuple[bool, int]:
+        """Replay the recorded actions to ``start``, then the posterior skills until the ``target``-th
+        ordered subtask counts (``(True, steps)``) or ``budget`` steps pass."""
+        obs, info = env.reset(seed=seed)
+        for a in ep["executed_actions"][:start]:
+            obs, _, _, _, info = env.step(a)
+        states, actions, n = ep["observations"], ep["actions"], len(ep["actions"])
+        for k in range(budget):
+            t = start + k
+            if k % horizon == 0:
+                seg = slice(min(t, n - 1), min(n, t + horizon))
+                z = encode(sk, states[seg], None, actions[seg])[0].numpy()
+            a, _ = decoder(z, sk.normaliser(obs[None].astype(np.float32)), None)
+            obs, _, term, _, info = env.step(np.clip(a[0], -1.0, 1.0))
+            if len(info["completed_tasks"]) >= target:
+                return True, k + 1
+            if term:
+                break
+        return False, budget
+
+    with torch.no_grad():
+        for e in held_out:
+            ep, meta = ds.episode(e), ds.metadata[e]
+            env = KitchenTaskEnv(tasks=meta["tasks"], max_episode_steps=10_000)
+            counted = ep["completed_tasks"].sum(1)  # ordered subtasks counted by each step
+            ends = [int(np.argmax(counted >= k + 1)) + 1 for k in range(int(counted.max()))]
+            warmup = int(meta["style"].get("warmup_steps", 0))
+            starts = [(0, "from reset"), (warmup, "after start-up")] + [(ends[k - 1], "") for k in range(1, len(ends))]
+            for i, (start, how) in enumerate(starts):
+                k = max(0, i - 1)  # the subtask this attempt is for (0-based)
+                demo_steps = ends[k] - start
+                done, steps = attempt(env, int(meta["seed"]), ep, start, k + 1, max(2 * demo_steps, 2 * horizon))
+                name = meta["tasks"][k] + (f" ({how})" if how else "")
+                outcome[name].append((done, steps, demo_steps))
+            env.close()
+    print(f"{folder}: H {horizon}, {len(held_out)} held-out episodes; each subtask from the demonstration's start")
+    print("| subtask | attempts | completed by the skills | steps taken / demonstration's (completed) |")
+    print("|---|---|---|---|")
+    for name in sorted(outcome):
+        rows = np.array(outcome[name], dtype=float)
+        ok = rows[:, 0] > 0
+        took = f"{rows[ok, 1].mean():.0f} / {rows[ok, 2].mean():.0f}" if ok.any() else "-"
+        print(f"| {name} | {len(rows)} | {ok.mean():.2f} | {took} |")
+    firsts = [v for k, v in outcome.items() if "(" not in k]
+    later = np.array([r for v in firsts for r in v], dtype=float)
+    if len(later):
+        print(f"later subtasks (from the step after the previous one counted): {later[:, 0].mean():.2f} completed "
+              f"over {len(later)} attempts")
+
+
+if __name__ == "__main__":
+    main()
