@@ -81,12 +81,10 @@ def main() -> None:
         ok = rows[:, 0] > 0
         took = f"{rows[ok, 1].mean():.0f} / {rows[ok, 2].mean():.0f}" if ok.any() else "-"
         print(f"| {name} | {len(rows)} | {ok.mean():.2f} | {took} |")
-    firsts = [v for k, v in outcome.items() if "(" not in k]
-    later = np.array([r for v in firsts for r in v], dtype=float)
-    if len(later):
-        print(f"later subtasks (from the step after the previous one counted): {later[:, 0].mean():.2f} completed "
-              f"over {len(later)} attempts")
-
+    for how in ("from reset", "after start-up", None):
+        rows = [r for k, v in outcome.items() if (f"({how})" in k if how else "(" not in k) for r in v]
+        label = f"first subtask, {how}" if how else "later subtasks, from the step after the previous one counted"
+        print(f"{label}: {sum(r[0] for r in rows)} of {len(rows)} completed")
 
 if __name__ == "__main__":
     main()
