@@ -13,7 +13,9 @@ demonstration) act from the live state until the subtask counts or twice its dem
 * every later subtask: the step after the demonstration completed the one before.
 
 Printed: per subtask name, how often the skills complete it from the demonstration's start, with
-the mean number of steps they took against the demonstration's. Run from the repository root:
+the mean number of steps they took against the demonstration's; and for the failed attempts, how
+close the tool came to the subtask's handle (forward kinematics, ``kitchen_tool_features.py``).
+Run from the repository root:
 
   python docs/results/kitchen_subtask_replay.py runs/kitchen_results/skills_spirl [--episodes 16]
 """
@@ -27,7 +29,8 @@ import torch
 
 
 def main() -> None:
-    from replay_setup import encode, load_held_out
+    from kitchen_tool_features import HANDLES, TASK_HANDLE, ToolFeatures, kitchen_model
+    from replay_setup import encode, kitchen_live_state, load_held_out
 
     from nbdi.envs.kitchen import KitchenTaskEnv
     from nbdi.rl.executor import SkillExecutor
@@ -35,33 +38,44 @@ def main() -> None:
     folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen")
     horizon = sk.horizon
     decoder = SkillExecutor(sk.model)
-    outcome: dict[str, list[tuple[bool, int, int]]] = defaultdict(list)  # name -> (done, steps, demo steps)
+    # name -> (done, steps, demo steps, closest approach to the handle: skills, demonstration)
+    outcome: dict[str, list[tuple[bool, int, int, float, float]]] = defaultdict(list)
 
-    def attempt(env: KitchenTaskEnv, seed: int, ep: dict, start: int, target: int, budget: int
-                ) -> tuple[bool, int]:
+    def attempt(env: KitchenTaskEnv, seed: int, ep: dict, start: int, target: int, budget: int, handle: int
+                ) -> tuple[bool, int, float]:
         """Replay the recorded actions to ``start``, then the posterior skills until the ``target``-th
-        ordered subtask counts (``(True, steps)``) or ``budget`` steps pass."""
+        ordered subtask counts or ``budget`` steps pass: ``(done, steps, closest approach of the tool
+        to the subtask's handle)``."""
         obs, info = env.reset(seed=seed)
         for a in ep["executed_actions"][:start]:
             obs, _, _, _, info = env.step(a)
         states, actions, n = ep["observations"], ep["actions"], len(ep["actions"])
+        closest = np.inf
         for k in range(budget):
             t = start + k
             if k % horizon == 0:
                 seg = slice(min(t, n - 1), min(n, t + horizon))
                 z = encode(sk, states[seg], None, actions[seg])[0].numpy()
-            a, _ = decoder(z, sk.normaliser(obs[None].astype(np.float32)), None)
+            a, _ = decoder(z, sk.normaliser(live(obs)[None]), None)
             obs, _, term, _, info = env.step(np.clip(a[0], -1.0, 1.0))
+            closest = min(closest, float(np.linalg.norm(tool(obs[:30])[0, handle])))
             if len(info["completed_tasks"]) >= target:
-                return True, k + 1
+                return True, k + 1, closest
             if term:
                 break
-        return False, budget
+        return False, budget, closest
+
+    feats = ToolFeatures(kitchen_model())
+
+    def tool(state30: np.ndarray) -> np.ndarray:
+        """(n, 7, 3): the vectors from the tool to each handle (forward kinematics)."""
+        return feats(state30)[:, 9:].reshape(-1, len(HANDLES), 3)
 
     with torch.no_grad():
         for e in held_out:
             ep, meta = ds.episode(e), ds.metadata[e]
             env = KitchenTaskEnv(tasks=meta["tasks"], max_episode_steps=10_000)
+            live = kitchen_live_state(sk, env)
             counted = ep["completed_tasks"].sum(1)  # ordered subtasks counted by each step
             ends = [int(np.argmax(counted >= k + 1)) + 1 for k in range(int(counted.max()))]
             warmup = int(meta["style"].get("warmup_steps", 0))
@@ -69,9 +83,13 @@ def main() -> None:
             for i, (start, how) in enumerate(starts):
                 k = max(0, i - 1)  # the subtask this attempt is for (0-based)
                 demo_steps = ends[k] - start
-                done, steps = attempt(env, int(meta["seed"]), ep, start, k + 1, max(2 * demo_steps, 2 * horizon))
+                handle = HANDLES.index(TASK_HANDLE[meta["tasks"][k]])
+                done, steps, closest = attempt(env, int(meta["seed"]), ep, start, k + 1,
+                                               max(2 * demo_steps, 2 * horizon), handle)
+                demo_path = tool(ep["observations"][start:ends[k], :30])[:, handle]
+                demo_closest = float(np.linalg.norm(demo_path, axis=1).min())
                 name = meta["tasks"][k] + (f" ({how})" if how else "")
-                outcome[name].append((done, steps, demo_steps))
+                outcome[name].append((done, steps, demo_steps, closest, demo_closest))
             env.close()
     print(f"{folder}: H {horizon}, {len(held_out)} held-out episodes; each subtask from the demonstration's start")
     print("| subtask | attempts | completed by the skills | steps taken / demonstration's (completed) |")
@@ -85,6 +103,11 @@ def main() -> None:
         rows = [r for k, v in outcome.items() if (f"({how})" in k if how else "(" not in k) for r in v]
         label = f"first subtask, {how}" if how else "later subtasks, from the step after the previous one counted"
         print(f"{label}: {sum(r[0] for r in rows)} of {len(rows)} completed")
+    failed = np.array([r[3:] for v in outcome.values() for r in v if not r[0]]).reshape(-1, 2)
+    far = failed[:, 0] > 0.2
+    print(f"failed attempts: {len(failed)}; the tool never within 20 cm of the subtask's handle in {int(far.sum())}; "
+          f"in the other {int((~far).sum())}, closest approach median {np.median(failed[~far, 0]) * 100:.1f} cm "
+          f"(the demonstrations': {np.median(failed[~far, 1]) * 100:.1f} cm)")
 
 if __name__ == "__main__":
     main()

@@ -6,7 +6,7 @@ for a demonstration's segment."""
 from __future__ import annotations
 
 import argparse
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 import numpy as np
 import torch
@@ -42,3 +42,17 @@ def encode(sk: Any, states: np.ndarray, views: Optional[np.ndarray], actions: np
     beta = torch.zeros(1, len(actions)) if sk.model.termination else None
     mu, _ = sk.model.posterior(feats, torch.from_numpy(actions)[None], beta, torch.tensor([len(actions)]))
     return mu, s, v
+
+
+def kitchen_live_state(sk: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The skill model's state from the kitchen's live 30-d observation: the observation itself,
+    or for a model fit on the 60-d state of ``kitchen_tool_features.py`` the observation with its
+    task-space features (forward kinematics on the env's model)."""
+    dim = int(sk.meta["state_dim"])
+    if dim == 30:
+        return lambda obs: np.asarray(obs, np.float32)
+    from kitchen_tool_features import STATE_DIM, ToolFeatures
+
+    if dim != STATE_DIM:
+        raise ValueError(f"kitchen skills: expected a 30-d or {STATE_DIM}-d state, the model has {dim}")
+    return ToolFeatures(env.sim[0]).state
