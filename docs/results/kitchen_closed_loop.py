@@ -29,7 +29,7 @@ import torch
 
 
 def main() -> None:
-    from replay_setup import encode, kitchen_live_state, load_held_out
+    from replay_setup import encode, kitchen_live_action, kitchen_live_state, load_held_out
 
     from nbdi.envs.kitchen import KitchenTaskEnv
     from nbdi.rl.executor import SkillExecutor
@@ -52,7 +52,7 @@ def main() -> None:
                 sq_err.append((a.numpy() - actions[seg]) ** 2)
                 sq_dev.append((actions[seg] - actions.mean(0)) ** 2)
             env = KitchenTaskEnv(tasks=meta["tasks"], max_episode_steps=10_000)
-            live = kitchen_live_state(sk, env)
+            live, act = kitchen_live_state(sk, env), kitchen_live_action(ds, env)
             # the recorded executed actions from the same reset: the scene must be the demonstration's
             obs, info = env.reset(seed=int(meta["seed"]))
             for a in ep["executed_actions"]:
@@ -68,7 +68,7 @@ def main() -> None:
                     seg = slice(t, min(n, t + horizon))
                     z = encode(sk, states[seg], None, actions[seg])[0].numpy()
                 a, _ = decoder(z, sk.normaliser(live(obs)[None]), None)
-                obs, _, term, _, info = env.step(np.clip(a[0], -1.0, 1.0))
+                obs, _, term, _, info = env.step(act(a[0]))
                 path.append(obs[:9])
                 if term:
                     break

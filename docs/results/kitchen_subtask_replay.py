@@ -30,7 +30,7 @@ import torch
 
 def main() -> None:
     from kitchen_tool_features import HANDLES, TASK_HANDLE, ToolFeatures, kitchen_model
-    from replay_setup import encode, kitchen_live_state, load_held_out
+    from replay_setup import encode, kitchen_live_action, kitchen_live_state, load_held_out
 
     from nbdi.envs.kitchen import KitchenTaskEnv
     from nbdi.rl.executor import SkillExecutor
@@ -50,22 +50,26 @@ def main() -> None:
         for a in ep["executed_actions"][:start]:
             obs, _, _, _, info = env.step(a)
         states, actions, n = ep["observations"], ep["actions"], len(ep["actions"])
-        closest = np.inf
+        closest, offset = np.inf, np.zeros(3)
         for k in range(budget):
             t = start + k
             if k % horizon == 0:
                 seg = slice(min(t, n - 1), min(n, t + horizon))
                 z = encode(sk, states[seg], None, actions[seg])[0].numpy()
             a, _ = decoder(z, sk.normaliser(live(obs)[None]), None)
-            obs, _, term, _, info = env.step(np.clip(a[0], -1.0, 1.0))
-            closest = min(closest, float(np.linalg.norm(tool(obs[:30])[0, handle])))
+            obs, _, term, _, info = env.step(act(a[0]))
+            rel = tool(obs[:30])[0, handle]
+            if np.linalg.norm(rel) < closest:
+                closest, offset = float(np.linalg.norm(rel)), rel
             if len(info["completed_tasks"]) >= target:
-                return True, k + 1, closest
+                return True, k + 1, closest, offset
             if term:
                 break
-        return False, budget, closest
+        return False, budget, closest, offset
 
     feats = ToolFeatures(kitchen_model())
+    # (done, closest approach, the handle's offset from the tool there less the demonstration's)
+    offsets = []
 
     def tool(state30: np.ndarray) -> np.ndarray:
         """(n, 7, 3): the vectors from the tool to each handle (forward kinematics)."""
@@ -75,21 +79,25 @@ def main() -> None:
         for e in held_out:
             ep, meta = ds.episode(e), ds.metadata[e]
             env = KitchenTaskEnv(tasks=meta["tasks"], max_episode_steps=10_000)
-            live = kitchen_live_state(sk, env)
+            live, act = kitchen_live_state(sk, env), kitchen_live_action(ds, env)
             counted = ep["completed_tasks"].sum(1)  # ordered subtasks counted by each step
             ends = [int(np.argmax(counted >= k + 1)) + 1 for k in range(int(counted.max()))]
+            if not ends:  # the demonstration completed nothing: no subtask to replay
+                env.close()
+                continue
             warmup = int(meta["style"].get("warmup_steps", 0))
             starts = [(0, "from reset"), (warmup, "after start-up")] + [(ends[k - 1], "") for k in range(1, len(ends))]
             for i, (start, how) in enumerate(starts):
                 k = max(0, i - 1)  # the subtask this attempt is for (0-based)
                 demo_steps = ends[k] - start
                 handle = HANDLES.index(TASK_HANDLE[meta["tasks"][k]])
-                done, steps, closest = attempt(env, int(meta["seed"]), ep, start, k + 1,
+                done, steps, closest, offset = attempt(env, int(meta["seed"]), ep, start, k + 1,
                                                max(2 * demo_steps, 2 * horizon), handle)
                 demo_path = tool(ep["observations"][start:ends[k], :30])[:, handle]
                 demo_closest = float(np.linalg.norm(demo_path, axis=1).min())
                 name = meta["tasks"][k] + (f" ({how})" if how else "")
                 outcome[name].append((done, steps, demo_steps, closest, demo_closest))
+                offsets.append((done, closest, offset - demo_path[np.argmin(np.linalg.norm(demo_path, axis=1))]))
             env.close()
     print(f"{folder}: H {horizon}, {len(held_out)} held-out episodes; each subtask from the demonstration's start")
     print("| subtask | attempts | completed by the skills | steps taken / demonstration's (completed) |")
@@ -108,6 +116,11 @@ def main() -> None:
     print(f"failed attempts: {len(failed)}; the tool never within 20 cm of the subtask's handle in {int(far.sum())}; "
           f"in the other {int((~far).sum())}, closest approach median {np.median(failed[~far, 0]) * 100:.1f} cm "
           f"(the demonstrations': {np.median(failed[~far, 1]) * 100:.1f} cm)")
+    near = np.array([o for d, c, o in offsets if not d and c <= 0.2]).reshape(-1, 3)
+    if len(near):
+        med, mean_abs = np.round(np.median(near, 0) * 100, 1), np.round(np.abs(near).mean(0) * 100, 1)
+        print(f"near misses: the handle's position from the tool at the closest approach, less the demonstration's "
+              f"(x, y, z), median {med} cm, mean abs {mean_abs} cm")
 
 if __name__ == "__main__":
     main()

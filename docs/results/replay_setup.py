@@ -56,3 +56,15 @@ def kitchen_live_state(sk: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
     if dim != STATE_DIM:
         raise ValueError(f"kitchen skills: expected a 30-d or {STATE_DIM}-d state, the model has {dim}")
     return ToolFeatures(env.sim[0]).state
+
+
+def kitchen_live_action(ds: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The action to step the kitchen with for a decoded one: the decoded action, or for skills fit
+    on the actions of ``kitchen_hold_actions.py`` (the arm's holding term taken out) the decoded
+    action plus the live holding term. Both clipped to the action range."""
+    from kitchen_hold_actions import MARK, live_hold
+
+    if ds.attrs.get("actions") != MARK:
+        return lambda a: np.clip(a, -1.0, 1.0)
+    hold = live_hold(env)
+    return lambda a: np.clip(a + hold(), -1.0, 1.0)

@@ -1,0 +1,99 @@
+"""Kitchen skills on actions without the arm's holding term: does the sag go away?
+
+FrankaKitchen-v1's arm is a position servo re-based on the observed joint positions at every step
+(``ctrl = q_obs + 2 dt a``) with no gravity compensation: zero action lets the arm sag about 6 mm
+per step, so every action the expert sends carries a posture-dependent holding term (the gravity
+and Coriolis torque over the servo gain, ``qfrc_bias / kp``, in action units), and any error a
+decoder makes in that term is integrated step after step. The near misses of
+``kitchen_subtask_replay.py`` leave the tool about 2 cm below the demonstration's.
+
+This experiment moves the holding term out of what the skills must produce: the dataset's arm
+actions become ``a - hold(s)`` (``make-data``; ``hold`` from MuJoCo's ``qfrc_bias`` at the recorded
+positions and velocities of the 59-d observation), and at run time the replay scripts add the
+live ``hold`` back (from the simulator's own ``qfrc_bias``) to the decoded action before
+stepping. The policy then commands motion; holding still is action 0.
+
+  python docs/results/kitchen_hold_actions.py make-data runs/kitchen_results/data.h5 runs/kitchen_hold/data.h5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from typing import Any, Callable
+
+import numpy as np
+
+ARM = slice(0, 7)
+MARK = "arm actions less the holding term qfrc_bias / kp (docs/results/kitchen_hold_actions.py)"
+
+
+def servo_gain(model: Any) -> np.ndarray:
+    return model.actuator_gainprm[:7, 0].copy()
+
+
+def hold_from_observations(model: Any, obs59: np.ndarray) -> np.ndarray:
+    """(n, 7) holding actions at recorded 59-d observations (robot qpos 9, qvel 9, objects 21, 20)."""
+    import mujoco
+
+    from nbdi.collect.kitchen_expert import ACTION_SCALE, DT
+
+    data = mujoco.MjData(model)
+    kp = servo_gain(model)
+    out = np.empty((len(obs59), 7), np.float32)
+    for i, o in enumerate(np.asarray(obs59, np.float64)):
+        data.qpos[:9], data.qvel[:9] = o[:9], o[9:18]
+        data.qpos[9:30], data.qvel[9:29] = o[18:39], o[39:59]
+        mujoco.mj_forward(model, data)
+        out[i] = data.qfrc_bias[ARM] / kp / (ACTION_SCALE * DT)
+    return out
+
+
+def live_hold(env: Any) -> Callable[[], np.ndarray]:
+    """The holding action of the kitchen's current state (the simulator's own ``qfrc_bias``)."""
+    from nbdi.collect.kitchen_expert import ACTION_SCALE, DT
+
+    model, data = env.sim
+    kp = servo_gain(model)
+
+    def hold() -> np.ndarray:
+        h = np.zeros(9, np.float32)
+        h[ARM] = data.qfrc_bias[ARM] / kp / (ACTION_SCALE * DT)
+        return h
+
+    return hold
+
+
+def make_data(src: str, dst: str) -> None:
+    import h5py
+
+    from nbdi.envs.kitchen import KitchenTaskEnv
+
+    model = KitchenTaskEnv().sim[0]
+    shutil.copyfile(src, dst + ".tmp")
+    with h5py.File(dst + ".tmp", "r+") as f:
+        actions = f["steps/actions"][...]
+        hold = hold_from_observations(model, f["steps/observations59"][...])
+        actions[:, ARM] -= hold
+        f["steps/actions"][...] = actions
+        attrs = json.loads(f.attrs["attrs_json"])
+        attrs["actions"] = MARK
+        f.attrs["attrs_json"] = json.dumps(attrs)
+        print(f"holding term per arm joint: mean {np.round(hold.mean(0), 3)}, std {np.round(hold.std(0), 3)}")
+    shutil.move(dst + ".tmp", dst)
+    print(f"{dst}: actions less the holding term")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("make-data", help="copy a kitchen dataset with the arm's holding term taken out of its actions")
+    p.add_argument("src")
+    p.add_argument("dst")
+    args = ap.parse_args()
+    make_data(args.src, args.dst)
+
+
+if __name__ == "__main__":
+    main()
