@@ -37,7 +37,7 @@ def main() -> None:
     folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen")
     model, horizon = sk.model, sk.horizon
     decoder = SkillExecutor(model)
-    sq_err, sq_dev = [], []
+    sq_err, sq_dev, decoded, recorded = [], [], [], []
     at10, at50, done_live, done_replay, done_demo = [], [], [], [], []
 
     with torch.no_grad():
@@ -50,6 +50,8 @@ def main() -> None:
                 z, s, _ = encode(sk, states[seg], None, actions[seg])
                 a, _ = model.decode(z, s, None)
                 sq_err.append((a.numpy() - actions[seg]) ** 2)
+                decoded.append(a.numpy().reshape(-1, actions.shape[1]))
+                recorded.append(actions[seg])
                 sq_dev.append((actions[seg] - actions.mean(0)) ** 2)
             env = KitchenTaskEnv(tasks=meta["tasks"], max_episode_steps=10_000)
             live, act = kitchen_live_state(sk, env), kitchen_live_action(ds, env)
@@ -81,6 +83,10 @@ def main() -> None:
     err, var = np.concatenate(sq_err).mean(), np.concatenate(sq_dev).mean()
     print(f"{folder}: H {horizon}, {len(held_out)} held-out episodes")
     print(f"open loop: action MSE {err:.4f}, R^2 {1 - err / var:.3f}")
+    dec, rec = np.concatenate(decoded)[:, :7], np.concatenate(recorded)[:, :7]
+    slope = (dec * rec).sum(0) / (rec * rec).sum(0)  # least squares decoded = slope * recorded, per joint
+    print(f"open loop: decoded arm actions against the recorded ones (least-squares slope per joint; "
+          f"1 = no shrinkage): {np.round(slope, 3)}")
     print(f"\nsubtasks completed per episode: demonstrations {np.mean(done_demo):.2f}, their executed actions "
           f"replayed {np.mean(done_replay):.2f}, their own skills in closed loop {np.mean(done_live):.2f}")
     print(f"arm off the demonstrated path (joint space, median over episodes of the largest distance): "

@@ -11,6 +11,8 @@ from typing import Any, Callable, Optional
 import numpy as np
 import torch
 
+OPTIONS = {"arm_gain": 1.0}  # the command line's options for the kitchen hooks below
+
 
 def load_held_out(description: str, data: str) -> tuple[str, Any, Any, list[int]]:
     """Parse ``SKILLS [--episodes N]`` and return ``(folder, skills, dataset, held-out episodes)``:
@@ -22,7 +24,11 @@ def load_held_out(description: str, data: str) -> tuple[str, Any, Any, list[int]
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("skills", help=f"a skill run folder fit on {data} data")
     ap.add_argument("--episodes", type=int, default=16, help="held-out episodes to replay (default 16)")
+    if data == "kitchen":
+        ap.add_argument("--arm-gain", type=float, default=1.0,
+                        help="multiply the decoded arm actions by this before stepping (default 1: as decoded)")
     args = ap.parse_args()
+    OPTIONS["arm_gain"] = getattr(args, "arm_gain", 1.0)
     torch.set_num_threads(1)
     sk = LoadedSkills.load(args.skills)
     sk.model.eval()
@@ -61,10 +67,13 @@ def kitchen_live_state(sk: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
 def kitchen_live_action(ds: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
     """The action to step the kitchen with for a decoded one: the decoded action, or for skills fit
     on the actions of ``kitchen_hold_actions.py`` (the arm's holding term taken out) the decoded
-    action plus the live holding term. Both clipped to the action range."""
+    action plus the live holding term; the arm's part times ``--arm-gain``. Clipped to the action
+    range."""
     from kitchen_hold_actions import MARK, live_hold
 
+    gain = np.ones(9, np.float32)
+    gain[:7] = OPTIONS["arm_gain"]
     if ds.attrs.get("actions") != MARK:
-        return lambda a: np.clip(a, -1.0, 1.0)
+        return lambda a: np.clip(a * gain, -1.0, 1.0)
     hold = live_hold(env)
-    return lambda a: np.clip(a + hold(), -1.0, 1.0)
+    return lambda a: np.clip(a * gain + hold(), -1.0, 1.0)
