@@ -2,7 +2,7 @@
 # Regenerates docs/results/stacking*: the block-stacking experiment (configs/stacking_results.yaml:
 # 1,000 expert episodes with action noise 0.3, NBDI vs SPiRL vs flat SAC on nbdi/StackingSparse-v0, 100k env steps per
 # agent, 3 seeds), the priors' closed-loop probes and the decision-point picture.
-# Run from the repository root; resumable (rerun after a stop). About 4.5 hours on 2 cores.
+# Run from the repository root; resumable (rerun after a stop). About 7 hours on 2 cores.
 set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 OUT=runs/stacking_results
