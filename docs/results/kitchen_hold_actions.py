@@ -18,9 +18,6 @@ stepping. The policy then commands motion; holding still is action 0.
 
 from __future__ import annotations
 
-import argparse
-import json
-import shutil
 from typing import Any, Callable
 
 import numpy as np
@@ -65,35 +62,19 @@ def live_hold(env: Any) -> Callable[[], np.ndarray]:
     return hold
 
 
-def make_data(src: str, dst: str) -> None:
-    import h5py
-
+def rewrite(f: Any, attrs: dict) -> None:
+    """The dataset's arm actions less the holding term (``make-data``)."""
     from nbdi.envs.kitchen import KitchenTaskEnv
 
-    model = KitchenTaskEnv().sim[0]
-    shutil.copyfile(src, dst + ".tmp")
-    with h5py.File(dst + ".tmp", "r+") as f:
-        actions = f["steps/actions"][...]
-        hold = hold_from_observations(model, f["steps/observations59"][...])
-        actions[:, ARM] -= hold
-        f["steps/actions"][...] = actions
-        attrs = json.loads(f.attrs["attrs_json"])
-        attrs["actions"] = MARK
-        f.attrs["attrs_json"] = json.dumps(attrs)
-        print(f"holding term per arm joint: mean {np.round(hold.mean(0), 3)}, std {np.round(hold.std(0), 3)}")
-    shutil.move(dst + ".tmp", dst)
-    print(f"{dst}: actions less the holding term")
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("make-data", help="copy a kitchen dataset with the arm's holding term taken out of its actions")
-    p.add_argument("src")
-    p.add_argument("dst")
-    args = ap.parse_args()
-    make_data(args.src, args.dst)
+    actions = f["steps/actions"][...]
+    hold = hold_from_observations(KitchenTaskEnv().sim[0], f["steps/observations59"][...])
+    actions[:, ARM] -= hold
+    f["steps/actions"][...] = actions
+    attrs["actions"] = MARK
+    print(f"holding term per arm joint: mean {np.round(hold.mean(0), 3)}, std {np.round(hold.std(0), 3)}")
 
 
 if __name__ == "__main__":
-    main()
+    from replay_setup import derive_kitchen_dataset
+
+    derive_kitchen_dataset(__doc__.split("\n\n")[0], "the arm's holding term taken out of its actions", rewrite)

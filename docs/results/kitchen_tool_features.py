@@ -15,8 +15,6 @@ finger-opening axes (6), and the vector from the tool to each of the seven handl
 
 from __future__ import annotations
 
-import argparse
-import shutil
 from typing import Any
 
 import numpy as np
@@ -65,36 +63,18 @@ def kitchen_model() -> Any:
     return model
 
 
-def make_data(src: str, dst: str) -> None:
-    import json
-
-    import h5py
-
-    shutil.copyfile(src, dst + ".tmp")
+def rewrite(f: Any, attrs: dict) -> None:
+    """The dataset's 30-d states replaced by the 60-d ones (``make-data``)."""
     feats = ToolFeatures(kitchen_model())
-    with h5py.File(dst + ".tmp", "r+") as f:
-        for key in ("steps/observations", "final/observations"):
-            s30 = f[key][...]
-            del f[key]
-            f[key] = feats.state(s30)
-        attrs = json.loads(f.attrs["attrs_json"])
-        attrs["state"] = ("60-d: the paper's 30-d kitchen state + the tool point, its approach and opening axes and "
-                          "the vectors from the tool to the 7 handles (docs/results/kitchen_tool_features.py)")
-        f.attrs["attrs_json"] = json.dumps(attrs)
-    shutil.move(dst + ".tmp", dst)
-    print(f"{dst}: 60-d states")
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("make-data", help="copy a kitchen dataset with the 60-d state")
-    p.add_argument("src")
-    p.add_argument("dst")
-    args = ap.parse_args()
-    if args.cmd == "make-data":
-        make_data(args.src, args.dst)
+    for key in ("steps/observations", "final/observations"):
+        s30 = f[key][...]
+        del f[key]
+        f[key] = feats.state(s30)
+    attrs["state"] = ("60-d: the paper's 30-d kitchen state + the tool point, its approach and opening axes and "
+                      "the vectors from the tool to the 7 handles (docs/results/kitchen_tool_features.py)")
 
 
 if __name__ == "__main__":
-    main()
+    from replay_setup import derive_kitchen_dataset
+
+    derive_kitchen_dataset(__doc__.split("\n\n")[0], "the 60-d state", rewrite)

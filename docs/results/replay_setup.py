@@ -77,3 +77,30 @@ def kitchen_live_action(ds: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]
         return lambda a: np.clip(a * gain, -1.0, 1.0)
     hold = live_hold(env)
     return lambda a: np.clip(a * gain + hold(), -1.0, 1.0)
+
+
+def derive_kitchen_dataset(description: str, what: str, rewrite: Callable[[Any, dict], None]) -> None:
+    """The command line ``make-data SRC DST`` of the experiments that change a kitchen dataset
+    (``kitchen_tool_features.py``, ``kitchen_hold_actions.py``): DST is a copy of SRC that
+    ``rewrite(h5 file, attrs)`` has changed in place (``attrs``: the dataset's attributes, written
+    back after), written atomically."""
+    import json
+    import shutil
+
+    import h5py
+
+    from nbdi.io import atomic_path
+
+    ap = argparse.ArgumentParser(description=description)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("make-data", help=f"copy a kitchen dataset with {what}")
+    p.add_argument("src")
+    p.add_argument("dst")
+    args = ap.parse_args()
+    with atomic_path(args.dst, suffix=".h5") as tmp:
+        shutil.copyfile(args.src, tmp)
+        with h5py.File(tmp, "r+") as f:
+            attrs = json.loads(f.attrs["attrs_json"])
+            rewrite(f, attrs)
+            f.attrs["attrs_json"] = json.dumps(attrs)
+    print(f"{args.dst}: {what}")
