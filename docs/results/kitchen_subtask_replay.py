@@ -38,14 +38,15 @@ def main() -> None:
     folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen")
     horizon = sk.horizon
     decoder = SkillExecutor(sk.model)
-    # name -> (done, steps, demo steps, closest approach to the handle: skills, demonstration)
-    outcome: dict[str, list[tuple[bool, int, int, float, float]]] = defaultdict(list)
+    # name -> (done, steps, demo steps, closest approach to the handle: skills, demonstration,
+    #          the handle's offset from the tool at the skills' closest approach less the demonstration's)
+    outcome: dict[str, list[tuple]] = defaultdict(list)
 
     def attempt(env: KitchenTaskEnv, seed: int, ep: dict, start: int, target: int, budget: int, handle: int
-                ) -> tuple[bool, int, float]:
+                ) -> tuple[bool, int, float, np.ndarray]:
         """Replay the recorded actions to ``start``, then the posterior skills until the ``target``-th
         ordered subtask counts or ``budget`` steps pass: ``(done, steps, closest approach of the tool
-        to the subtask's handle)``."""
+        to the subtask's handle, the tool-to-handle vector there)``."""
         obs, info = env.reset(seed=seed)
         for a in ep["executed_actions"][:start]:
             obs, _, _, _, info = env.step(a)
@@ -68,8 +69,6 @@ def main() -> None:
         return False, budget, closest, offset
 
     feats = ToolFeatures(kitchen_model())
-    # (done, closest approach, the handle's offset from the tool there less the demonstration's)
-    offsets = []
 
     def tool(state30: np.ndarray) -> np.ndarray:
         """(n, 7, 3): the vectors from the tool to each handle (forward kinematics)."""
@@ -94,16 +93,16 @@ def main() -> None:
                 done, steps, closest, offset = attempt(env, int(meta["seed"]), ep, start, k + 1,
                                                max(2 * demo_steps, 2 * horizon), handle)
                 demo_path = tool(ep["observations"][start:ends[k], :30])[:, handle]
-                demo_closest = float(np.linalg.norm(demo_path, axis=1).min())
+                demo_dist = np.linalg.norm(demo_path, axis=1)
                 name = meta["tasks"][k] + (f" ({how})" if how else "")
-                outcome[name].append((done, steps, demo_steps, closest, demo_closest))
-                offsets.append((done, closest, offset - demo_path[np.argmin(np.linalg.norm(demo_path, axis=1))]))
+                outcome[name].append((done, steps, demo_steps, closest, float(demo_dist.min()),
+                                      offset - demo_path[np.argmin(demo_dist)]))
             env.close()
     print(f"{folder}: H {horizon}, {len(held_out)} held-out episodes; each subtask from the demonstration's start")
     print("| subtask | attempts | completed by the skills | steps taken / demonstration's (completed) |")
     print("|---|---|---|---|")
     for name in sorted(outcome):
-        rows = np.array(outcome[name], dtype=float)
+        rows = np.array([r[:3] for r in outcome[name]], dtype=float)
         ok = rows[:, 0] > 0
         took = f"{rows[ok, 1].mean():.0f} / {rows[ok, 2].mean():.0f}" if ok.any() else "-"
         print(f"| {name} | {len(rows)} | {ok.mean():.2f} | {took} |")
@@ -111,16 +110,17 @@ def main() -> None:
         rows = [r for k, v in outcome.items() if (f"({how})" in k if how else "(" not in k) for r in v]
         label = f"first subtask, {how}" if how else "later subtasks, from the step after the previous one counted"
         print(f"{label}: {sum(r[0] for r in rows)} of {len(rows)} completed")
-    failed = np.array([r[3:] for v in outcome.values() for r in v if not r[0]]).reshape(-1, 2)
+    failed = np.array([r[3:5] for v in outcome.values() for r in v if not r[0]]).reshape(-1, 2)
     far = failed[:, 0] > 0.2
     print(f"failed attempts: {len(failed)}; the tool never within 20 cm of the subtask's handle in {int(far.sum())}; "
           f"in the other {int((~far).sum())}, closest approach median {np.median(failed[~far, 0]) * 100:.1f} cm "
           f"(the demonstrations': {np.median(failed[~far, 1]) * 100:.1f} cm)")
-    near = np.array([o for d, c, o in offsets if not d and c <= 0.2]).reshape(-1, 3)
+    near = np.array([r[5] for v in outcome.values() for r in v if not r[0] and r[3] <= 0.2]).reshape(-1, 3)
     if len(near):
         med, mean_abs = np.round(np.median(near, 0) * 100, 1), np.round(np.abs(near).mean(0) * 100, 1)
         print(f"near misses: the handle's position from the tool at the closest approach, less the demonstration's "
               f"(x, y, z), median {med} cm, mean abs {mean_abs} cm")
+
 
 if __name__ == "__main__":
     main()
