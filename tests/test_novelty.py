@@ -232,3 +232,27 @@ def test_label_and_score_files_validated_before_publish(tmp_path):
         write_scores(tmp_path / "scores.h5", np.zeros(15), starts, lengths, {})
     assert len(read_scores(tmp_path / "scores.h5")[0]) == 14
     assert sorted(p.name for p in tmp_path.iterdir()) == ["labels.h5", "scores.h5"]  # no temporary left
+
+
+def test_relative_state_and_run_time_scores_match_the_offline_ones(t_junction, tmp_path, capsys):
+    """relative_state is the relative novelty of chi(s) along each episode; score_transitions on
+    raw observations (what `nbdi rl` scores while acting) is the offline chi(s, a) of those rows."""
+    from nbdi.baselines.relative_novelty import relative_novelty_along
+
+    data, run = t_junction
+    ds, model = load_dataset(data), NoveltyModel.load(run)
+    chi_s, rel = model.score(ds, "state"), model.score(ds, "relative_state", relative_lag=3)
+    for e in (0, 7):
+        s0, n = int(ds.starts[e]), int(ds.lengths[e])
+        assert np.allclose(rel[s0:s0 + n], relative_novelty_along(chi_s[s0:s0 + n], 3), equal_nan=True)
+    # full windows of 3 on each side, inside the steps chi(s) scores (not the last: it has no successor)
+    assert np.isfinite(rel).sum() == sum(max(0, n - 7) for n in ds.lengths.tolist())
+    chi = model.score(ds)
+    obs, act = np.asarray(ds["observations"][...]), np.asarray(ds["actions"][...])
+    rows = np.arange(int(ds.starts[3]), int(ds.starts[3] + ds.lengths[3]) - 1)
+    assert np.allclose(model.score_transitions(obs[rows], act[rows], obs[rows + 1]), chi[rows], rtol=1e-5)
+    assert main(["novelty", "label", "--model", str(run), "--data", str(data), "--measure", "relative_state",
+                 "--out", str(tmp_path / "rel.h5"), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    # the 97th percentile of the defined scores (full windows of 10: 32 - 21 steps per episode)
+    assert s["measure"] == "relative_state" and 0.02 < s["decision_points"] / (200 * 11) < 0.04

@@ -324,10 +324,18 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     assert np.isfinite(float(rows["nbdi"][-1]["divergence"]))  # the KL to the prior was optimised
     again = run_pipeline(cfg, echo=lambda m: None)
     assert again["ran"] == {} and len(again["reused"]) == 8
-    # a changed stage config re-plans that stage only
+    # methods on NBDI's labels and skills add their rl stages only: the novelty module while acting
+    # (nbdi-notermdistr: it ends the skills; sac-novelty: an intrinsic reward)
+    cfg.methods = ["nbdi", "spirl", "sac", "nbdi-notermdistr", "sac-novelty"]
+    more = run_pipeline(cfg, echo=lambda m: None)
+    assert set(more["ran"]) == {"rl_nbdi-notermdistr_mazerandom_v0_s0", "rl_sac-novelty_mazerandom_v0_s0"}
+    for m in ("nbdi-notermdistr", "sac-novelty"):
+        r = read_metrics(tmp_path / "p" / "rl" / f"{m}_mazerandom_v0_s0")
+        assert int(r[-1]["env_steps"]) == 1200 and np.isfinite(float(r[-1]["eval_return"])), m
+    # a changed stage config re-plans the stages it reaches only (rl_sac: the flat methods)
     cfg.rl_sac = {"updates_per_choice": 0.5}
     plan = run_pipeline(cfg, dry_run=True, echo=lambda m: None)
-    assert plan["to_run"] == ["rl_sac_mazerandom_v0_s0"]
+    assert plan["to_run"] == ["rl_sac_mazerandom_v0_s0", "rl_sac-novelty_mazerandom_v0_s0"]
     # the demo's reading of a pipeline: the novelty pictures and both priors in closed loop
     from nbdi.demo import _summary_text, pictures_and_probes
 

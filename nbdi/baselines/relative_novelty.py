@@ -27,11 +27,14 @@ def state_novelty(counts: np.ndarray, exponent: float = -0.5) -> np.ndarray:
         return np.where(counts > 0, counts.astype(np.float64) ** exponent, np.inf)
 
 
-def relative_novelty_scores(states: Sequence[int], novelty: np.ndarray, n_lag: int) -> np.ndarray:
-    """Scores for every step of one trajectory of states, NaN where a window is incomplete."""
-    nov = novelty[np.asarray(states, dtype=np.int64)]
+def relative_novelty_along(novelty: np.ndarray, n_lag: int) -> np.ndarray:
+    """Relative novelty of every step of one trajectory given the novelty of its states in order
+    (counts, or a learnt chi(s) on continuous data): NaN where a window is incomplete."""
+    nov = np.asarray(novelty, dtype=np.float64)
     n = len(nov)
     out = np.full(n, np.nan)
+    if n_lag < 1:
+        raise ValueError(f"n_lag must be >= 1, got {n_lag}")
     if n < 2 * n_lag + 1:
         return out
     csum = np.concatenate([[0.0], np.cumsum(nov)])
@@ -40,3 +43,8 @@ def relative_novelty_scores(states: Sequence[int], novelty: np.ndarray, n_lag: i
     after = (csum[t + n_lag + 1] - csum[t + 1]) / n_lag
     out[t] = after / before
     return out
+
+
+def relative_novelty_scores(states: Sequence[int], novelty: np.ndarray, n_lag: int) -> np.ndarray:
+    """Scores for every step of one trajectory of states, NaN where a window is incomplete."""
+    return relative_novelty_along(novelty[np.asarray(states, dtype=np.int64)], n_lag)

@@ -35,6 +35,7 @@ import yaml
 from ..config import to_dict
 from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
+from ..methods import METHODS, Method, get_method
 from .stages import Stage, _command, _record_path, reused_stages, stage_log, stage_record
 
 COLLECTORS = ("maze", "kitchen", "stacking")
@@ -55,7 +56,8 @@ class PipelineConfig:
     rl: dict[str, Any] = field(default_factory=dict)  # `nbdi rl` config values, every method
     rl_sac: dict[str, Any] = field(default_factory=dict)
     rl_spirl: dict[str, Any] = field(default_factory=dict)
-    rl_nbdi: dict[str, Any] = field(default_factory=dict)
+    rl_nbdi: dict[str, Any] = field(default_factory=dict)  # (rl_sac: flat methods; rl_spirl / rl_nbdi: by skill mode)
+    rl_methods: dict[str, dict[str, Any]] = field(default_factory=dict)  # per method name, e.g. {sac-novelty: {...}}
     methods: list[str] = field(default_factory=lambda: ["nbdi", "spirl", "sac"])
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     parallel: int = 2
@@ -119,16 +121,53 @@ def check_stage_configs(cfg: PipelineConfig, stages: list[Stage]) -> None:
             raise ConfigError(f"pipeline: {sections} (stage {st.name}): {exc}") from None
 
 
+def label_suffix(spec: Method, cfg: PipelineConfig) -> str:
+    """What sets a method's labels apart from NBDI's (chi(s, a), threshold rule, the pipeline's
+    percentile): "" for those, else e.g. ``state``, ``cumsum``, ``p95``. Methods with equal labels
+    share one label stage and one skill model."""
+    parts = [spec.measure] if spec.measure != "state_action" else []
+    if spec.segmentation != "threshold":
+        parts.append(spec.segmentation)
+    if spec.percentile is not None and spec.percentile != cfg.label_percentile:
+        parts.append(f"p{spec.percentile:g}")
+    return "_".join(parts)
+
+
+def skills_name(spec: Method, cfg: PipelineConfig) -> str:
+    """The skill stage (and folder) a skill method runs on: skills_nbdi[_LABELS], skills_spirl[_hK]."""
+    if spec.skill_mode == "nbdi":
+        suffix = label_suffix(spec, cfg)
+        return "skills_nbdi" + (f"_{suffix}" if suffix else "")
+    return "skills_spirl" + (f"_h{spec.skill_length}" if spec.skill_length else "")
+
+
+def _label_stage(out: Path, data: Path, spec: Method, cfg: PipelineConfig) -> Stage:
+    suffix = label_suffix(spec, cfg)
+    labels = out / "novelty" / (f"labels_{suffix}.h5" if suffix else "labels.h5")
+    percentile = spec.percentile if spec.percentile is not None else cfg.label_percentile
+    argv = ["novelty", "label", "--model", str(out / "novelty"), "--data", str(data), "--percentile", str(percentile)]
+    if spec.measure != "state_action":
+        argv += ["--measure", spec.measure]
+    if spec.segmentation != "threshold":
+        argv += ["--segmentation", spec.segmentation]
+    return Stage("label" + (f"_{suffix}" if suffix else ""), argv + ["--out", str(labels), "--json"], None, [labels],
+                 ["novelty"], False, True)
+
+
 def plan(cfg: PipelineConfig) -> list[Stage]:
     out = Path(cfg.out)
     stages: list[Stage] = []
     for key in ("methods", "seeds", "envs"):
         if not getattr(cfg, key):
             raise ValueError(f"pipeline: '{key}' is empty; list at least one")
-    bad = set(cfg.methods) - {"sac", "spirl", "nbdi"}
+    bad = [m for m in cfg.methods if m not in METHODS]
     if bad:
-        raise ValueError(f"pipeline: unknown method(s) {sorted(bad)}; known: nbdi, spirl, sac")
-    skill_methods = [m for m in cfg.methods if m != "sac"]
+        raise ValueError(f"pipeline: unknown method(s) {bad}; known: {', '.join(METHODS)}")
+    unknown = sorted(set(cfg.rl_methods) - set(cfg.methods))
+    if unknown:
+        raise ValueError(f"pipeline: rl_methods names {unknown}, which are not in methods {cfg.methods}")
+    specs = [get_method(m) for m in dict.fromkeys(cfg.methods)]
+    needs_novelty = any(sp.uses_labels or sp.uses_novelty_at_run_time for sp in specs)
     if cfg.data:
         data = Path(cfg.data)
         if not data.exists() and not str(data).startswith("minari:"):
@@ -139,37 +178,58 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         if cfg.collector not in COLLECTORS:
             raise ValueError(f"pipeline: unknown collector '{cfg.collector}'; known: {', '.join(COLLECTORS)}")
         data_dep = []
-        if skill_methods:  # flat SAC learns from the task alone: no demonstrations to collect
+        # flat SAC learns from the task alone: no demonstrations to collect
+        if any(sp.uses_skills for sp in specs) or needs_novelty:
             stages.append(Stage("collect", ["collect", cfg.collector, "--out", str(data), "--json"], cfg.collect,
                                 [data], [], False, False))
             data_dep = ["collect"]
-    if "nbdi" in skill_methods:
-        stages.append(Stage("novelty", ["novelty", "fit", "--data", str(data), "--out", str(out / "novelty")],
-                            cfg.novelty, [out / "novelty" / "checkpoints" / "best.pt"], data_dep, True, True))
-        labels = out / "novelty" / "labels.h5"
-        stages.append(Stage("label", ["novelty", "label", "--model", str(out / "novelty"), "--data", str(data),
-                                      "--percentile", str(cfg.label_percentile), "--out", str(labels), "--json"],
-                            None, [labels], ["novelty"], False, True))
-    for m in skill_methods:
-        argv = ["skills", "fit", "--data", str(data), "--mode", m, "--out", str(out / f"skills_{m}")]
+    names = {st.name for st in stages}
+
+    def add(st: Stage) -> None:  # methods that share a stage run it once
+        if st.name not in names:
+            names.add(st.name)
+            stages.append(st)
+
+    if needs_novelty:
+        add(Stage("novelty", ["novelty", "fit", "--data", str(data), "--out", str(out / "novelty")],
+                  cfg.novelty, [out / "novelty" / "checkpoints" / "best.pt"], data_dep, True, True))
+    # run-time novelty (sac-novelty, nbdi-notermdistr) takes its threshold from NBDI's labels
+    nbdi_labels = _label_stage(out, data, get_method("nbdi"), cfg)
+    for sp in specs:
+        if sp.uses_labels:
+            add(_label_stage(out, data, sp, cfg))
+        if sp.uses_novelty_at_run_time:
+            add(nbdi_labels)
+    for sp in specs:
+        if not sp.uses_skills:
+            continue
+        name = skills_name(sp, cfg)
+        argv = ["skills", "fit", "--data", str(data), "--mode", sp.skill_mode, "--out", str(out / name)]
         deps = list(data_dep)
-        if m == "nbdi":
-            argv += ["--labels", str(out / "novelty" / "labels.h5")]
-            deps = ["label"]
-        stages.append(Stage(f"skills_{m}", argv, _deep_merge(cfg.skills, getattr(cfg, f"skills_{m}")),
-                            [out / f"skills_{m}" / "checkpoints" / "best.pt"], deps, True, True))
+        if sp.uses_labels:
+            label = _label_stage(out, data, sp, cfg)
+            argv += ["--labels", str(label.outputs[0])]
+            deps = [label.name]
+        extra = {"max_skill_length": sp.skill_length} if sp.skill_length else {}
+        add(Stage(name, argv, _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra),
+                  [out / name / "checkpoints" / "best.pt"], deps, True, True))
     for env in cfg.envs:  # seed-major, so that an interrupted pipeline has every method's first seeds
         for seed in cfg.seeds:
-            for m in cfg.methods:
+            for sp in specs:
+                m = sp.name
                 run = out / "rl" / f"{m}_{env_slug(env)}_s{seed}"
                 argv = ["rl", "--env", env, "--method", m, "--seed", str(seed), "--out", str(run)]
                 deps = []
-                if m != "sac":
-                    argv += ["--skills", str(out / f"skills_{m}")]
-                    deps = [f"skills_{m}"]
+                if sp.uses_skills:
+                    argv += ["--skills", str(out / skills_name(sp, cfg))]
+                    deps = [skills_name(sp, cfg)]
+                if sp.uses_novelty_at_run_time:
+                    argv += ["--novelty", str(out / "novelty"), "--labels", str(nbdi_labels.outputs[0])]
+                    deps += [nbdi_labels.name]
+                base = getattr(cfg, f"rl_{sp.skill_mode}") if sp.uses_skills else cfg.rl_sac
                 stages.append(Stage(f"rl_{m}_{env_slug(env)}_s{seed}", argv,
-                                    _deep_merge(cfg.rl, getattr(cfg, f"rl_{m}")), [run / "checkpoints" / "policy.pt"],
-                                    deps, True, True))
+                                    _deep_merge(cfg.rl, base, cfg.rl_methods.get(m, {})),
+                                    [run / "checkpoints" / "policy.pt"], deps, True, True))
     check_stage_configs(cfg, stages)
     return stages
 

@@ -24,11 +24,12 @@ import yaml
 
 from ..defaults import SKILL_LENGTH_TABLE
 from ..io import write_json_atomic, write_text_atomic
+from ..methods import METHODS
 from ..plots import save_figure
 from ..runs import metric_float, read_metrics
 
-METHOD_ORDER = ["sac", "spirl", "nbdi"]
-METHOD_NAMES = {"sac": "SAC", "spirl": "SPiRL", "nbdi": "NBDI"}
+METHOD_ORDER = list(METHODS)  # the registry's order (nbdi.methods): sac, ..., spirl, nbdi, its variants
+METHOD_NAMES = {name: m.label for name, m in METHODS.items()}
 # two-sided 95 % Student t quantiles, by degrees of freedom
 T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262,
         10: 2.228, 12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042}
@@ -238,7 +239,8 @@ def write_report(run_paths: list[Path | str], out: Path | str, group_of: Optiona
     for e in envs:
         for m in methods:
             s = table.get(f"{e}|{m}")
-            flat = all(r["cfg"]["method"] == "sac" for r in groups.get((e, m), []))
+            flat = all(r["cfg"]["method"] in METHODS and not METHODS[r["cfg"]["method"]].uses_skills
+                       for r in groups.get((e, m), []))
             if s is None or flat or not s["skill_lengths"]:
                 continue
             sl.append(f"| {e} | {display_name(m)} | " + " | ".join(

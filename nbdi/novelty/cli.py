@@ -38,7 +38,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_fit)
 
     measure_help = ("state_action: chi(s,a) (NBDI); state: chi(s), the distilled state novelty; "
-                    "conditional_action: chi(s,a)/chi(s)")
+                    "conditional_action: chi(s,a)/chi(s); relative_state: Simsek & Barto's relative novelty "
+                    "of chi(s) along each episode (the mean over the next 10 states / the previous 10)")
     p = gsub.add_parser("score", help="per-transition novelty for every episode of a dataset",
                         description="Score every transition of PATH with a trained model and write the "
                                     "per-step novelty (NaN where a step has no successor) to FILE.")
@@ -78,9 +79,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _model_data_measure(p, measure_help: str) -> None:
+    from .labels import MEASURES
+
     p.add_argument("--model", required=True, metavar="RUN")
     p.add_argument("--data", required=True, metavar="PATH")
-    p.add_argument("--measure", default="state_action", choices=["state_action", "state", "conditional_action"],
+    p.add_argument("--measure", default="state_action", choices=list(MEASURES),
                    help=measure_help)
 
 

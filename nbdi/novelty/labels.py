@@ -25,6 +25,9 @@ import numpy as np
 from ..defaults import DECISION_PERCENTILE, MAX_SKILL_LENGTH
 
 SEGMENTATIONS = ("threshold", "cumsum")
+# what NoveltyModel.score computes: chi(s, a) (NBDI), chi(s), chi(a|s) = chi(s, a) / chi(s), and the
+# relative novelty of chi(s) along each episode (Simsek & Barto)
+MEASURES = ("state_action", "state", "conditional_action", "relative_state")
 LENGTH_BINS = tuple((a, a + 9) for a in range(1, MAX_SKILL_LENGTH, 10))  # (1, 10), (11, 20), (21, 30)
 
 

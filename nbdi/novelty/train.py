@@ -25,8 +25,11 @@ from ..data.preprocess import Normaliser, split_episodes
 from ..defaults import dataset_family
 from .data import TransitionData, discrete_action_count
 from .icm import ICM, ICMConfig, StateNovelty
+from .labels import MEASURES
 
-MEASURES = ("state_action", "state", "conditional_action")
+# relative_state: the window of Simsek & Barto's relative novelty of chi(s), in steps on each side
+# (the length of a SPiRL skill: a window that spans one skill before and one after)
+RELATIVE_LAG = 10
 
 # paper appendix, forward-model width per environment family
 PRESETS = {"maze": {"forward_hidden": 52}, "kitchen": {"forward_hidden": 120, "obs": "state"},
@@ -125,11 +128,22 @@ class NoveltyModel:
 
     @torch.no_grad()
     def score(self, ds: TrajectoryDataset, measure: str = "state_action", batch: int = 4096,
-              progress: bool = False) -> np.ndarray:
+              progress: bool = False, relative_lag: int = RELATIVE_LAG) -> np.ndarray:
         """Per-step novelty ``(N,)`` aligned with the dataset's rows; NaN where a step has no
-        successor (the last step of an episode without a final observation)."""
+        successor (the last step of an episode without a final observation). ``relative_state``:
+        the relative novelty of chi(s) along each episode (mean chi(s) of the ``relative_lag``
+        states after a step over that of the ``relative_lag`` before it; NaN where a window is
+        incomplete), Simsek & Barto's measure with the distilled chi(s) in place of visit counts."""
         from ..progress import progress_bar
 
+        if measure == "relative_state":
+            from ..baselines.relative_novelty import relative_novelty_along
+
+            chi_s = self.score(ds, "state", batch, progress)
+            out = np.full_like(chi_s, np.nan)
+            for s0, n in zip(ds.starts.tolist(), ds.lengths.tolist()):
+                out[s0:s0 + n] = relative_novelty_along(chi_s[s0:s0 + n], relative_lag)
+            return out
         if measure not in MEASURES:
             raise ValueError(f"unknown measure '{measure}' (choose from {', '.join(MEASURES)})")
         if measure != "state_action" and self.state_net is None:
@@ -150,6 +164,23 @@ class NoveltyModel:
                 chi_s = self.state_net.log_novelty(b["state"], b.get("image")).exp()
                 out[r] = (chi_s if measure == "state" else chi_sa / chi_s).numpy()
         return out
+
+
+    @torch.no_grad()
+    def score_transitions(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray,
+                          view: Optional[np.ndarray] = None, next_view: Optional[np.ndarray] = None) -> np.ndarray:
+        """chi(s, a) of a batch of transitions as an environment gives them (raw states ``(B, d)``,
+        the actions it executed, stacked views ``(B, H, W, 3 * frame_stack)`` for an image model):
+        what ``nbdi rl`` scores while it acts (the intrinsic reward of ``sac-novelty``, the run-time
+        termination of ``nbdi-notermdistr``)."""
+        if self.use_images and (view is None or next_view is None):
+            raise ValueError("this novelty model reads views; the environment gives none")
+        s = torch.from_numpy(self.normaliser(np.asarray(state, np.float32).reshape(len(state), -1)))
+        s2 = torch.from_numpy(self.normaliser(np.asarray(next_state, np.float32).reshape(len(next_state), -1)))
+        a = torch.from_numpy(np.ascontiguousarray(action, dtype=np.float32).reshape(len(state), -1))
+        img = torch.from_numpy(np.ascontiguousarray(view)) if self.use_images else None
+        img2 = torch.from_numpy(np.ascontiguousarray(next_view)) if self.use_images else None
+        return self.icm.novelty(s, a, s2, img, img2).numpy().astype(np.float64)
 
 
 def _rng_state(rng: np.random.Generator) -> dict:

@@ -9,10 +9,12 @@ from ..io import json_line
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     from ..cli_args import add_config_arguments, add_run_arguments
+    from ..methods import METHODS
 
     p = sub.add_parser(
         "rl", help="downstream RL: flat SAC, or SAC over SPiRL / NBDI skills (semi-MDP)",
-        description="Train an agent on ENV. --method sac: flat SAC on actions. --method spirl|nbdi: "
+        description="Train an agent on ENV. --method sac: flat SAC on actions. --method spirl|nbdi (and the "
+                    "other methods of the registry, nbdi/methods.py, listed under --method): "
                     "SAC over skills z of a skill model (--skills RUN from `nbdi skills fit` in that mode), "
                     "with a KL penalty to the skill prior tuned toward a target divergence; a skill runs "
                     "until its termination head fires (nbdi) or for H steps, and the agent decides again "
@@ -22,8 +24,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
                     "and checkpoints with the replay buffer: a killed run continues with --resume.")
     p.add_argument("--env", metavar="ENV", help="Gymnasium id (default nbdi/Maze40-v0; also nbdi/Maze30-v0, "
                    "Pendulum-v1, any registered id with a Box action space)")
-    p.add_argument("--method", choices=["sac", "spirl", "nbdi"])
-    p.add_argument("--skills", metavar="RUN", help="skill model run folder (spirl / nbdi)")
+    p.add_argument("--method", choices=list(METHODS), metavar="METHOD",
+                   help="a method of the registry (default nbdi): " + "; ".join(
+                       f"{m.name}: {m.summary}" for m in METHODS.values()))
+    p.add_argument("--skills", metavar="RUN", help="skill model run folder (skill methods; the model's mode and "
+                   "H must be the method's)")
+    p.add_argument("--novelty", metavar="RUN", help="novelty model run folder (`nbdi novelty fit`), for "
+                   "sac-novelty and nbdi-notermdistr")
+    p.add_argument("--labels", metavar="FILE", help="labels.h5 of `nbdi novelty label` whose threshold the "
+                   "run-time novelty uses (sac-novelty, nbdi-notermdistr)")
     p.add_argument("--out", required=True, metavar="RUN")
     p.add_argument("--steps", type=int, help="environment steps in all, summed over the environments (default "
                    "300000); a multiple of --envs, since the environments step in lock-step. Updates start "
@@ -39,7 +48,8 @@ def cmd_rl(args: argparse.Namespace) -> int:
     from ..cli_args import config_from_args
     from .train import RLConfig, train_rl
 
-    cfg = config_from_args(RLConfig, args, {k: k for k in ("env", "method", "skills", "steps", "seed", "envs")})
+    cfg = config_from_args(RLConfig, args, {k: k for k in (
+        "env", "method", "skills", "novelty", "labels", "steps", "seed", "envs")})
     summary = train_rl(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
     print(json_line(summary))
     return 0

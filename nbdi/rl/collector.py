@@ -141,6 +141,32 @@ class EnvBatch:
 
 
 @dataclass
+class TransitionNovelty:
+    """The novelty of the transitions the agent takes, as a method uses it while acting.
+
+    ``score(state, action, next_state, view, next_view) -> chi (E,)`` on raw observations and the
+    executed actions (:meth:`nbdi.novelty.train.NoveltyModel.score_transitions`); ``threshold``: the
+    labels' decision-point threshold. ``end_skills``: a skill ends after a transition scored at or
+    above it (``nbdi-notermdistr``). ``intrinsic_scale`` > 0: the reward gets
+    ``intrinsic_scale * min(chi / threshold, 1)`` (``sac-novelty``): novelty in units of the
+    demonstrations' decision-point threshold, capped so that a transition the ICM has never seen
+    adds no more than one at the threshold.
+    """
+
+    score: Callable[..., np.ndarray]
+    threshold: float
+    end_skills: bool = False
+    intrinsic_scale: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.threshold) and self.threshold > 0):
+            raise ValueError(f"novelty threshold must be a positive finite number, got {self.threshold}")
+
+    def intrinsic_reward(self, chi: np.ndarray) -> np.ndarray:
+        return self.intrinsic_scale * np.minimum(np.asarray(chi, np.float64) / self.threshold, 1.0)
+
+
+@dataclass
 class EpisodeStats:
     returns: list = field(default_factory=list)
     lengths: list = field(default_factory=list)
@@ -158,14 +184,20 @@ class SMDPCollector:
     ``horizon``: H (1 for flat SAC). ``sample_termination``: Bernoulli instead of ``p > 0.5``.
     ``min_skill_length``: the termination head is ignored until a skill has run this many steps
     (1: it may end a skill after its first step, as the SPEC has it).
+
+    ``novelty``: the novelty of each transition an environment just took, for the methods that
+    use it while acting (:class:`TransitionNovelty`): an intrinsic reward added to the stored
+    reward (never to the episode returns, which stay the task's), and / or the end of the skill
+    when the transition's novelty reaches the threshold (the termination head is then ignored).
     """
 
     def __init__(self, envs: EnvBatch, executor: Callable, *, horizon: int, gamma: float, choice_dim: int,
                  preprocess: Callable[[np.ndarray], np.ndarray] = lambda s: s,
                  sample_termination: bool = False, rng: Optional[np.random.Generator] = None,
-                 min_skill_length: int = 1):
+                 min_skill_length: int = 1, novelty: Optional[TransitionNovelty] = None):
         if not 1 <= int(min_skill_length) <= int(horizon):
             raise ValueError(f"min_skill_length must be in [1, H = {horizon}], got {min_skill_length}")
+        self.novelty = novelty
         self.envs, self.executor, self.horizon, self.gamma = envs, executor, int(horizon), float(gamma)
         self.min_skill_length = int(min_skill_length)
         self.preprocess = preprocess
@@ -221,13 +253,25 @@ class SMDPCollector:
             raise RuntimeError("SMDPCollector.step: environments without a choice: call set_choices first")
         state = self.state
         actions, p_end = self.executor(self.choice, state, self.envs.view)
-        reward, terminated, truncated, final_state, final_view, infos = self.envs.step(
-            self.envs.scale_action(np.minimum(np.maximum(actions, -1.0), 1.0)))  # = np.clip, minus its overhead
-        self.ret += (self.gamma ** self.k) * reward
+        # np.minimum / np.maximum: np.clip, minus its overhead
+        env_actions = self.envs.scale_action(np.minimum(np.maximum(actions, -1.0), 1.0))
+        if self.novelty is not None:  # the observations before the step (the env batch may reuse its buffers)
+            raw_before = self.envs.state.copy()
+            view_before = self.envs.view.copy() if self.envs.view is not None else None
+        reward, terminated, truncated, final_state, final_view, infos = self.envs.step(env_actions)
+        stored_reward = reward
+        if self.novelty is not None:
+            chi = self.novelty.score(raw_before, env_actions, final_state, view_before, final_view)
+            if self.novelty.intrinsic_scale:
+                stored_reward = reward + self.novelty.intrinsic_reward(chi)
+            if self.novelty.end_skills:
+                p_end = (chi >= self.novelty.threshold).astype(np.float32)
+        self.ret += (self.gamma ** self.k) * stored_reward
         self.k += 1
         self.ep_return += reward
         self.ep_length += 1
-        fire = self.rng.random(len(p_end)) < p_end if self.sample_termination else p_end > 0.5
+        fire = self.rng.random(len(p_end)) < p_end if self.sample_termination and (
+            self.novelty is None or not self.novelty.end_skills) else p_end > 0.5
         if self.min_skill_length > 1:
             fire &= self.k >= self.min_skill_length
         ended_episode = terminated | truncated

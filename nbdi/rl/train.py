@@ -30,9 +30,10 @@ import torch
 from ..config import require_ranges
 from ..defaults import SKILL_LENGTH_TABLE, env_family
 from ..io import atomic_path
+from ..methods import METHODS, get_method
 from ..precision import resolve_precision
 from ..seeding import derive_seed
-from .collector import EnvBatch, SMDPCollector, split_obs
+from .collector import EnvBatch, SMDPCollector, TransitionNovelty, split_obs
 from .executor import RolloutPolicy, check_backend, make_skill_executor
 from .replay import ReplayBuffer
 from .sac import SAC, SACConfig
@@ -43,15 +44,24 @@ if TYPE_CHECKING:
 
     from ..skills.train import LoadedSkills
 
-METHODS = ("sac", "spirl", "nbdi")
-
-
 @dataclass
 class RLConfig:
     env: str = "nbdi/Maze40-v0"
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    method: str = "nbdi"  # sac (flat) | spirl | nbdi (skill SAC on a skill model of that mode)
-    skills: str = ""  # skill run folder from `nbdi skills fit` (spirl / nbdi)
+    # a name of the method registry (nbdi.methods: sac, sac-novelty, spirl, spirl-fixed-K, nbdi and
+    # its variants): flat SAC, or skill SAC on a skill model of the method's mode
+    method: str = "nbdi"
+    skills: str = ""  # skill run folder from `nbdi skills fit` (skill methods)
+    # the novelty module, for the methods that use it while acting (sac-novelty: an intrinsic
+    # reward; nbdi-notermdistr: it ends the skills): a `nbdi novelty fit` run, and the labels.h5 of
+    # `nbdi novelty label` whose decision-point threshold applies (or novelty_threshold, absolute)
+    novelty: str = ""
+    labels: str = ""
+    novelty_threshold: Optional[float] = None
+    # sac-novelty: reward + intrinsic_scale * min(chi / threshold, 1) per step. 0.01: a run of novel
+    # transitions over SAC's effective horizon (1 / (1 - 0.99) = 100 steps) is worth about the
+    # task's one sparse reward, so novelty draws the agent out without outweighing the goal
+    intrinsic_scale: float = 0.01
     steps: int = 300_000  # env steps
     envs: int = 8
     seed: int = 0
@@ -93,6 +103,10 @@ class RLConfig:
                        at_least_zero=("learning_starts", "eval_interval", "checkpoint_interval", "threads",
                                       "env_workers"),
                        positive_finite=("updates_per_choice",))
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{self.method}'")
+        if not (math.isfinite(self.intrinsic_scale) and self.intrinsic_scale >= 0):
+            raise ValueError(f"intrinsic_scale must be a finite number >= 0, got {self.intrinsic_scale}")
 
 
 def flat_executor(u: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -131,13 +145,76 @@ def check_skills_fit_env(skills: LoadedSkills, where: str, state0: np.ndarray, v
                              f"the environment gives {tuple(view0.shape)}")
 
 
+def check_skills_fit_method(skills: LoadedSkills, where: str, spec: Any) -> None:
+    """A clear error when a skill model is not the kind the method (a :class:`nbdi.methods.Method`)
+    runs: its mode, and its length H where the method fixes one (``spirl-fixed-K``)."""
+    mode = skills.meta.get("mode")
+    if mode != spec.skill_mode:
+        raise ValueError(f"{where}: a skill model of mode '{mode}'; method {spec.name} needs one trained with "
+                         f"--mode {spec.skill_mode}")
+    if spec.skill_length is not None and skills.horizon != spec.skill_length:
+        raise ValueError(f"{where}: skills of length H = {skills.horizon}; method {spec.name} runs skills of "
+                         f"length {spec.skill_length} (fit with --set max_skill_length={spec.skill_length})")
+
+
+def _without_termination(executor: Callable) -> Callable:
+    """The executor with its termination head ignored (a skill then runs for H steps)."""
+    def run(u, state, view):
+        actions, p_end = executor(u, state, view)
+        return actions, np.zeros_like(p_end)
+    return run
+
+
+def novelty_threshold(cfg: RLConfig) -> float:
+    """The threshold a run-time novelty method uses: ``novelty_threshold``, or the one the labels
+    file ``cfg.labels`` was made with (its summary's ``threshold``)."""
+    if cfg.novelty_threshold is not None:
+        return float(cfg.novelty_threshold)
+    if not cfg.labels:
+        raise ValueError(f"method {cfg.method} needs the decision-point threshold: --labels FILE (from `nbdi "
+                         f"novelty label`) or --set novelty_threshold=X")
+    from ..novelty.io import read_scores
+
+    summary = read_scores(cfg.labels)[3] or {}
+    if "threshold" not in summary:
+        raise ValueError(f"{cfg.labels}: no 'threshold' in its summary (not a labels file of `nbdi novelty label`)")
+    if summary.get("measure", "state_action") != "state_action":
+        raise ValueError(f"{cfg.labels}: labels of the {summary['measure']} novelty; method {cfg.method} scores "
+                         f"the state-action novelty chi(s, a), so its threshold must come from chi(s, a) labels")
+    return float(summary["threshold"])
+
+
+def transition_novelty(cfg: RLConfig, spec: Any, state0: np.ndarray,
+                       view0: Optional[np.ndarray]) -> Optional[TransitionNovelty]:
+    """The run-time novelty of a method that uses it (None for the others): the ICM of
+    ``cfg.novelty`` on each transition taken, with the threshold of :func:`novelty_threshold`."""
+    if not spec.uses_novelty_at_run_time:
+        return None
+    if not cfg.novelty:
+        raise ValueError(f"method {cfg.method} needs --novelty RUN (a run of `nbdi novelty fit`)")
+    from ..novelty.train import NoveltyModel
+
+    model = NoveltyModel.load(cfg.novelty)
+    dims = model.meta.get("dims", {})
+    if dims and dims.get("state_dim") != state0.shape[-1]:
+        raise ValueError(f"{cfg.novelty} on {cfg.env}: the novelty model reads states of size {dims['state_dim']}, "
+                         f"the environment gives {state0.shape[-1]}")
+    if model.use_images:
+        if view0 is None:
+            raise ValueError(f"{cfg.novelty} on {cfg.env}: the novelty model reads views; the environment has none")
+        if dims.get("image_shape") and tuple(dims["image_shape"]) != tuple(view0.shape):
+            raise ValueError(f"{cfg.novelty} on {cfg.env}: the novelty model reads views of shape "
+                             f"{tuple(dims['image_shape'])}, the environment gives {tuple(view0.shape)}")
+    return TransitionNovelty(model.score_transitions, novelty_threshold(cfg), end_skills=spec.termination == "novelty",
+                             intrinsic_scale=cfg.intrinsic_scale if spec.intrinsic_novelty else 0.0)
+
+
 class Learner:
     """Everything of one run that a checkpoint holds; built from an :class:`RLConfig`."""
 
     def __init__(self, cfg: RLConfig):
 
-        if cfg.method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{cfg.method}'")
+        spec = get_method(cfg.method)
         if cfg.eval_policy not in ("mean", "sample", "both"):
             raise ValueError(f"eval_policy must be mean, sample or both, got '{cfg.eval_policy}'")
         check_backend(cfg.executor)  # before the environments are built
@@ -152,7 +229,7 @@ class Learner:
         state0, view0 = split_obs(probe, cfg.env)
         action_dim = self.envs.action_low.shape[0]
         self.skills = None
-        if cfg.method == "sac":
+        if not spec.uses_skills:
             image_shape = view0.shape if view0 is not None else None
             self.sac = SAC(cfg.sac, state0.shape[-1], action_dim, image_shape)
             self.horizon, self.executor, self.preprocess = 1, flat_executor, (lambda s: np.asarray(s, np.float32))
@@ -164,16 +241,15 @@ class Learner:
                 raise ValueError(f"method {cfg.method} needs --skills RUN (a run of `nbdi skills fit "
                                  f"--mode {cfg.method}`)")
             self.skills = LoadedSkills.load(cfg.skills)
-            mode = self.skills.meta.get("mode")
-            if mode != cfg.method:
-                raise ValueError(f"{cfg.skills}: a skill model of mode '{mode}'; method {cfg.method} needs "
-                                 f"one trained with --mode {cfg.method}")
+            check_skills_fit_method(self.skills, cfg.skills, spec)
             check_skills_fit_env(self.skills, f"{cfg.skills} on {cfg.env}", state0, view0, action_dim)
             image_shape = tuple(self.skills.meta["image_shape"]) if self.skills.uses_images else None
             self.sac = SAC(cfg.sac, state0.shape[-1], self.skills.latent_dim, image_shape,
                            skill_model=self.skills.model, family=env_family(cfg.env))
             self.horizon = self.skills.horizon
             self.executor = make_skill_executor(self.skills.model, cfg.executor)
+            if spec.termination == "horizon" and self.skills.meta.get("mode") == "nbdi":
+                self.executor = _without_termination(self.executor)
             self.preprocess = self.skills.normaliser
             choice_dim, prior_dim = self.skills.latent_dim, self.skills.latent_dim
         self.uses_images = image_shape is not None
@@ -181,11 +257,15 @@ class Learner:
         self.update = make_update(self.sac)
         self.policy = RolloutPolicy(self.sac, image_shape, cfg.executor)
         self.rng = np.random.default_rng(derive_seed(cfg.seed, "learner"))
+        self.novelty = transition_novelty(cfg, spec, state0, view0)
+        # evaluation: the run-time termination, never the intrinsic reward (evaluations report the task's)
+        self.eval_novelty = dataclasses.replace(self.novelty, intrinsic_scale=0.0) if self.novelty else None
         self.episodes_before = 0  # finished training episodes of the runs this one resumed
         self.collector = SMDPCollector(self.envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
                                        choice_dim=choice_dim, preprocess=self.preprocess,
                                        sample_termination=cfg.sample_termination, rng=self.rng,
-                                       min_skill_length=min(cfg.min_skill_length, self.horizon))
+                                       min_skill_length=min(cfg.min_skill_length, self.horizon),
+                                       novelty=self.novelty)
         # capacity: a choice per env step at most; no more than the run can fill
         self.replay = ReplayBuffer(min(cfg.buffer_size, cfg.steps + cfg.envs), state0.shape[-1], choice_dim,
                                    image_shape, prior_dim)
@@ -233,7 +313,7 @@ class Learner:
     def _evaluate(self, deterministic: bool) -> dict[str, float]:
         col = SMDPCollector(self.eval_envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
                             choice_dim=self.collector.choice.shape[1], preprocess=self.preprocess,
-                            min_skill_length=self.collector.min_skill_length)
+                            min_skill_length=self.collector.min_skill_length, novelty=self.eval_novelty)
         col.reset(episode_offset=self.env_steps)  # a new set of episodes for every evaluation
         n = self.eval_envs.n
         done = np.zeros(n, bool)
@@ -375,7 +455,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     tb = ScalarWriter(run.path / "tb")
     col = learner.collector
     col.reset(episode_offset=learner.episode_offset)
-    flat = cfg.method == "sac"
+    flat = not get_method(cfg.method).uses_skills
     E = cfg.envs
     losses: dict[str, list[float]] = {}
     t0, steps0, upd0 = time.perf_counter(), learner.env_steps, learner.sac.updates

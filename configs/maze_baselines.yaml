@@ -1,0 +1,40 @@
+# The paper's baselines and ablations on the unseen 40x40 maze (docs/results/baselines.md): every
+# method of the registry (nbdi/methods.py) that runs here, 3 seeds, on the data, novelty module and
+# training budgets of configs/maze_results.yaml.
+#   nbdi pipeline configs/maze_baselines.yaml --dry-run   # the stages, shared ones once
+#   nbdi pipeline configs/maze_baselines.yaml             # resumable: rerun the same command after a stop
+# Budget: the main comparisons (flat baselines, terminating criteria, relative novelty, SPiRL) at
+# 300k env steps, as the 300k sections of docs/results/maze.md; the threshold and fixed-length
+# sweeps at 100k (each 300k image agent takes about 20 minutes of this 2-core machine, so the whole
+# grid at 300k would take ~17 hours; at this split ~13 hours: 10 methods x 3 seeds x ~20 min plus
+# 8 x 3 x ~7 min, plus ~40 min of data, novelty and 10 skill models).
+out: runs/maze_baselines
+collect:
+  episodes: 200
+novelty: {}                      # paper sizes (maze preset), early stopping; chi(s) distilled (default)
+label_percentile: 97.0
+skills:
+  epochs: 10
+  steps_per_epoch: 150
+envs: [nbdi/Maze40-v0]
+rl:
+  steps: 300000
+  envs: 8
+  learning_starts: 5000
+  log_interval: 5000
+  eval_interval: 20000
+  eval_episodes: 8
+  checkpoint_interval: 20000
+rl_sac:
+  updates_per_choice: 0.125      # flat methods: one update per lock-step of the 8 environments
+rl_methods:                      # the sweeps' smaller budget
+  nbdi-p90: {steps: 100000}
+  nbdi-p95: {steps: 100000}
+  nbdi-p99: {steps: 100000}
+  spirl-fixed-20: {steps: 100000}
+  spirl-fixed-26: {steps: 100000}  # the paper's avg-fixed length on the maze
+  spirl-fixed-30: {steps: 100000}
+methods: [nbdi, spirl, sac, sac-novelty, nbdi-state, nbdi-action, nbdi-cumsum, nbdi-notermdistr,
+          relative-novelty, nbdi-p90, nbdi-p95, nbdi-p99, spirl-fixed-20, spirl-fixed-26, spirl-fixed-30]
+seeds: [0, 1, 2]
+parallel: 2

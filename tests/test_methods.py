@@ -1,0 +1,142 @@
+"""The method registry (nbdi/methods.py) and what its entries need from the stages: the pipeline
+plans each method's labels, skills and run-time novelty, shared stages once; the run-time novelty
+of the collector (sac-novelty's intrinsic reward, nbdi-notermdistr's termination); relative
+novelty along a sequence."""
+
+import numpy as np
+import pytest
+import torch
+from test_rl import CounterEnv, scripted_executor
+
+from nbdi.methods import METHODS, get_method
+from nbdi.rl.collector import EnvBatch, SMDPCollector, TransitionNovelty
+
+
+def test_registry_entries_name_what_the_stages_compute():
+    from nbdi.novelty.labels import MEASURES, SEGMENTATIONS
+
+    for m in METHODS.values():
+        assert m.measure in MEASURES and m.segmentation in SEGMENTATIONS, m.name
+        assert m.uses_skills == (m.skill_mode in ("nbdi", "spirl")), m.name
+        # a fixed-length method never reads a termination head; only nbdi-mode skills have one
+        assert (m.termination == "horizon") == (m.uses_skills and m.skill_mode == "spirl"), m.name
+    assert get_method("spirl-fixed-25").skill_length == 25 and get_method("nbdi-p99").percentile == 99.0
+    assert get_method("nbdi-notermdistr").uses_novelty_at_run_time and get_method("sac-novelty").intrinsic_novelty
+    with pytest.raises(ValueError, match="unknown method 'nbdi-typo'; known: sac, sac-novelty"):
+        get_method("nbdi-typo")
+
+
+def test_pipeline_plans_each_method_and_shares_equal_stages(tmp_path):
+    from nbdi.experiments.pipeline import PipelineConfig, plan
+
+    cfg = PipelineConfig(out=str(tmp_path), label_percentile=97.0, seeds=[0],
+                         methods=["nbdi", "nbdi-p97", "nbdi-notermdistr", "sac-novelty", "nbdi-p95", "nbdi-state",
+                                  "spirl", "spirl-fixed-20", "sac"],
+                         rl_methods={"nbdi-p95": {"steps": 1000}})
+    stages = {st.name: st for st in plan(cfg)}
+    # nbdi, nbdi-p97 (= the pipeline's percentile), notermdistr and sac-novelty share NBDI's labels
+    assert sorted(n for n in stages if n.startswith("label")) == ["label", "label_p95", "label_state"]
+    assert sorted(n for n in stages if n.startswith("skills")) == [
+        "skills_nbdi", "skills_nbdi_p95", "skills_nbdi_state", "skills_spirl", "skills_spirl_h20"]
+    assert "--measure" in stages["label_state"].argv and stages["label_p95"].argv[
+        stages["label_p95"].argv.index("--percentile") + 1] == "95.0"
+    assert stages["skills_spirl_h20"].config["max_skill_length"] == 20
+    assert "max_skill_length" not in (stages["skills_spirl"].config or {})
+    rl = {n.split("_maze")[0][3:]: st for n, st in stages.items() if n.startswith("rl_")}
+    assert rl["nbdi-notermdistr"].argv[rl["nbdi-notermdistr"].argv.index("--skills") + 1].endswith("skills_nbdi")
+    for m in ("nbdi-notermdistr", "sac-novelty"):
+        argv = rl[m].argv
+        assert argv[argv.index("--labels") + 1].endswith("novelty/labels.h5") and "label" in rl[m].deps
+    assert "--skills" not in rl["sac-novelty"].argv and rl["sac"].deps == []
+    assert rl["nbdi-p95"].config["steps"] == 1000 and "steps" not in (rl["nbdi"].config or {})
+    with pytest.raises(ValueError, match="rl_methods names \\['spirl-fixed-30'\\]"):
+        plan(PipelineConfig(out=str(tmp_path), methods=["nbdi"], rl_methods={"spirl-fixed-30": {}}))
+    with pytest.raises(ValueError, match="unknown method"):
+        plan(PipelineConfig(out=str(tmp_path), methods=["nbdi-typo"]))
+
+
+def test_relative_novelty_along_a_sequence():
+    from nbdi.baselines.relative_novelty import relative_novelty_along
+
+    nov = np.array([1.0, 1.0, 1.0, 4.0, 4.0, 4.0, 1.0])
+    out = relative_novelty_along(nov, 2)
+    # defined for t = 2..4: mean(nov[t+1:t+3]) / mean(nov[t-2:t])
+    assert np.isnan(out[[0, 1, 5, 6]]).all()
+    assert out[2:5] == pytest.approx([4.0 / 1.0, 4.0 / 1.0, 2.5 / 2.5])
+    assert np.isnan(relative_novelty_along(nov[:4], 2)).all()
+
+
+def _icm_novelty(state_dim: int = 1):
+    """A real (untrained, seeded) ICM as a NoveltyModel: its chi(s, a) is some fixed function."""
+    from nbdi.data.preprocess import Normaliser
+    from nbdi.novelty.icm import ICM, ICMConfig
+    from nbdi.novelty.train import NoveltyModel
+
+    torch.manual_seed(0)
+    cfg = ICMConfig(obs="state")
+    return NoveltyModel(ICM(cfg, state_dim, 1), Normaliser(np.zeros(state_dim), np.full(state_dim, 3.0)), cfg)
+
+
+def _run(col, steps):
+    out = []
+    for _ in range(steps):
+        idx = np.flatnonzero(col.need_choice)
+        if len(idx):
+            col.set_choices(idx, np.zeros((len(idx), 1), np.float32))
+        tr = col.step()
+        out += [{k: v[i] for k, v in tr.items()} for i in range(len(tr["reward"]))]
+    return out
+
+
+def test_intrinsic_reward_is_the_icms_score_of_the_transition():
+    """sac-novelty: each stored reward is the task's plus scale * min(chi / threshold, 1), chi the
+    ICM's score of exactly that transition; episode returns stay the task's."""
+    model = _icm_novelty()
+    s = np.arange(8, dtype=np.float32)[:, None]
+    chi = model.score_transitions(s[:-1], np.zeros((7, 1)), s[1:])
+    threshold = float(np.median(chi))  # some transitions above it (capped), some below
+    nov = TransitionNovelty(model.score_transitions, threshold, intrinsic_scale=0.5)
+    col = SMDPCollector(EnvBatch(lambda i: CounterEnv(limit=7), 1, seed=0), scripted_executor([]), horizon=1,
+                        gamma=0.9, choice_dim=1, novelty=nov)
+    col.reset()
+    tr = _run(col, 7)
+    task = np.arange(1, 8, dtype=np.float64)  # CounterEnv: reward t + 1
+    want = task + 0.5 * np.minimum(chi / threshold, 1.0)
+    assert [float(t["reward"]) for t in tr] == pytest.approx(want.tolist(), rel=1e-5)
+    assert (chi > threshold).any() and (chi < threshold).any()
+    assert col.stats.returns == [pytest.approx(task.sum())]
+
+
+def test_notermdistr_ends_a_skill_at_the_first_novel_transition():
+    """nbdi-notermdistr: the head (here firing at every step) is ignored; a skill ends after the
+    first transition scored at or above the threshold, else at H."""
+    def score(state, action, next_state, view, next_view):  # the transitions into 3 and 4 are novel
+        return np.isin(next_state[:, 0], [3.0, 4.0]).astype(np.float64) * 10.0
+
+    nov = TransitionNovelty(score, threshold=5.0, end_skills=True)
+    col = SMDPCollector(EnvBatch(lambda i: CounterEnv(limit=12), 1, seed=0), scripted_executor(np.arange(100.0)),
+                        horizon=5, gamma=1.0, choice_dim=1, novelty=nov)
+    col.reset()
+    tr = _run(col, 12)
+    # skills: 0->3 (novel), 3->4 (novel), 4->9 (H = 5), 9->12 (time limit)
+    assert [(float(t["state"][0]), int(t["k"])) for t in tr] == [(0.0, 3), (3.0, 1), (4.0, 5), (9.0, 3)]
+    assert [bool(t["terminated_by_skill"]) for t in tr] == [True, True, False, False]
+    with pytest.raises(ValueError, match="novelty threshold must be a positive finite number"):
+        TransitionNovelty(score, threshold=float("nan"))
+
+
+def test_rl_names_what_a_method_is_missing(tmp_path, capsys):
+    from types import SimpleNamespace
+
+    from nbdi.cli import main
+    from nbdi.rl.train import check_skills_fit_method
+
+    assert main(["rl", "--env", "Pendulum-v1", "--method", "sac-novelty", "--out", str(tmp_path / "x")]) == 2
+    assert "method sac-novelty needs --novelty RUN" in capsys.readouterr().err
+    spirl10 = SimpleNamespace(meta={"mode": "spirl"}, horizon=10)
+    check_skills_fit_method(spirl10, "RUN", get_method("spirl"))
+    with pytest.raises(ValueError, match="skills of length H = 10; method spirl-fixed-20 runs skills of length 20"):
+        check_skills_fit_method(spirl10, "RUN", get_method("spirl-fixed-20"))
+    with pytest.raises(ValueError, match="a skill model of mode 'spirl'; method nbdi-cumsum needs one trained with "
+                       "--mode nbdi"):
+        check_skills_fit_method(spirl10, "RUN", get_method("nbdi-cumsum"))
