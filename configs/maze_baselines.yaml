@@ -5,9 +5,10 @@
 #   nbdi pipeline configs/maze_baselines.yaml             # resumable: rerun the same command after a stop
 # Budget: the main comparisons (flat baselines, terminating criteria, relative novelty, SPiRL) at
 # 300k env steps, as the 300k sections of docs/results/maze.md; the threshold and fixed-length
-# sweeps at 100k (each 300k image agent takes about 20 minutes of this 2-core machine, so the whole
-# grid at 300k would take ~17 hours; at this split ~13 hours: 10 methods x 3 seeds x ~20 min plus
-# 8 x 3 x ~7 min, plus ~40 min of data, novelty and 10 skill models).
+# sweeps at 100k. Each 300k image agent takes 20-30 minutes of this 2-core machine with two side by
+# side, so the whole grid at 300k would take ~20 hours; at this split ~15 hours: 12 methods x 3
+# seeds x ~25 min plus 6 x 3 x ~8 min, plus ~1 hour of data, novelty (28 min), 10 skill models and
+# the 2 offline policies. NBDI's 97th percentile is the nbdi runs (read at 100k for the sweep).
 out: runs/maze_baselines
 collect:
   episodes: 200
@@ -34,7 +35,8 @@ rl_methods:                      # the sweeps' smaller budget
   spirl-fixed-20: {steps: 100000}
   spirl-fixed-26: {steps: 100000}  # the paper's avg-fixed length on the maze
   spirl-fixed-30: {steps: 100000}
-methods: [nbdi, spirl, sac, sac-novelty, nbdi-state, nbdi-action, nbdi-cumsum, nbdi-notermdistr,
-          relative-novelty, nbdi-p90, nbdi-p95, nbdi-p99, spirl-fixed-20, spirl-fixed-26, spirl-fixed-30]
+methods: [nbdi, spirl, sac, sac-novelty, bc-sac, iql-sac, nbdi-state, nbdi-action, nbdi-cumsum,
+          nbdi-notermdistr, relative-novelty, nbdi-p90, nbdi-p95, nbdi-p99, spirl-fixed-20, spirl-fixed-26,
+          spirl-fixed-30]
 seeds: [0, 1, 2]
 parallel: 2

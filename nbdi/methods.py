@@ -12,7 +12,8 @@ termination, the code that computes it in its stage).
 
 The entries are the paper's methods, baselines and ablations (section 5 and the appendix):
 
-* ``sac`` (flat SAC), ``sac-novelty`` (flat SAC + the ICM's novelty as an intrinsic reward);
+* ``sac`` (flat SAC), ``sac-novelty`` (flat SAC + the ICM's novelty as an intrinsic reward),
+  ``bc-sac`` and ``iql-sac`` (flat SAC from an offline BC / IQL policy, with a KL penalty to it);
 * ``spirl`` (fixed H = 10) and ``spirl-fixed-K`` (K in 20, 22, 25, 26, 30; the paper's avg-fixed
   lengths: 26 maze, 25 kitchen, 22 stacking);
 * ``nbdi`` (chi(s, a), threshold rule, the pipeline's percentile, termination head), and its
@@ -50,6 +51,9 @@ class Method:
     skill_length: Optional[int] = None
     termination: str = "head"  # head | horizon (fixed length) | novelty (the ICM on the last transition)
     intrinsic_novelty: bool = False  # flat: the ICM's novelty of each transition added to the reward
+    # flat: SAC starts from a policy learnt offline on the demonstrations (bc | iql, nbdi/rl/offline.py)
+    # and is penalised by its KL to it
+    offline: str = ""
 
     def __post_init__(self) -> None:
         if not self.label:
@@ -80,6 +84,10 @@ def _entries() -> list[Method]:
         Method("sac", "flat SAC on actions", "SAC", agent="flat", skill_mode=""),
         Method("sac-novelty", "flat SAC with the ICM's state-action novelty of each transition as an intrinsic "
                "reward", "SAC+Novelty", agent="flat", skill_mode="", intrinsic_novelty=True),
+        Method("bc-sac", "flat SAC from a behaviour-cloned policy, with a KL penalty to it", "BC+SAC", agent="flat",
+               skill_mode="", offline="bc"),
+        Method("iql-sac", "flat SAC from an IQL policy learnt on the demonstrations, with a KL penalty to it",
+               "IQL+SAC", agent="flat", skill_mode="", offline="iql"),
         Method("spirl", "SPiRL: skills of fixed length H = 10", "SPiRL", skill_mode="spirl", termination="horizon"),
         Method("nbdi", "NBDI: decision points at the percentile of chi(s, a), variable-length skills that end "
                "where their termination head fires", "NBDI"),

@@ -366,6 +366,35 @@ def test_an_interrupted_pipeline_stops_its_running_stages(tmp_path):
         assert "--resume" in _command(out, st, threads=1)
 
 
+def test_an_interrupt_after_a_failed_stage_stops_the_stages_still_running(tmp_path):
+    """One rl stage fails at once (an unknown environment) while another runs: the pipeline waits
+    for the running one; SIGTERM then stops it too, and no stage process outlives the pipeline."""
+    import signal
+    import time
+
+    import yaml
+
+    out = tmp_path / "p"
+    cfg = {"out": str(out), "envs": ["Pendulum-v1", "NoSuchEnv-v0"], "methods": ["sac"], "seeds": [0], "parallel": 2,
+           "rl": {"steps": 200000, "envs": 2, "learning_starts": 200, "checkpoint_interval": 400,
+                  "log_interval": 400, "eval_interval": 100000, "updates_per_choice": 0.25}}
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(cfg))
+    proc = subprocess.Popen([sys.executable, "-m", "nbdi", "pipeline", str(tmp_path / "p.yaml")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    running = out / "rl" / "sac_pendulum_v1_s0" / "checkpoints" / "last.pt"
+    failed = out / "logs" / "rl_sac_nosuchenv_v0_s0.log"
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None and not (
+            running.exists() and failed.exists() and "NoSuchEnv-v0" in failed.read_text()):
+        time.sleep(0.1)
+    time.sleep(1.0)  # the failed stage's thread has returned; the pool now waits for the other
+    assert proc.poll() is None and running.exists()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode != 0 and "Traceback" not in err
+    assert _processes_mentioning(str(out)) == []
+
+
 def _children(pid: int) -> list[int]:
     found = []
     for stat in Path("/proc").glob("[0-9]*/stat"):

@@ -89,21 +89,22 @@ def _run(col, steps):
 
 
 def test_intrinsic_reward_is_the_icms_score_of_the_transition():
-    """sac-novelty: each stored reward is the task's plus scale * min(chi / threshold, 1), chi the
+    """sac-novelty: each stored reward is the task's plus scale * min(chi / threshold, cap), chi the
     ICM's score of exactly that transition; episode returns stay the task's."""
     model = _icm_novelty()
     s = np.arange(8, dtype=np.float32)[:, None]
     chi = model.score_transitions(s[:-1], np.zeros((7, 1)), s[1:])
-    threshold = float(np.median(chi))  # some transitions above it (capped), some below
-    nov = TransitionNovelty(model.score_transitions, threshold, intrinsic_scale=0.5)
+    threshold = float(np.median(chi))
+    cap = float(np.max(chi / threshold)) * 0.9  # the largest is capped
+    nov = TransitionNovelty(model.score_transitions, threshold, intrinsic_scale=0.5, intrinsic_cap=cap)
     col = SMDPCollector(EnvBatch(lambda i: CounterEnv(limit=7), 1, seed=0), scripted_executor([]), horizon=1,
                         gamma=0.9, choice_dim=1, novelty=nov)
     col.reset()
     tr = _run(col, 7)
     task = np.arange(1, 8, dtype=np.float64)  # CounterEnv: reward t + 1
-    want = task + 0.5 * np.minimum(chi / threshold, 1.0)
+    want = task + 0.5 * np.minimum(chi / threshold, cap)
     assert [float(t["reward"]) for t in tr] == pytest.approx(want.tolist(), rel=1e-5)
-    assert (chi > threshold).any() and (chi < threshold).any()
+    assert (chi / threshold > cap).sum() == 1 and (chi < threshold).any()
     assert col.stats.returns == [pytest.approx(task.sum())]
 
 
@@ -140,3 +141,19 @@ def test_rl_names_what_a_method_is_missing(tmp_path, capsys):
     with pytest.raises(ValueError, match="a skill model of mode 'spirl'; method nbdi-cumsum needs one trained with "
                        "--mode nbdi"):
         check_skills_fit_method(spirl10, "RUN", get_method("nbdi-cumsum"))
+
+
+def test_every_label_stage_runs_without_a_config_file(tmp_path):
+    """`nbdi novelty label` takes no --config: with stages side by side (one torch thread each),
+    no label stage of any method may get one."""
+    from nbdi.experiments.pipeline import PipelineConfig, plan
+    from nbdi.experiments.stages import _command
+
+    stages = plan(PipelineConfig(out=str(tmp_path), methods=["nbdi", "nbdi-cumsum", "relative-novelty", "nbdi-p90"],
+                                 seeds=[0]))
+    labels = [st for st in stages if st.name.startswith("label")]
+    assert len(labels) == 4
+    for st in labels:
+        assert "--config" not in _command(tmp_path, st, threads=1), st.name
+    skills = next(st for st in stages if st.name == "skills_nbdi_cumsum")
+    assert "--config" in _command(tmp_path, skills, threads=1)

@@ -52,6 +52,7 @@ class PipelineConfig:
     skills: dict[str, Any] = field(default_factory=dict)  # `nbdi skills fit`, both modes
     skills_nbdi: dict[str, Any] = field(default_factory=dict)  # nbdi mode only
     skills_spirl: dict[str, Any] = field(default_factory=dict)  # spirl mode only
+    offline: dict[str, Any] = field(default_factory=dict)  # `nbdi offline fit` (bc-sac, iql-sac), both algos
     envs: list[str] = field(default_factory=lambda: ["nbdi/Maze40-v0"])
     rl: dict[str, Any] = field(default_factory=dict)  # `nbdi rl` config values, every method
     rl_sac: dict[str, Any] = field(default_factory=dict)
@@ -99,6 +100,10 @@ def _stage_config_class(name: str, cfg: PipelineConfig) -> type:
         from ..skills.train import SkillFitConfig
 
         return SkillFitConfig
+    if name.startswith("offline_"):
+        from ..rl.offline import OfflineFitConfig
+
+        return OfflineFitConfig
     from ..rl.train import RLConfig
 
     return RLConfig
@@ -179,7 +184,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
             raise ValueError(f"pipeline: unknown collector '{cfg.collector}'; known: {', '.join(COLLECTORS)}")
         data_dep = []
         # flat SAC learns from the task alone: no demonstrations to collect
-        if any(sp.uses_skills for sp in specs) or needs_novelty:
+        if any(sp.uses_skills or sp.offline for sp in specs) or needs_novelty:
             stages.append(Stage("collect", ["collect", cfg.collector, "--out", str(data), "--json"], cfg.collect,
                                 [data], [], False, False))
             data_dep = ["collect"]
@@ -213,6 +218,12 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         extra = {"max_skill_length": sp.skill_length} if sp.skill_length else {}
         add(Stage(name, argv, _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra),
                   [out / name / "checkpoints" / "best.pt"], deps, True, True))
+    for sp in specs:
+        if sp.offline:
+            run = out / f"offline_{sp.offline}"
+            add(Stage(f"offline_{sp.offline}", ["offline", "fit", "--data", str(data), "--algo", sp.offline, "--out",
+                                                str(run)], cfg.offline, [run / "checkpoints" / "best.pt"], data_dep,
+                      False, True))
     for env in cfg.envs:  # seed-major, so that an interrupted pipeline has every method's first seeds
         for seed in cfg.seeds:
             for sp in specs:
@@ -226,6 +237,9 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
                 if sp.uses_novelty_at_run_time:
                     argv += ["--novelty", str(out / "novelty"), "--labels", str(nbdi_labels.outputs[0])]
                     deps += [nbdi_labels.name]
+                if sp.offline:
+                    argv += ["--offline", str(out / f"offline_{sp.offline}")]
+                    deps += [f"offline_{sp.offline}"]
                 base = getattr(cfg, f"rl_{sp.skill_mode}") if sp.uses_skills else cfg.rl_sac
                 stages.append(Stage(f"rl_{m}_{env_slug(env)}_s{seed}", argv,
                                     _deep_merge(cfg.rl, base, cfg.rl_methods.get(m, {})),
@@ -368,14 +382,20 @@ def execute(stages: list[Stage], out: Path, *, parallel: int = 2, dry_run: bool 
     ran: dict[str, float] = {}
     running: dict = {}
     procs = _StageProcesses()
-    with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
-        try:
-            _schedule(out, parallel, pending, running, done, ran, pool, procs, echo)
-        except KeyboardInterrupt:
-            from .. import interrupts
+    from .. import interrupts
 
-            procs.stop_all(interrupts.received() or signal.SIGINT)
-            raise
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
+            try:
+                _schedule(out, parallel, pending, running, done, ran, pool, procs, echo)
+            except KeyboardInterrupt:
+                procs.stop_all(interrupts.received() or signal.SIGINT)
+                raise
+    except KeyboardInterrupt:
+        # an interrupt while the pool waits for the stages still running (after one failed): they
+        # get it too, rather than outliving the pipeline
+        procs.stop_all(interrupts.received() or signal.SIGINT)
+        raise
     return {"out": str(out), "ran": ran, "reused": reused, "seconds": round(time.time() - t0, 1)}
 
 

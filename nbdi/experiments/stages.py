@@ -60,7 +60,7 @@ def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
     torch threads where given), and ``--resume`` or ``--overwrite`` as its state asks."""
     argv = list(st.argv)
     config = dict(st.config or {})
-    if threads and st.torch and st.short != "label":
+    if threads and st.torch and not st.short.startswith("label"):  # `nbdi novelty label` takes no --config
         config["threads"] = int(threads)
     if config:
         path = (st.home or out) / "configs" / f"{st.short}.yaml"

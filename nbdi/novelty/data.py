@@ -26,10 +26,11 @@ def discrete_action_count(actions: np.ndarray) -> int:
 
 class TransitionData:
     """In-memory transitions of a dataset: rows ``t`` paired with ``t + 1`` (or the final
-    observation), with states normalised by ``normaliser``."""
+    observation), with states normalised by ``normaliser`` (None: the raw states, as flat SAC reads
+    them)."""
 
     def __init__(self, ds: TrajectoryDataset, *, use_images: bool, frame_stack: int,
-                 normaliser: Normaliser, with_final: bool = True):
+                 normaliser: Optional[Normaliser], with_final: bool = True):
         self.ds = ds
         self.use_images = use_images
         self.frame_stack = int(frame_stack)
@@ -37,6 +38,9 @@ class TransitionData:
             raise DatasetError("image observations requested but the dataset has no 'images' key",
                                path=ds.source, key="images")
         obs = np.asarray(ds["observations"][...], dtype=np.float32)
+        if normaliser is None:
+            def normaliser(x: np.ndarray) -> np.ndarray:
+                return np.asarray(x, np.float32)
         self.states = normaliser(obs.reshape(len(obs), -1))
         actions = np.asarray(ds["actions"][...])
         self.actions = actions.reshape(len(actions), -1) if actions.ndim > 1 else actions.reshape(-1, 1)

@@ -148,22 +148,23 @@ class TransitionNovelty:
     executed actions (:meth:`nbdi.novelty.train.NoveltyModel.score_transitions`); ``threshold``: the
     labels' decision-point threshold. ``end_skills``: a skill ends after a transition scored at or
     above it (``nbdi-notermdistr``). ``intrinsic_scale`` > 0: the reward gets
-    ``intrinsic_scale * min(chi / threshold, 1)`` (``sac-novelty``): novelty in units of the
-    demonstrations' decision-point threshold, capped so that a transition the ICM has never seen
-    adds no more than one at the threshold.
+    ``intrinsic_scale * min(chi / threshold, intrinsic_cap)`` (``sac-novelty``): novelty in units
+    of the demonstrations' decision-point threshold, capped so that the ICM's extrapolation on a
+    state far from the data cannot swamp the task's reward.
     """
 
     score: Callable[..., np.ndarray]
     threshold: float
     end_skills: bool = False
     intrinsic_scale: float = 0.0
+    intrinsic_cap: float = 10.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.threshold) and self.threshold > 0):
             raise ValueError(f"novelty threshold must be a positive finite number, got {self.threshold}")
 
     def intrinsic_reward(self, chi: np.ndarray) -> np.ndarray:
-        return self.intrinsic_scale * np.minimum(np.asarray(chi, np.float64) / self.threshold, 1.0)
+        return self.intrinsic_scale * np.minimum(np.asarray(chi, np.float64) / self.threshold, self.intrinsic_cap)
 
 
 @dataclass

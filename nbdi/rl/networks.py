@@ -8,6 +8,7 @@ trained by the critic loss (as in DrQ); the actor has its own.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import TYPE_CHECKING, Optional, Sequence
 
@@ -84,3 +85,21 @@ class GaussianActor(nn.Module):
         actor.obs.load_state_dict(skill_model.prior_obs.state_dict())
         actor.net.load_state_dict(skill_model.prior.state_dict())
         return actor
+
+
+class PolicyPrior(nn.Module):
+    """A frozen copy of a flat policy (BC or IQL, :mod:`nbdi.rl.offline`) as the prior that SAC's
+    KL penalty pulls toward; the attributes and ``prior_dist`` of a skill model's prior, so that
+    the rollouts and the replay cache treat both alike."""
+
+    def __init__(self, actor: GaussianActor):
+        super().__init__()
+        self.prior_obs = copy.deepcopy(actor.obs)
+        self.prior = copy.deepcopy(actor.net)
+        for p in self.parameters():
+            p.requires_grad_(False)
+        self.eval()
+
+    def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> tuple[torch.Tensor,
+                   torch.Tensor]:
+        return gaussian_head(self.prior(self.prior_obs(state, image)))

@@ -10,7 +10,10 @@ and the actor minimises ``omega D(s) - min_j Q_j(s, u)``, ``u ~ pi(. | s)``, whe
 
 * flat SAC: ``log pi(u | s)`` of the tanh-squashed Gaussian (a one-sample entropy estimate);
 * skill SAC: ``KL(pi(. | s) || p(. | s))`` against the frozen skill prior, analytic for the two
-  diagonal Gaussians (no squashing in the latent space).
+  diagonal Gaussians (no squashing in the latent space);
+* flat SAC with a prior policy (``bc-sac``, ``iql-sac``): ``KL(pi(. | s) || p(. | s))`` against the
+  frozen offline policy, analytic on the Gaussians before the tanh (tanh is a bijection, so this is
+  the KL of the squashed action distributions).
 
 ``omega`` is tuned so that ``D`` tracks a target ``delta`` (``-target_entropy`` for flat SAC):
 ``loss(log omega) = -log omega * (D - delta)``. ``done`` is a true terminal only: a time-limit
@@ -36,7 +39,7 @@ from ..config import positive, require, require_ranges
 from ..defaults import FAMILIES, SKILL_GAMMA
 from ..nets import gaussian_kl, gaussian_sample
 from ..precision import PRECISIONS, flush_denormals
-from .networks import GaussianActor, TwinCritic
+from .networks import GaussianActor, PolicyPrior, TwinCritic
 
 if TYPE_CHECKING:
     from ..skills.model import SkillModel
@@ -108,10 +111,11 @@ def squashed_log_prob(mu: torch.Tensor, logstd: torch.Tensor, pre_tanh: torch.Te
     return logp - (2 * (math.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
 
 
-def default_target_divergence(skills: bool, action_dim: int, family: str) -> float:
+def default_target_divergence(kl_to_prior: bool, action_dim: int, family: str) -> float:
     """delta when the config leaves it unset: the action dimension for flat SAC (SAC's usual
-    target entropy ``-dim``), the env family's value for skill SAC."""
-    if not skills:
+    target entropy ``-dim``), the env family's value for a KL to a prior (skill SAC, and flat SAC
+    with a prior policy)."""
+    if not kl_to_prior:
         return float(action_dim)
     if family not in FAMILIES:
         raise ValueError(f"unknown env family '{family}' (choose from {', '.join(FAMILIES)})")
@@ -121,22 +125,29 @@ def default_target_divergence(skills: bool, action_dim: int, family: str) -> flo
 class SAC:
     """Networks, optimisers and the reference update. ``skill_model``: a trained skill model
     (skill SAC: the policy starts as a copy of its prior, the KL is to a frozen copy of it) or
-    None (flat SAC, tanh-squashed actions in [-1, 1]). ``family``: the env family whose delta
-    applies when the config leaves it unset (skill SAC)."""
+    None (flat SAC, tanh-squashed actions in [-1, 1]). ``prior_policy``: flat SAC that starts as a
+    copy of this offline policy and is penalised by the KL to a frozen copy of it. ``family``: the
+    env family whose delta applies when the config leaves it unset (a KL to a prior)."""
 
     def __init__(self, cfg: SACConfig, state_dim: int, action_dim: int,
                  image_shape: Optional[tuple[int, int, int]] = None, *, skill_model: Optional[SkillModel] = None,
-                 family: str = "maze"):
+                 family: str = "maze", prior_policy: Optional[GaussianActor] = None):
         self.cfg = cfg
         if cfg.flush_denormals:
             flush_denormals()
+        if skill_model is not None and prior_policy is not None:
+            raise ValueError("SAC: a skill model or a prior policy, not both")
         self.skills = skill_model is not None
+        self.kl_to_prior = self.skills or prior_policy is not None  # D is a KL (else the entropy term)
         self.action_dim = action_dim
         if self.skills:
             self.actor = GaussianActor.from_skill_prior(skill_model)
             self.prior = copy.deepcopy(skill_model).eval()
             for p in self.prior.parameters():
                 p.requires_grad_(False)
+        elif prior_policy is not None:
+            self.actor = copy.deepcopy(prior_policy)
+            self.prior = PolicyPrior(prior_policy)
         else:
             self.actor = GaussianActor(state_dim, action_dim, image_shape, cfg.actor_hidden, cfg.actor_layers)
             self.prior = None
@@ -146,7 +157,7 @@ class SAC:
             p.requires_grad_(False)
         self.gamma = cfg.gamma if cfg.gamma is not None else (SKILL_GAMMA if self.skills else 0.99)
         self.delta = cfg.target_divergence if cfg.target_divergence is not None else \
-            default_target_divergence(self.skills, action_dim, family)
+            default_target_divergence(self.kl_to_prior, action_dim, family)
         self.log_omega = torch.tensor(math.log(cfg.omega_init), requires_grad=True)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
@@ -156,7 +167,7 @@ class SAC:
     # ------------------------------------------------------------------ policy
     def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> tuple[torch.Tensor,
                    torch.Tensor]:
-        """The frozen skill prior's ``(mu, logstd)`` (skill SAC)."""
+        """The frozen prior's ``(mu, logstd)`` (skill SAC; flat SAC with a prior policy)."""
         return self.prior.prior_dist(state, image)
 
     def sample(self, state: torch.Tensor, image: Optional[torch.Tensor] = None, *,
@@ -172,8 +183,9 @@ class SAC:
     def divergence(self, mu: torch.Tensor, logstd: torch.Tensor, pre_tanh: Optional[torch.Tensor] = None,
                    prior_mu: Optional[torch.Tensor] = None, prior_logstd: Optional[torch.Tensor] = None
                    ) -> torch.Tensor:
-        """``D``: the KL to the prior (skills) or ``log pi(u)`` of the squashed Gaussian (flat)."""
-        if self.skills:
+        """``D``: the KL to the prior (skills, or a prior policy) or ``log pi(u)`` of the squashed
+        Gaussian (flat)."""
+        if self.kl_to_prior:
             return gaussian_kl(mu, logstd, prior_mu, prior_logstd)
         return squashed_log_prob(mu, logstd, pre_tanh)
 
@@ -182,7 +194,7 @@ class SAC:
             u, mu, logstd = self.sample(state, image)
             return u, self.divergence(mu, logstd, prior_mu=prior_mu, prior_logstd=prior_logstd)
         u, mu, logstd, x = self.sample(state, image)
-        return u, self.divergence(mu, logstd, pre_tanh=x)
+        return u, self.divergence(mu, logstd, pre_tanh=x, prior_mu=prior_mu, prior_logstd=prior_logstd)
 
     @property
     def omega(self) -> float:

@@ -56,8 +56,9 @@ WIDE = 128
 
 
 def supported(sac: SAC) -> bool:
-    """Vector observations only (the image encoders keep the reference update)."""
-    return sac.actor.obs.conv is None and sac.critic.obs.conv is None
+    """Vector observations only (the image encoders keep the reference update), and not flat SAC
+    with a prior policy (its KL to the prior is the reference update's alone)."""
+    return sac.actor.obs.conv is None and sac.critic.obs.conv is None and sac.skills == sac.kl_to_prior
 
 
 def _linears(seq: nn.Sequential) -> list[nn.Linear]:

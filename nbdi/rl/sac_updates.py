@@ -45,6 +45,9 @@ def resolve_update(sac: SAC) -> str:
             return "reference"
         return "compiled" if cpp_compiler() else "analytic"
     if name in ("analytic", "compiled") and not vector:
+        if sac.kl_to_prior and not sac.skills:
+            raise ValueError(f"sac.update={name} has no KL to a prior policy (bc-sac, iql-sac); use sac.update="
+                             "reference or auto")
         raise ValueError(f"sac.update={name} needs vector observations (this agent reads image views); "
                          "use sac.update=reference or auto")
     if name == "reference" and sac.cfg.precision == "bf16":

@@ -57,11 +57,15 @@ class RLConfig:
     # `nbdi novelty label` whose decision-point threshold applies (or novelty_threshold, absolute)
     novelty: str = ""
     labels: str = ""
+    offline: str = ""  # bc-sac / iql-sac: the run of `nbdi offline fit` (the policy SAC starts from)
     novelty_threshold: Optional[float] = None
-    # sac-novelty: reward + intrinsic_scale * min(chi / threshold, 1) per step. 0.01: a run of novel
-    # transitions over SAC's effective horizon (1 / (1 - 0.99) = 100 steps) is worth about the
-    # task's one sparse reward, so novelty draws the agent out without outweighing the goal
+    # sac-novelty: reward + intrinsic_scale * min(chi / threshold, intrinsic_cap) per step, chi in
+    # units of the demonstrations' decision-point threshold. Random actions on the 40x40 maze score
+    # 0.8 / 1.3 / 1.5 / 2.2 thresholds (10th / 50th / 90th / 99th percentile; docs/rl.md), so 0.01
+    # makes novel transitions over SAC's effective horizon (100 steps) worth about the task's one
+    # sparse reward; the cap keeps the ICM's extrapolation far from the data from swamping it
     intrinsic_scale: float = 0.01
+    intrinsic_cap: float = 10.0
     steps: int = 300_000  # env steps
     envs: int = 8
     seed: int = 0
@@ -107,6 +111,8 @@ class RLConfig:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{self.method}'")
         if not (math.isfinite(self.intrinsic_scale) and self.intrinsic_scale >= 0):
             raise ValueError(f"intrinsic_scale must be a finite number >= 0, got {self.intrinsic_scale}")
+        if not (self.intrinsic_cap > 0):
+            raise ValueError(f"intrinsic_cap must be > 0, got {self.intrinsic_cap}")
 
 
 def flat_executor(u: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -206,7 +212,34 @@ def transition_novelty(cfg: RLConfig, spec: Any, state0: np.ndarray,
             raise ValueError(f"{cfg.novelty} on {cfg.env}: the novelty model reads views of shape "
                              f"{tuple(dims['image_shape'])}, the environment gives {tuple(view0.shape)}")
     return TransitionNovelty(model.score_transitions, novelty_threshold(cfg), end_skills=spec.termination == "novelty",
-                             intrinsic_scale=cfg.intrinsic_scale if spec.intrinsic_novelty else 0.0)
+                             intrinsic_scale=cfg.intrinsic_scale if spec.intrinsic_novelty else 0.0,
+                             intrinsic_cap=cfg.intrinsic_cap)
+
+
+def offline_policy(cfg: RLConfig, spec: Any, state0: np.ndarray, view0: Optional[np.ndarray],
+                   action_dim: int) -> Optional[Any]:
+    """The offline policy (:mod:`nbdi.rl.offline`) a flat method starts from and is penalised
+    toward (None for methods without one); a clear error where it does not fit the environment."""
+    if not spec.offline:
+        return None
+    if not cfg.offline:
+        raise ValueError(f"method {cfg.method} needs --offline RUN (a run of `nbdi offline fit --algo "
+                         f"{spec.offline}`)")
+    from .offline import load_offline_policy
+
+    actor, meta = load_offline_policy(cfg.offline)
+    where = f"{cfg.offline} on {cfg.env}"
+    if meta["algo"] != spec.offline:
+        raise ValueError(f"{cfg.offline}: a {meta['algo']} policy; method {cfg.method} needs --algo {spec.offline}")
+    if meta["state_dim"] != state0.shape[-1] or meta["action_dim"] != action_dim:
+        raise ValueError(f"{where}: the policy reads states of size {meta['state_dim']} and acts in "
+                         f"{meta['action_dim']} dims; the environment has {state0.shape[-1]} and {action_dim}")
+    want = tuple(view0.shape) if view0 is not None else None
+    have = tuple(meta["image_shape"]) if meta["image_shape"] else None
+    if want != have:
+        raise ValueError(f"{where}: the policy reads views of shape {have}, the environment gives {want} (fit it "
+                         f"with --set obs=... and frame_stack to match)")
+    return actor
 
 
 class Learner:
@@ -231,9 +264,11 @@ class Learner:
         self.skills = None
         if not spec.uses_skills:
             image_shape = view0.shape if view0 is not None else None
-            self.sac = SAC(cfg.sac, state0.shape[-1], action_dim, image_shape)
+            prior_policy = offline_policy(cfg, spec, state0, view0, action_dim)
+            self.sac = SAC(cfg.sac, state0.shape[-1], action_dim, image_shape, prior_policy=prior_policy,
+                           family=env_family(cfg.env))
             self.horizon, self.executor, self.preprocess = 1, flat_executor, (lambda s: np.asarray(s, np.float32))
-            choice_dim, prior_dim = action_dim, 0
+            choice_dim, prior_dim = action_dim, (action_dim if prior_policy is not None else 0)
         else:
             from ..skills.train import LoadedSkills
 
@@ -288,7 +323,7 @@ class Learner:
         n = len(tr["reward"])
         if n == 0:
             return 0
-        if self.skills is not None:
+        if self.sac.prior is not None:
             tr["prior_mu"], tr["prior_logstd"] = self._prior_outputs(tr["state"], tr.get("image"))
             tr["next_prior_mu"], tr["next_prior_logstd"] = self._prior_outputs(tr["next_state"], tr.get("next_image"))
         self.replay.add(tr)
