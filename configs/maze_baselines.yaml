@@ -17,6 +17,8 @@ label_percentile: 97.0
 skills:
   epochs: 10
   steps_per_epoch: 150
+offline:
+  steps: 5000                    # bc-sac / iql-sac's offline policies: ~28 passes over the 46k transitions
 envs: [nbdi/Maze40-v0]
 rl:
   steps: 300000
