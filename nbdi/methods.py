@@ -32,6 +32,7 @@ from typing import Optional
 
 AGENTS = ("flat", "skills")
 TERMINATIONS = ("head", "horizon", "novelty")
+OFFLINE_ALGOS = ("bc", "iql")  # `nbdi offline fit --algo` (nbdi/rl/offline.py)
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,8 @@ class Method:
             object.__setattr__(self, "label", self.name)
         if self.agent not in AGENTS:
             raise ValueError(f"method {self.name}: agent must be one of {AGENTS}, got '{self.agent}'")
+        if self.offline and self.offline not in OFFLINE_ALGOS:
+            raise ValueError(f"method {self.name}: offline must be one of {OFFLINE_ALGOS}, got '{self.offline}'")
         if self.termination not in TERMINATIONS:
             raise ValueError(f"method {self.name}: termination must be one of {TERMINATIONS}, "
                              f"got '{self.termination}'")

@@ -45,7 +45,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_run_arguments(p)
     p.set_defaults(func=cmd_rl)
 
-    from .offline import ALGOS
+    from ..methods import OFFLINE_ALGOS as ALGOS
 
     p = sub.add_parser(
         "offline", help="a flat policy learnt offline from demonstrations (for bc-sac, iql-sac)",

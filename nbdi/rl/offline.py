@@ -33,11 +33,12 @@ import numpy as np
 import torch
 
 from ..config import require_ranges
+from ..methods import OFFLINE_ALGOS
 from ..nets import ObsEncoder, mlp
 from .networks import GaussianActor, TwinCritic
 from .sac import squashed_log_prob
 
-ALGOS = ("bc", "iql")
+ALGOS = OFFLINE_ALGOS
 REWARDS = ("terminal", "zero")
 ACTION_EDGE = 1.0 - 1e-4  # demonstrated actions at +-1 are moved inside, where atanh is finite
 
