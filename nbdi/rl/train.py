@@ -30,7 +30,7 @@ import torch
 from ..config import require_ranges
 from ..defaults import SKILL_LENGTH_TABLE, env_family
 from ..io import atomic_path
-from ..methods import METHODS, get_method
+from ..methods import METHODS, Method, get_method
 from ..precision import resolve_precision
 from ..seeding import derive_seed
 from .collector import EnvBatch, SMDPCollector, TransitionNovelty, split_obs
@@ -43,6 +43,7 @@ if TYPE_CHECKING:
     import gymnasium as gym
 
     from ..skills.train import LoadedSkills
+    from .networks import GaussianActor
 
 @dataclass
 class RLConfig:
@@ -151,7 +152,7 @@ def check_skills_fit_env(skills: LoadedSkills, where: str, state0: np.ndarray, v
                              f"the environment gives {tuple(view0.shape)}")
 
 
-def check_skills_fit_method(skills: LoadedSkills, where: str, spec: Any) -> None:
+def check_skills_fit_method(skills: LoadedSkills, where: str, spec: Method) -> None:
     """A clear error when a skill model is not the kind the method (a :class:`nbdi.methods.Method`)
     runs: its mode, and its length H where the method fixes one (``spirl-fixed-K``)."""
     mode = skills.meta.get("mode")
@@ -190,7 +191,7 @@ def novelty_threshold(cfg: RLConfig) -> float:
     return float(summary["threshold"])
 
 
-def transition_novelty(cfg: RLConfig, spec: Any, state0: np.ndarray,
+def transition_novelty(cfg: RLConfig, spec: Method, state0: np.ndarray,
                        view0: Optional[np.ndarray]) -> Optional[TransitionNovelty]:
     """The run-time novelty of a method that uses it (None for the others): the ICM of
     ``cfg.novelty`` on each transition taken, with the threshold of :func:`novelty_threshold`."""
@@ -216,8 +217,8 @@ def transition_novelty(cfg: RLConfig, spec: Any, state0: np.ndarray,
                              intrinsic_cap=cfg.intrinsic_cap)
 
 
-def offline_policy(cfg: RLConfig, spec: Any, state0: np.ndarray, view0: Optional[np.ndarray],
-                   action_dim: int) -> Optional[Any]:
+def offline_policy(cfg: RLConfig, spec: Method, state0: np.ndarray, view0: Optional[np.ndarray],
+                   action_dim: int) -> Optional[GaussianActor]:
     """The offline policy (:mod:`nbdi.rl.offline`) a flat method starts from and is penalised
     toward (None for methods without one); a clear error where it does not fit the environment."""
     if not spec.offline:
