@@ -17,6 +17,11 @@ label_percentile: 97.0
 skills:
   epochs: 10
   steps_per_epoch: 150
+skills_nbdi:
+  # the termination head of configs/maze_results.yaml (on the decoder's trunk): at this budget the
+  # default separate head does not learn to fire on the maze (held-out F1 0.03, recall 1 %, so every
+  # NBDI variant would run fixed 30-step skills); the shared one reached F1 0.45 (docs/skills.md)
+  model: {termination_head: shared}
 offline:
   steps: 5000                    # bc-sac / iql-sac's offline policies: ~28 passes over the 46k transitions
 envs: [nbdi/Maze40-v0]
