@@ -157,3 +157,22 @@ def test_every_label_stage_runs_without_a_config_file(tmp_path):
         assert "--config" not in _command(tmp_path, st, threads=1), st.name
     skills = next(st for st in stages if st.name == "skills_nbdi_cumsum")
     assert "--config" in _command(tmp_path, skills, threads=1)
+
+
+def test_an_interrupted_stage_whose_section_changed_starts_again(tmp_path):
+    """An interrupted stage continues (--resume) with the section it started with; after an edit of
+    its section it cannot continue that checkpoint (another model) and is redone (--overwrite)."""
+    import dataclasses
+
+    from nbdi.experiments.pipeline import PipelineConfig, plan
+    from nbdi.experiments.stages import _command
+
+    cfg = PipelineConfig(out=str(tmp_path), methods=["nbdi-state"], seeds=[0], skills_nbdi={"epochs": 3})
+    st = next(s for s in plan(cfg) if s.name == "skills_nbdi_state")
+    assert "--overwrite" in _command(tmp_path, st, threads=1)  # never started
+    st.outputs[0].parent.mkdir(parents=True)
+    st.outputs[0].write_text("")  # interrupted: outputs, no record
+    assert "--resume" in _command(tmp_path, st, threads=1)
+    assert "--resume" in _command(tmp_path, st, threads=None)  # only the thread count differs
+    edited = dataclasses.replace(st, config={**st.config, "model": {"termination_head": "shared"}})
+    assert "--overwrite" in _command(tmp_path, edited, threads=1)

@@ -62,16 +62,23 @@ def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
     config = dict(st.config or {})
     if threads and st.torch and not st.short.startswith("label"):  # `nbdi novelty label` takes no --config
         config["threads"] = int(threads)
+    path = (st.home or out) / "configs" / f"{st.short}.yaml"
+    # the section the stage last started with: an interrupted stage whose section changed since
+    # cannot continue its checkpoint (another model, another budget) and is redone from scratch
+    previous = (yaml.safe_load(path.read_text()) or {}) if path.exists() else None
+    changed = previous is not None and {k: v for k, v in previous.items() if k != "threads"} != \
+        {k: v for k, v in config.items() if k != "threads"}
     if config:
-        path = (st.home or out) / "configs" / f"{st.short}.yaml"
         write_text_atomic(path, yaml.safe_dump(config, sort_keys=False))
         argv += ["--config", str(path)]
+    elif previous is not None:
+        path.unlink()
     started = any(p.exists() for p in st.outputs) or any(
         (Path(a) / "config.yaml").exists() for a in out_args(st.argv))
     # a stage that runs although it finished before (its command, config or an input changed)
-    # is redone from scratch; one that never finished continues
+    # is redone from scratch; one that never finished continues, unless its section changed
     finished_before = _record_path(out, st).exists()
-    if st.resumable and started and not finished_before:
+    if st.resumable and started and not finished_before and not changed:
         argv.append("--resume")
     elif st.short == "collect":
         argv.append("--overwrite")
