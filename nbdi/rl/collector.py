@@ -271,8 +271,8 @@ class SMDPCollector:
         self.k += 1
         self.ep_return += reward
         self.ep_length += 1
-        fire = self.rng.random(len(p_end)) < p_end if self.sample_termination and (
-            self.novelty is None or not self.novelty.end_skills) else p_end > 0.5
+        # (the novelty's p_end is 0 or 1: a Bernoulli draw of it is the rule itself)
+        fire = self.rng.random(len(p_end)) < p_end if self.sample_termination else p_end > 0.5
         if self.min_skill_length > 1:
             fire &= self.k >= self.min_skill_length
         ended_episode = terminated | truncated
