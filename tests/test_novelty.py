@@ -121,8 +121,23 @@ def test_cumsum_segmentation():
     assert beta.tolist() == [0, 0, 1, 0, 0, 1, 0]
     starts, lengths, beta, _, _ = segment_episode(np.ones(7), 100.0, 4, "cumsum")
     assert lengths.tolist() == [4, 3] and beta.sum() == 0  # capped at H, no labels
-    thr = cumsum_threshold_from_percentile(np.ones(10), np.array([0]), np.array([10]), 50, 4)
-    assert thr == 4.0
+    # a percentile means the sum at which the rule cuts as many skills as the threshold rule: here
+    # the threshold rule (threshold 1) makes 4 skills, cumsum makes 9 at sums <= 0 and 3 in (0, 1]
+    nov = np.array([0, 0, 1, 0, 0, 1, 0, 0, 1], float)
+    thr = cumsum_threshold_from_percentile(nov, np.array([0]), np.array([9]), 90, 30)
+    assert 0.0 < thr <= 1.0
+    assert segment_episode(nov, thr, 30, "cumsum")[1].tolist() == [3, 3, 3]
+
+
+def test_cumsum_threshold_matches_the_threshold_rules_skill_count():
+    rng = np.random.default_rng(0)
+    nov = rng.lognormal(-3.0, 1.0, size=20 * 200)
+    starts, lengths = np.arange(20) * 200, np.full(20, 200)
+    n_threshold = sum(len(s) for s in segment(nov, starts, lengths, np.percentile(nov, 97), 30).skill_starts)
+    thr = cumsum_threshold_from_percentile(nov, starts, lengths, 97, 30)
+    n_cumsum = sum(len(s) for s in segment(nov, starts, lengths, thr, 30, "cumsum").skill_starts)
+    assert abs(n_cumsum - n_threshold) <= 0.02 * n_threshold
+    assert n_threshold > 20 * 200 / 30 * 1.2  # the rule ends skills early: the match is not trivial (all at H)
 
 
 # ------------------------------------------------------------------ training mechanics and commands

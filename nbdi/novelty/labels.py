@@ -116,20 +116,29 @@ def segment(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, thresh
     return out
 
 
+def _skill_count(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, threshold: float, h: int,
+                 rule: str) -> int:
+    return sum(len(st) for st in segment(novelty, starts, lengths, threshold, h, rule).skill_starts)
+
+
 def cumsum_threshold_from_percentile(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, percentile: float,
-                                     h: int) -> float:
-    """For the cumulative-sum rule a percentile means: the ``percentile``-th percentile of the
-    sum of novelty over windows of ``H`` consecutive steps (so a skill ends early only where
-    novelty is unusually concentrated)."""
-    sums = []
-    for s, n in zip(np.asarray(starts).tolist(), np.asarray(lengths).tolist()):
-        x = np.where(np.isfinite(novelty[s:s + n]), novelty[s:s + n], 0.0)
-        if n >= h:
-            c = np.concatenate([[0.0], np.cumsum(x)])
-            sums.append(c[h:] - c[:-h])
-        elif n:
-            sums.append(np.array([x.sum()]))
-    return float(np.percentile(np.concatenate(sums), percentile))
+                                     h: int, iterations: int = 40) -> float:
+    """For the cumulative-sum rule a percentile means: the threshold at which the cumulative-sum
+    rule cuts the data into as many skills as the threshold rule does at that percentile (the
+    same mean skill length). The ablation then differs from NBDI in where skills end, not in how
+    often; the percentile of the H-step window sums would make nearly every skill run to H (on
+    the maze data at 97: 2 % of skills end early, mean length 28 against NBDI's 17), which
+    compares fixed-length skills instead. Found by bisection: more threshold, fewer skills."""
+    target = _skill_count(novelty, starts, lengths, float(np.nanpercentile(novelty, percentile)), h, "threshold")
+    finite = np.where(np.isfinite(novelty), novelty, 0.0)
+    lo, hi = 0.0, float(finite.clip(min=0).sum()) + 1.0  # at hi no sum reaches it: every skill runs to H
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if _skill_count(novelty, starts, lengths, mid, h, "cumsum") > target:
+            lo = mid
+        else:
+            hi = mid
+    return hi
 
 
 def summarise(seg: Segmentation, threshold: float, percentile: float | None, h: int, measure: str,
@@ -157,7 +166,8 @@ def label_decision_points(novelty: np.ndarray, starts: np.ndarray, lengths: np.n
                           measure: str = "state_action") -> tuple[Segmentation, dict]:
     """Decision points and skills of every episode of a flat per-step ``novelty`` array, as
     ``cfg`` says: the threshold (absolute, or the percentile of the novelty; for the cumsum rule,
-    of the novelty summed over H-step windows), the segmentation, and its summary."""
+    the sum at which it makes as many skills as the threshold rule at that percentile), the
+    segmentation, and its summary."""
     h = cfg.max_skill_length
     percentile = None
     if cfg.threshold is not None:
