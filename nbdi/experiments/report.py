@@ -173,7 +173,7 @@ def display_name(group: str) -> str:
     return METHOD_NAMES.get(group, group)
 
 
-def _plot(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np.inf, np.inf)) -> None:
+def plot_curves(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np.inf, np.inf)) -> None:
     """Mean and 95 % CI over seeds; the band is clipped to ``bounds`` (a success rate's t
     interval over 3 seeds can reach far outside [0, 1])."""
     import matplotlib
@@ -265,7 +265,7 @@ def write_report(run_paths: list[Path | str], out: Path | str, group_of: Optiona
             kinds = (*kinds, (sampled, kinds[0][1].replace("evaluation", "evaluation (sampled policy)")))
         for key, ylabel in kinds:
             p = out / f"curves_{slug}_{key}.png"
-            _plot(groups, e, key, p, ylabel, bounds=(0.0, 1.0) if key.endswith("success") else (-np.inf, np.inf))
+            plot_curves(groups, e, key, p, ylabel, bounds=(0.0, 1.0) if key.endswith("success") else (-np.inf, np.inf))
             plots.append(str(p))
     return {"out": str(out), "results": results_md, "skill_lengths": skills_md, "plots": plots}
 

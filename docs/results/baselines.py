@@ -1,0 +1,153 @@
+"""The paper's comparisons of baselines and ablations (docs/results/baselines.md), from the rl run
+folders of a baselines pipeline (configs/maze_baselines.yaml, configs/kitchen_baselines.yaml):
+one table and one set of curves (mean and 95 % CI over seeds) per comparison.
+
+  python docs/results/baselines.py runs/maze_baselines maze40 > docs/results/baselines_maze40.md
+
+Each comparison is read at one budget: its ``steps`` (the sweeps' 100k), or the largest budget
+its methods were configured with; a longer run is cut there (its rows up to it), a method run
+with a smaller budget is read at its own (the table says so), and a run that has not reached its
+budget yet is left out and counted. Cells are mean +- 95 % CI half-width over the seeds
+(Student t). "mean choice" evaluates the policy's mean skill (or action), "sampled" draws it, as
+training does; both on the same episodes (``eval_policy: both``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from nbdi.experiments.report import fresh_evaluations, headline_metric, load_run, plot_curves, t975
+from nbdi.methods import METHODS
+from nbdi.runs import metric_float
+
+
+@dataclass
+class Comparison:
+    slug: str
+    title: str
+    methods: list[str]  # registry names; spirl-fixed-* entries are taken from the runs that exist
+    steps: Optional[int] = None  # its budget (None: the smallest its methods ran to)
+
+
+COMPARISONS = [
+    Comparison("flat", "Flat baselines (the paper's Figure 4)", ["sac", "sac-novelty", "bc-sac", "iql-sac", "spirl",
+                                                                  "nbdi"]),
+    Comparison("criteria", "Terminating criteria: which novelty (Figure 5a)", ["spirl", "nbdi-state", "nbdi-action",
+                                                                               "nbdi"]),
+    Comparison("variable", "Other variable-length methods (Figure 5b; LOVE not implemented)",
+               ["spirl", "relative-novelty", "nbdi"]),
+    Comparison("ablations", "No termination distribution, cumulative sum (Figures 9b, 9c)",
+               ["spirl", "nbdi-notermdistr", "nbdi-cumsum", "nbdi"]),
+    Comparison("threshold", "Threshold: the novelty percentile (Figure 9a)", ["spirl", "nbdi-p90", "nbdi-p95", "nbdi",
+                                                                              "nbdi-p99"], steps=100_000),
+    Comparison("fixed", "SPiRL at fixed lengths, the avg-fixed length among them (Figure 11)",
+               ["spirl", "spirl-fixed-*", "nbdi"], steps=100_000),
+]
+
+
+def _cut(run: dict, steps: float) -> dict:
+    return {**run, "rows": [r for r in run["rows"] if metric_float(r["env_steps"]) <= steps]}
+
+
+def run_figures(run: dict, metric: str) -> dict[str, float]:
+    rows = run["rows"]
+
+    def col(key: str) -> np.ndarray:
+        return np.array([metric_float(r.get(key)) for r in rows])
+
+    steps = col("env_steps")
+    horizon = steps[-1]
+    late = fresh_evaluations(steps, run["cfg"]) & (steps > 0.5 * horizon)
+    sampled = metric.replace("eval_", "eval_sample_")
+    train = col(metric.replace("eval_", ""))
+    tr = train[(steps > 0.9 * horizon) & np.isfinite(train)]
+    choices = np.nan_to_num(col("choices"))
+    skills = METHODS[run["cfg"]["method"]].uses_skills if run["cfg"]["method"] in METHODS else True
+
+    def weighted(key: str) -> float:
+        v = col(key)
+        ok = np.isfinite(v) & (choices > 0)
+        return float((v[ok] * choices[ok]).sum() / choices[ok].sum()) if skills and ok.any() else math.nan
+
+    return {"mean choice, final": col(metric)[-1], "mean choice, 2nd half": np.nanmean(col(metric)[late]),
+            "sampled, final": col(sampled)[-1] if sampled in rows[-1] else math.nan,
+            "sampled, 2nd half": np.nanmean(col(sampled)[late]) if sampled in rows[-1] else math.nan,
+            "training, last 10 %": float(tr.mean()) if len(tr) else math.nan,
+            "mean skill length": weighted("skill_len_mean"), "skills < H": weighted("skill_frac_short")}
+
+
+def ci_cell(x: list[float], fmt: str = ".2f") -> str:
+    a = np.array([v for v in x if np.isfinite(v)])
+    if not len(a):
+        return "-"
+    if len(a) == 1:
+        return f"{a[0]:{fmt}}"
+    half = t975(len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a))
+    return f"{a.mean():{fmt}} +- {half:{fmt}}"
+
+
+def main(root: Path, slug: str) -> None:
+    runs = []
+    for p in sorted((root / "rl").glob("*/metrics.csv")):
+        try:
+            runs.append(load_run(p.parent))
+        except ValueError:  # started, nothing logged yet
+            continue
+    by_method: dict[str, list[dict]] = {}
+    for r in runs:
+        by_method.setdefault(r["cfg"]["method"], []).append(r)
+    env = runs[0]["cfg"]["env"] if runs else "?"
+    print(f"# Baselines and ablations on {env}: the tables\n")
+    print(f"Generated by `python docs/results/baselines.py {root} {slug}` from the rl runs of `{root}`; the "
+          "reading is in docs/results/baselines.md. Cells: mean +- 95 % CI over the seeds that reached the "
+          "comparison's budget (Student t).\n")
+    for comp in COMPARISONS:
+        names = []
+        for m in comp.methods:
+            fixed = sorted((k for k in by_method if k.startswith("spirl-fixed-")),
+                           key=lambda k: int(k.rsplit("-", 1)[1]))
+            names += fixed if m == "spirl-fixed-*" else [m]
+        budgets = [by_method[m][0]["cfg"]["steps"] for m in names if m in by_method]
+        steps = comp.steps or (max(budgets) if budgets else 0)
+        print(f"## {comp.title}, {steps / 1000:.0f}k env steps\n")
+        metric = headline_metric(runs) if runs else "eval_success"
+        groups, rows = {}, []
+        for m in names:
+            label = METHODS[m].label if m in METHODS else m
+            have = by_method.get(m, [])
+            own = min(steps, have[0]["cfg"]["steps"]) if have else steps  # a method with a smaller budget: its own
+            done = [_cut(r, own) for r in have if metric_float(r["rows"][-1]["env_steps"]) >= own]
+            if done:
+                groups[(env, m)] = done
+            figs = [run_figures(r, metric) for r in done]
+            note = f"{len(done)}" + (f" (+{len(have) - len(done)} running)" if len(have) > len(done) else "")
+            rows.append((label, note + ("" if own == steps else f", {own / 1000:.0f}k steps"), figs))
+        keys = list(run_figures(next(iter(groups.values()))[0], metric)) if groups else []
+        print("| method | seeds | " + " | ".join(keys) + " |")
+        print("|---|---|" + "---|" * len(keys))
+        for label, note, figs in rows:
+            cells = [ci_cell([f[k] for f in figs], ".1f" if k == "mean skill length" else ".2f") for k in keys]
+            print(f"| {label} | {note} | " + " | ".join(cells if figs else ["not run yet"] + [""] * (len(keys) - 1))
+                  + " |")
+        print()
+        if groups:
+            what = metric.replace("eval_", "")
+            for key, ylabel in ((metric, f"evaluation {what} (mean choice)"),
+                                (metric.replace("eval_", "eval_sample_"), f"evaluation {what} (sampled)")):
+                png = Path("docs/results") / f"baselines_{slug}_{comp.slug}_{key}.png"
+                plot_curves(groups, env, key, png, ylabel, bounds=(0.0, 1.0) if key.endswith("success") else
+                            (-np.inf, np.inf))
+                print(f"![{comp.slug}, {ylabel}]({png.name})")
+            print()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        raise SystemExit(__doc__)
+    main(Path(sys.argv[1]), sys.argv[2])
