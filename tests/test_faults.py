@@ -392,6 +392,7 @@ def test_an_interrupt_after_a_failed_stage_stops_the_stages_still_running(tmp_pa
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "Traceback" not in err
+    assert "failed rl_sac_nosuchenv_v0_s0; waiting for rl_sac_pendulum_v1_s0" in err  # not a silent wait
     assert _processes_mentioning(str(out)) == []
 
 

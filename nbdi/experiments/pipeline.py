@@ -324,7 +324,15 @@ def _schedule(out: Path, parallel: int, pending: list, running: dict, done: set,
         finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
         for fut in finished:
             st = running.pop(fut)
-            rec = fut.result()  # a failed stage stops the pipeline with its log's tail
+            try:
+                rec = fut.result()  # a failed stage stops the pipeline with its log's tail
+            except Exception:
+                # the pool still waits for the stages running beside it (minutes to hours): say so
+                others = sorted(s.name for s in running.values())
+                if others:
+                    echo(f"failed {st.name}; waiting for {', '.join(others)} to finish (an interrupt stops "
+                         "them; a rerun resumes them)")
+                raise
             done.add(st.name)
             ran[st.name] = rec["seconds"]
             echo(f"done   {st.name} ({rec['seconds']:.0f} s)")
