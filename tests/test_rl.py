@@ -448,6 +448,35 @@ def test_report_mean_and_confidence_interval(tmp_path):
     assert any(k.get("marker") == "o" and k["label"] == "SAC (1 seed)" for k in drawn)
 
 
+def test_report_band_stops_at_zero_for_a_nonnegative_metric(tmp_path):
+    """Returns of 0, 0 and 3 (subtasks done): the t band (mean 1, half-width 7.2) is drawn from 0,
+    not from -6; with one negative return it may go below 0."""
+    import matplotlib.pyplot as plt
+    import yaml
+
+    from nbdi.experiments.report import load_run, plot_curves
+
+    def runs(finals):
+        out = []
+        for seed, final in enumerate(finals):
+            run = tmp_path / f"r{len(finals)}{min(finals)}_{seed}"
+            run.mkdir()
+            (run / "config.yaml").write_text(yaml.safe_dump({"env": "E-v0", "method": "spirl", "seed": seed}))
+            (run / "metrics.csv").write_text(f"env_steps,eval_return\n1000,0.0\n2000,{final}\n")
+            out.append(load_run(run))
+        return {("E-v0", "spirl"): out}
+
+    lows = []
+    real = plt.Axes.fill_between
+    plt.Axes.fill_between = lambda ax, x, lo, hi, **k: lows.append(np.min(lo)) or real(ax, x, lo, hi, **k)
+    try:
+        plot_curves(runs([0.0, 0.0, 3.0]), "E-v0", "eval_return", tmp_path / "a.png", "return")
+        plot_curves(runs([-1.0, 0.0, 3.0]), "E-v0", "eval_return", tmp_path / "b.png", "return")
+    finally:
+        plt.Axes.fill_between = real
+    assert lows[0] == 0.0 and lows[1] < -1.0
+
+
 def _twin_sacs(skills: bool, hidden: int, obs_dim: int = 6, act_dim: int = 3, **cfg):
     """``make(**overrides)`` builds SACs with the same initial weights."""
     torch.manual_seed(0)

@@ -175,12 +175,17 @@ def display_name(group: str) -> str:
 
 def plot_curves(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np.inf, np.inf)) -> None:
     """Mean and 95 % CI over seeds; the band is clipped to ``bounds`` (a success rate's t
-    interval over 3 seeds can reach far outside [0, 1])."""
+    interval over 3 seeds can reach far outside [0, 1]), and at 0 below when no run has a
+    negative value of ``key`` (subtasks done, blocks stacked)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    values = np.concatenate([_series(r["rows"], key) for (e, _), rs in groups.items() if e == env for r in rs] or
+                            [np.zeros(0)])
+    if np.isfinite(values).any() and np.nanmin(values) >= 0:
+        bounds = (max(bounds[0], 0.0), bounds[1])
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for method in group_order(groups):
         runs = groups.get((env, method))
