@@ -126,6 +126,44 @@ def labels_and_skills(root: Path) -> None:
           "cumulative-sum threshold is the sum at which that rule makes as many skills as NBDI's labels.\n")
 
 
+def _near(x: np.ndarray, y: np.ndarray, window: int) -> float:
+    """The share of ``x``'s True steps with a True step of ``y`` at most ``window`` steps away."""
+    xi, yi = np.flatnonzero(x), np.flatnonzero(y)
+    if not len(xi) or not len(yi):
+        return math.nan
+    j = np.clip(np.searchsorted(yi, xi), 1, len(yi) - 1) if len(yi) > 1 else np.zeros(len(xi), int)
+    gap = np.minimum(np.abs(yi[j] - xi), np.abs(yi[np.maximum(j - 1, 0)] - xi))
+    return float((gap <= window).mean())
+
+
+def label_overlap(root: Path, window: int = 2) -> None:
+    """How far the variants' termination labels (beta = 1 steps of the demonstrations) agree: per
+    pair, the share of the row's labels with one of the column's within ``window`` steps (exact
+    matches in parentheses)."""
+    import h5py
+
+    cfg = load_config(PipelineConfig, root / "pipeline.yaml")
+    files: dict[str, Path] = {}
+    for name in dict.fromkeys(cfg.methods):
+        spec = METHODS[name]
+        if spec.uses_labels and spec.percentile in (None, cfg.label_percentile):
+            suffix = label_suffix(spec, cfg)
+            path = root / "novelty" / (f"labels_{suffix}.h5" if suffix else "labels.h5")
+            if path.exists() and path not in files.values():
+                files[spec.label] = path
+    beta = {}
+    for label, path in files.items():
+        with h5py.File(path, "r") as f:
+            beta[label] = f["steps/termination"][()].astype(bool)
+    print(f"### Where the variants' labels end skills: shared termination labels (within {window} steps; exact)\n")
+    print("| labels of | " + " | ".join(beta) + " |")
+    print("|---|" + "---|" * len(beta))
+    for a, x in beta.items():
+        print(f"| {a} ({x.sum()} labels) | " + " | ".join(
+            f"{_near(x, y, window):.2f} ({(x & y).sum() / max(1, x.sum()):.2f})" for y in beta.values()) + " |")
+    print()
+
+
 def main(root: Path, slug: str) -> None:
     runs = []
     for p in sorted((root / "rl").glob("*/metrics.csv")):
@@ -143,6 +181,7 @@ def main(root: Path, slug: str) -> None:
           "comparison's budget (Student t).\n")
     if (root / "pipeline.yaml").exists():
         labels_and_skills(root)
+        label_overlap(root)
     for comp in COMPARISONS:
         names = []
         for m in comp.methods:
