@@ -103,12 +103,11 @@ def labels_and_skills(root: Path) -> None:
     print("| method | threshold | decision points | mean skill length | skills ending at a decision point "
           "| held-out termination precision / recall / F1 | held-out action MSE |")
     print("|---|---|---|---|---|---|---|")
-    for name in dict.fromkeys(cfg.methods):
-        spec = METHODS[name]
-        if not spec.uses_labels:
-            continue
+    for spec in METHODS.values():  # every method whose labels this pipeline made
         suffix = label_suffix(spec, cfg)
         lab_path = root / "novelty" / (f"labels_{suffix}.json" if suffix else "labels.json")
+        if not spec.uses_labels or not lab_path.exists() or spec.percentile == cfg.label_percentile:
+            continue  # (nbdi-pP at the pipeline's own percentile is nbdi)
         stage = root / "stages" / f"{skills_name(spec, cfg)}.json"
         lab = json.loads(lab_path.read_text()) if lab_path.exists() else None
         model = json.loads(stage.read_text())["summary"] if stage.exists() else None
@@ -144,8 +143,7 @@ def label_overlap(root: Path, window: int = 2) -> None:
 
     cfg = load_config(PipelineConfig, root / "pipeline.yaml")
     files: dict[str, Path] = {}
-    for name in dict.fromkeys(cfg.methods):
-        spec = METHODS[name]
+    for spec in METHODS.values():
         if spec.uses_labels and spec.percentile in (None, cfg.label_percentile):
             suffix = label_suffix(spec, cfg)
             path = root / "novelty" / (f"labels_{suffix}.h5" if suffix else "labels.h5")
