@@ -35,11 +35,19 @@ def test_expectile_loss_by_hand():
 
 def test_bc_recovers_a_linear_expert(tmp_path):
     data = _linear_expert_data(tmp_path / "lin.h5")
-    fit_offline(OfflineFitConfig(data=str(data), steps=1500, eval_every=500), tmp_path / "bc", progress=False)
+    out = fit_offline(OfflineFitConfig(data=str(data), steps=1500, eval_every=500), tmp_path / "bc", progress=False)
     actor, meta = load_offline_policy(tmp_path / "bc")
     assert meta["algo"] == "bc" and meta["image_shape"] is None and meta["state_dim"] == 3
     s = np.random.default_rng(9).uniform(-1, 1, (500, 3))
     assert np.abs(_mean_action(actor, s) - s @ W.T).max() < 0.08
+    # the policy kept is the candidate with the lowest held-out NLL (BC: unweighted), as logged
+    from nbdi.runs import metric_float, read_metrics
+
+    rows = read_metrics(tmp_path / "bc")
+    nll = [metric_float(r["val_nll"]) for r in rows]
+    assert [int(metric_float(r["step"])) for r in rows] == [500, 1000, 1500]
+    assert out["kept_step"] == int(metric_float(rows[int(np.argmin(nll))]["step"]))
+    assert out["kept_val_score"] == pytest.approx(min(nll), rel=1e-5)
 
 
 def test_iql_prefers_the_action_that_ends_the_demonstration(tmp_path):

@@ -173,7 +173,8 @@ def display_name(group: str) -> str:
     return METHOD_NAMES.get(group, group)
 
 
-def plot_curves(groups: dict, env: str, key: str, path: Path, ylabel: str, bounds=(-np.inf, np.inf)) -> None:
+def plot_curves(groups: dict, env: str, key: str, path: Path, ylabel: str,
+                bounds: tuple[float, float] = (-np.inf, np.inf)) -> None:
     """Mean and 95 % CI over seeds; the band is clipped to ``bounds`` (a success rate's t
     interval over 3 seeds can reach far outside [0, 1]), and at 0 below when no run has a
     negative value of ``key`` (subtasks done, blocks stacked)."""

@@ -15,6 +15,13 @@ task they were collected for was done, the only task signal the data carries, so
 near a state is to finishing *some* demonstrated task and the advantage favours actions that make
 progress. ``reward: zero`` makes every advantage 0 and IQL's policy the BC policy (a check).
 
+The policy kept (``checkpoints/best.pt``) is the one, among those of every ``eval_every`` steps,
+that best explains the held-out demonstrations (``val_fraction`` of the episodes): lowest
+negative log-likelihood of their actions, each weighted, for IQL, by ``exp(beta (Qbar - V))``
+of the *final* critic and value (1 for BC). Trained to the end, the Gaussian overfits: on the
+40x40 maze data BC's held-out NLL was best (-5.7) after 1,000 steps and 4.2 after 5,000, its
+training NLL -9.1: so narrow a prior would make every KL the downstream agent pays enormous.
+
 Observations are those flat SAC reads: raw states (no normaliser) and, where the data has views,
 ``frame_stack`` stacked views, as the environment gives them. Actions must lie in [-1, 1] (flat
 SAC's box, scaled to the environment's).
@@ -61,7 +68,7 @@ class OfflineFitConfig:
     tau: float = 0.005  # IQL's target critic
     reward: str = "terminal"  # terminal | zero (the module's docstring)
     val_fraction: float = 0.1
-    eval_every: int = 1000
+    eval_every: int = 500  # a candidate policy (and a validation row) every this many steps
     seed: int = 0
     threads: int = 0
 
@@ -131,8 +138,9 @@ def _transitions(cfg: OfflineFitConfig):
 
 def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool = False,
                 progress: bool = True) -> dict:
-    """Train the offline policy; ``run/checkpoints/best.pt`` holds it (the last one: BC and IQL
-    train for ``steps``), with its observation shapes for ``nbdi rl --offline``."""
+    """Train the offline policy for ``steps``; ``run/checkpoints/best.pt`` holds the candidate
+    that best explains the held-out demonstrations (the module's docstring), with its
+    observation shapes for ``nbdi rl --offline``."""
     from ..progress import progress_bar
     from ..runs import Run
     from ..seeding import seed_everything
@@ -163,13 +171,14 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
         b["reward"], b["done"] = rew_t[rows], done_t[rows]
         return b
 
-    def validate() -> float:
+    held_out = batch(val_rows[:4096] if len(val_rows) else train_rows[:4096])
+
+    def held_out_nll(policy: GaussianActor) -> torch.Tensor:
         with torch.no_grad():
-            rows = val_rows[:4096] if len(val_rows) else train_rows[:4096]
-            b = batch(rows)
-            return float(-bc_log_prob(actor, b["state"], b.get("image"), b["action"]).mean())
+            return -bc_log_prob(policy, held_out["state"], held_out.get("image"), held_out["action"])
 
     summary: dict = {}
+    candidates: list[tuple[int, dict]] = []  # (step, actor state) every eval_every steps
     for step in progress_bar(range(1, cfg.steps + 1), desc=f"offline {cfg.algo}", unit="step", disable=not progress):
         b = batch(rng.choice(train_rows, cfg.batch_size))
         s, img, a = b["state"], b.get("image"), b["action"]
@@ -204,8 +213,26 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
         actor_loss.backward()
         actor_opt.step()
         if step % cfg.eval_every == 0 or step == cfg.steps:
-            summary = {"step": step, "actor_loss": float(actor_loss.detach()), "val_nll": validate(), **row}
+            summary = {"step": step, "actor_loss": float(actor_loss.detach()),
+                       "val_nll": float(held_out_nll(actor).mean()), **row}
             run.log_metrics(summary)
+            candidates.append((step, copy.deepcopy(actor.state_dict())))
+    # the candidate that best explains the held-out demonstrations, weighted as IQL's final critic
+    # weighs them (BC: all 1)
+    with torch.no_grad():
+        if cfg.algo == "iql":
+            s, img = held_out["state"], held_out.get("image")
+            adv = critic_target(s, img, held_out["action"]).min(0).values - value(s, img)
+            val_weight = torch.exp(cfg.inverse_temperature * adv).clamp(max=cfg.max_weight)
+        else:
+            val_weight = torch.ones(len(held_out["action"]))
+    scratch = copy.deepcopy(actor)
+    scores = []
+    for _, state in candidates:
+        scratch.load_state_dict(state)
+        scores.append(float((val_weight * held_out_nll(scratch)).sum() / val_weight.sum()))
+    best = int(np.argmin(scores))
+    actor.load_state_dict(candidates[best][1])
     meta = {"algo": cfg.algo, "state_dim": state_dim, "action_dim": action_dim,
             "image_shape": list(image_shape) if image_shape else None, "hidden": cfg.hidden, "layers": cfg.layers,
             "frame_stack": cfg.frame_stack, "data": cfg.data}
@@ -216,6 +243,8 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
     with atomic_path(ckpt, suffix=".pt") as tmp:
         torch.save({"actor": actor.state_dict(), "meta": meta, "config": dataclasses.asdict(cfg)}, tmp)
     out = {"algo": cfg.algo, "steps": cfg.steps, "final_val_nll": summary.get("val_nll", math.nan),
+           "kept_step": candidates[best][0], "kept_val_score": scores[best],
+           "val_scores": {str(st): round(sc, 4) for (st, _), sc in zip(candidates, scores)},
            "train_transitions": int(len(train_rows)), "run_folder": str(run.path)}
     run.log(f"done: {out}")
     run.close()
