@@ -65,6 +65,7 @@ def _positive_int(text: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError
     from .data.errors import DatasetError
+    from .experiments.stages import StageFailed
     from .runs import RunFolderError
 
     parser = build_parser()
@@ -91,6 +92,12 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"nbdi: error: {exc}", file=sys.stderr)
         return 2
+    except StageFailed as exc:
+        # a pipeline stage failed: its name, exit code and log's tail, without the driver's traceback
+        if os.environ.get("NBDI_DEBUG"):
+            raise
+        print(f"nbdi: error: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:
         # the file system refused (a folder where a file goes, no permission, no space): the path
         # the user gave (a rename's target, not its temporary source) and the reason

@@ -396,6 +396,32 @@ def test_an_interrupt_after_a_failed_stage_stops_the_stages_still_running(tmp_pa
     assert _processes_mentioning(str(out)) == []
 
 
+def test_a_failed_stage_is_one_error_and_an_interrupted_offline_fit_starts_again(tmp_path):
+    """A pipeline whose only stage fails exits 1 with the stage's name and log, no traceback of the
+    driver; an offline stage whose folder holds an interrupted fit (no record) reruns with
+    --overwrite (it has no --resume), not into `nbdi offline fit`'s refusal of a non-empty folder."""
+    import yaml
+
+    from nbdi.config import load_config
+    from nbdi.experiments.pipeline import PipelineConfig, _command
+    from nbdi.experiments.pipeline import plan as make_plan
+
+    out = tmp_path / "p"
+    cfg = {"out": str(out), "envs": ["NoSuchEnv-v0"], "methods": ["sac"], "seeds": [0], "rl": {"steps": 1000}}
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(cfg))
+    proc = subprocess.run([sys.executable, "-m", "nbdi", "pipeline", str(tmp_path / "p.yaml")], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert "nbdi: error: stage rl_sac_nosuchenv_v0_s0 failed (exit 2); see " in proc.stderr
+    (tmp_path / "q.yaml").write_text(yaml.safe_dump({**cfg, "envs": ["Pendulum-v1"], "methods": ["bc-sac"]}))
+    offline = next(st for st in make_plan(load_config(PipelineConfig, tmp_path / "q.yaml", []))
+                   if st.name == "offline_bc")
+    (out / "offline_bc").mkdir(parents=True)
+    (out / "offline_bc" / "config.yaml").write_text("algo: bc\n")
+    argv = _command(out, offline)
+    assert "--overwrite" in argv and "--resume" not in argv
+
+
 def _children(pid: int) -> list[int]:
     found = []
     for stat in Path("/proc").glob("[0-9]*/stat"):

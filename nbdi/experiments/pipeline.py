@@ -36,7 +36,7 @@ from ..config import to_dict
 from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
 from ..methods import METHODS, Method, get_method
-from .stages import Stage, _command, _record_path, reused_stages, stage_log, stage_record
+from .stages import Stage, StageFailed, _command, _record_path, reused_stages, stage_log, stage_record
 
 COLLECTORS = ("maze", "kitchen", "stacking")
 
@@ -300,7 +300,7 @@ def _run_stage(out: Path, st: Stage, argv: list[str], procs: _StageProcesses) ->
         raise KeyboardInterrupt(f"stage {st.name} stopped by the interrupt")
     if proc.returncode != 0:
         tail = log.read_text()[-1500:]
-        raise RuntimeError(f"stage {st.name} failed (exit {proc.returncode}); see {log}:\n{tail}")
+        raise StageFailed(f"stage {st.name} failed (exit {proc.returncode}); see {log}:\n{tail}")
     rec = stage_record(st, argv, stdout, time.time() - t0)
     write_json_atomic(_record_path(out, st), rec)
     return rec

@@ -44,6 +44,16 @@ def _record_path(out: Path, st: Stage) -> Path:
     return (st.home or out) / "stages" / f"{st.short}.json"
 
 
+class StageFailed(RuntimeError):
+    """A stage's command exited non-zero (the message names the stage, its exit code and its
+    log's tail): a failed experiment, reported as such, not a programming error."""
+
+
+# commands that start again with --overwrite, having no --resume (their run folder may hold an
+# interrupted run's files)
+OVERWRITE_COMMANDS = (("collect",), ("offline", "fit"))
+
+
 def is_done(out: Path, st: Stage) -> bool:
     rec = _record_path(out, st)
     if not rec.exists():
@@ -80,7 +90,7 @@ def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
     finished_before = _record_path(out, st).exists()
     if st.resumable and started and not finished_before and not changed:
         argv.append("--resume")
-    elif st.short == "collect":
+    elif any(tuple(st.argv[:len(c)]) == c for c in OVERWRITE_COMMANDS):
         argv.append("--overwrite")
     elif st.resumable:
         argv.append("--overwrite")
