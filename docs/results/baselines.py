@@ -199,7 +199,7 @@ def main(root: Path, slug: str) -> None:
             if done:
                 groups[(env, m)] = done
             figs = [run_figures(r, metric) for r in done]
-            note = f"{len(done)}" + (f" (+{len(have) - len(done)} running)" if len(have) > len(done) else "")
+            note = f"{len(done)}" + (f" (+{len(have) - len(done)} unfinished)" if len(have) > len(done) else "")
             rows.append((label, note + ("" if own == steps else f", {own / 1000:.0f}k steps"), figs))
         keys = list(run_figures(next(iter(groups.values()))[0], metric)) if groups else []
         print("| method | seeds | " + " | ".join(keys) + " |")
