@@ -90,9 +90,7 @@ def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
     finished_before = _record_path(out, st).exists()
     if st.resumable and started and not finished_before and not changed:
         argv.append("--resume")
-    elif any(tuple(st.argv[:len(c)]) == c for c in OVERWRITE_COMMANDS):
-        argv.append("--overwrite")
-    elif st.resumable:
+    elif st.resumable or any(tuple(st.argv[:len(c)]) == c for c in OVERWRITE_COMMANDS):
         argv.append("--overwrite")
     return argv
 
