@@ -92,6 +92,11 @@ def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
     return weight * diff.pow(2)
 
 
+def awr_weight(q_target: torch.Tensor, v: torch.Tensor, cfg: "OfflineFitConfig") -> torch.Tensor:
+    """IQL's advantage weights ``exp(beta (Qbar - V))``, capped at ``max_weight``."""
+    return torch.exp(cfg.inverse_temperature * (q_target - v)).clamp(max=cfg.max_weight)
+
+
 def bc_log_prob(actor: GaussianActor, state: torch.Tensor, image: Optional[torch.Tensor],
                 action: torch.Tensor) -> torch.Tensor:
     """``log pi(a | s)`` of demonstrated actions under the tanh-squashed Gaussian."""
@@ -204,7 +209,7 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
             with torch.no_grad():
                 for tp, sp in zip(critic_target.parameters(), critic.parameters()):
                     tp.lerp_(sp, cfg.tau)
-                weight = torch.exp(cfg.inverse_temperature * (q_target - v.detach())).clamp(max=cfg.max_weight)
+                weight = awr_weight(q_target, v.detach(), cfg)
             actor_loss = -(weight * logp).mean()
             row = {"value_loss": float(value_loss.detach()), "critic_loss": float(critic_loss.detach()),
                    "v": float(v.detach().mean()),
@@ -222,8 +227,7 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
     with torch.no_grad():
         if cfg.algo == "iql":
             s, img = held_out["state"], held_out.get("image")
-            adv = critic_target(s, img, held_out["action"]).min(0).values - value(s, img)
-            val_weight = torch.exp(cfg.inverse_temperature * adv).clamp(max=cfg.max_weight)
+            val_weight = awr_weight(critic_target(s, img, held_out["action"]).min(0).values, value(s, img), cfg)
         else:
             val_weight = torch.ones(len(held_out["action"]))
     scratch = copy.deepcopy(actor)
