@@ -1,6 +1,6 @@
 """The rl stages of a pipeline on the local backend and on a local Ray instance, side by side.
 
-  python benchmarks/bench_pipeline_backends.py --from runs/maze_baselines   # ~1.5 hours on 2 cores
+  python benchmarks/bench_pipeline_backends.py --from runs/maze_baselines   # ~2.5 hours on 2 cores
 
 Each backend gets a fresh folder (OUT/local, OUT/ray) holding a copy of the upstream stages of a
 finished pipeline (``--from``: its data, novelty model, labels and skill models, with their
