@@ -5,10 +5,11 @@ novelty measure, which segmentation rule, which percentile), how the *skill mode
 and length H), and how a skill *ends at run time* (its termination head, its fixed length, or the
 novelty module on the transition just taken). Flat methods have no skill model; they say what they
 add to SAC (an intrinsic reward). Every method runs the same code: the pipeline plans its label,
-skill and rl stages from the entry (methods that share a stage, e.g. ``nbdi`` and
-``nbdi-notermdistr`` sharing their skill model, run it once), and ``nbdi rl`` reads the entry to
-build its agent. A new method is a new entry here (plus, for a new kind of labels or run-time
-termination, the code that computes it in its stage).
+skill and rl stages from the entry (methods that share a stage run it once: ``nbdi``,
+``sac-novelty`` and ``nbdi-notermdistr`` NBDI's labels, ``nbdi-notermdistr`` and ``spirl-fixed-30``
+their skill model), and ``nbdi rl`` reads the entry to build its agent. A new method is a new entry
+here (plus, for a new kind of labels or run-time termination, the code that computes it in its
+stage).
 
 The entries are the paper's methods, baselines and ablations (section 5 and the appendix):
 
@@ -19,8 +20,9 @@ The entries are the paper's methods, baselines and ablations (section 5 and the 
 * ``nbdi`` (chi(s, a), threshold rule, the pipeline's percentile, termination head), and its
   ablations ``nbdi-state`` (chi(s)), ``nbdi-action`` (chi(a|s) = chi(s, a) / chi(s)),
   ``nbdi-cumsum`` (cumulative-sum rule), ``nbdi-pP`` (percentile P in 90, 95, 97, 99) and
-  ``nbdi-notermdistr`` (the skills of ``nbdi`` with their head ignored: the novelty module ends a
-  skill at run time);
+  ``nbdi-notermdistr`` (skills learnt without termination, SPiRL's model at NBDI's H = 30: the
+  novelty module ends a skill at run time, so the skill space was not learnt with terminated skills,
+  which is what the paper's ablation removes);
 * ``relative-novelty`` (decision points from Simsek & Barto's relative novelty of chi(s) along each
   demonstration).
 """
@@ -29,6 +31,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Optional
+
+from .defaults import MAX_SKILL_LENGTH
 
 AGENTS = ("flat", "skills")
 TERMINATIONS = ("head", "horizon", "novelty")
@@ -66,6 +70,9 @@ class Method:
         if self.termination not in TERMINATIONS:
             raise ValueError(f"method {self.name}: termination must be one of {TERMINATIONS}, "
                              f"got '{self.termination}'")
+        if self.agent == "skills" and self.termination == "head" and self.skill_mode != "nbdi":
+            raise ValueError(f"method {self.name}: termination 'head' needs nbdi-mode skills (a {self.skill_mode} "
+                             "model has no termination head); use horizon or novelty")
 
     @property
     def uses_skills(self) -> bool:
@@ -100,9 +107,9 @@ def _entries() -> list[Method]:
                "chi(s, a) / chi(s)", "NBDI (conditional action novelty)", measure="conditional_action"),
         Method("nbdi-cumsum", "NBDI whose skills end once their cumulative novelty reaches the threshold",
                "NBDI-CumulativeSum", segmentation="cumsum"),
-        Method("nbdi-notermdistr", "NBDI's skills with the termination head ignored: a skill ends when the "
-               "novelty module scores the transition just taken at or above the threshold", "NBDI-NoTermDistr",
-               termination="novelty"),
+        Method("nbdi-notermdistr", "skills learnt without termination (SPiRL's model at NBDI's H): a skill ends "
+               "when the novelty module scores the transition just taken at or above the threshold, else at H",
+               "NBDI-NoTermDistr", skill_mode="spirl", skill_length=MAX_SKILL_LENGTH, termination="novelty"),
         Method("relative-novelty", "decision points where Simsek & Barto's relative novelty of chi(s) along a "
                "demonstration reaches the percentile", "Relative novelty", measure="relative_state"),
     ]

@@ -8,7 +8,7 @@ import pytest
 import torch
 from test_rl import CounterEnv, scripted_executor
 
-from nbdi.methods import METHODS, get_method
+from nbdi.methods import METHODS, Method, get_method
 from nbdi.rl.collector import EnvBatch, SMDPCollector, TransitionNovelty
 
 
@@ -18,10 +18,14 @@ def test_registry_entries_name_what_the_stages_compute():
     for m in METHODS.values():
         assert m.measure in MEASURES and m.segmentation in SEGMENTATIONS, m.name
         assert m.uses_skills == (m.skill_mode in ("nbdi", "spirl")), m.name
-        # a fixed-length method never reads a termination head; only nbdi-mode skills have one
-        assert (m.termination == "horizon") == (m.uses_skills and m.skill_mode == "spirl"), m.name
+        # only nbdi-mode skills have a termination head; spirl-mode ones end at H, or by the novelty module
+        if m.uses_skills:
+            assert m.termination in (("horizon", "novelty") if m.skill_mode == "spirl" else ("head", "horizon")), \
+                m.name
     assert get_method("spirl-fixed-25").skill_length == 25 and get_method("nbdi-p99").percentile == 99.0
     assert get_method("nbdi-notermdistr").uses_novelty_at_run_time and get_method("sac-novelty").intrinsic_novelty
+    with pytest.raises(ValueError, match="method x: termination 'head' needs nbdi-mode skills"):
+        Method("x", "spirl skills ended by a head they do not have", skill_mode="spirl")
     with pytest.raises(ValueError, match="unknown method 'nbdi-typo'; known: sac, sac-novelty"):
         get_method("nbdi-typo")
 
@@ -36,14 +40,17 @@ def test_pipeline_plans_each_method_and_shares_equal_stages(tmp_path):
     stages = {st.name: st for st in plan(cfg)}
     # nbdi, nbdi-p97 (= the pipeline's percentile), notermdistr and sac-novelty share NBDI's labels
     assert sorted(n for n in stages if n.startswith("label")) == ["label", "label_p95", "label_state"]
+    # notermdistr: SPiRL's model at H = 30, learnt without termination
     assert sorted(n for n in stages if n.startswith("skills")) == [
-        "skills_nbdi", "skills_nbdi_p95", "skills_nbdi_state", "skills_spirl", "skills_spirl_h20"]
+        "skills_nbdi", "skills_nbdi_p95", "skills_nbdi_state", "skills_spirl", "skills_spirl_h20", "skills_spirl_h30"]
     assert "--measure" in stages["label_state"].argv and stages["label_p95"].argv[
         stages["label_p95"].argv.index("--percentile") + 1] == "95.0"
     assert stages["skills_spirl_h20"].config["max_skill_length"] == 20
     assert "max_skill_length" not in (stages["skills_spirl"].config or {})
     rl = {n.split("_maze")[0][3:]: st for n, st in stages.items() if n.startswith("rl_")}
-    assert rl["nbdi-notermdistr"].argv[rl["nbdi-notermdistr"].argv.index("--skills") + 1].endswith("skills_nbdi")
+    assert rl["nbdi-notermdistr"].argv[rl["nbdi-notermdistr"].argv.index("--skills") + 1].endswith("skills_spirl_h30")
+    assert stages["skills_spirl_h30"].config["max_skill_length"] == 30 and "--labels" not in stages[
+        "skills_spirl_h30"].argv
     for m in ("nbdi-notermdistr", "sac-novelty"):
         argv = rl[m].argv
         assert argv[argv.index("--labels") + 1].endswith("novelty/labels.h5") and "label" in rl[m].deps

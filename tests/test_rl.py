@@ -324,14 +324,19 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     assert np.isfinite(float(rows["nbdi"][-1]["divergence"]))  # the KL to the prior was optimised
     again = run_pipeline(cfg, echo=lambda m: None)
     assert again["ran"] == {} and len(again["reused"]) == 8
-    # methods on NBDI's labels and skills add their rl stages only: the novelty module while acting
-    # (nbdi-notermdistr: it ends the skills; sac-novelty: an intrinsic reward)
+    # methods on NBDI's labels add their rl stages, and nbdi-notermdistr its skills learnt without
+    # termination (SPiRL's at H = 30); the novelty module while acting (nbdi-notermdistr: it ends the
+    # skills; sac-novelty: an intrinsic reward)
     cfg.methods = ["nbdi", "spirl", "sac", "nbdi-notermdistr", "sac-novelty"]
     more = run_pipeline(cfg, echo=lambda m: None)
-    assert set(more["ran"]) == {"rl_nbdi-notermdistr_mazerandom_v0_s0", "rl_sac-novelty_mazerandom_v0_s0"}
+    assert set(more["ran"]) == {"skills_spirl_h30", "rl_nbdi-notermdistr_mazerandom_v0_s0",
+                                "rl_sac-novelty_mazerandom_v0_s0"}
     for m in ("nbdi-notermdistr", "sac-novelty"):
         r = read_metrics(tmp_path / "p" / "rl" / f"{m}_mazerandom_v0_s0")
         assert int(r[-1]["env_steps"]) == 1200 and np.isfinite(float(r[-1]["eval_return"])), m
+    notermdistr_k = [float(r["skill_len_mean"]) for r in read_metrics(
+        tmp_path / "p" / "rl" / "nbdi-notermdistr_mazerandom_v0_s0") if r["skill_len_mean"] not in ("", "nan")]
+    assert notermdistr_k and all(1 <= k <= 30 for k in notermdistr_k)  # SPiRL's skills at H = 30
     # a changed stage config re-plans the stages it reaches only (rl_sac: the flat methods)
     cfg.rl_sac = {"updates_per_choice": 0.5}
     plan = run_pipeline(cfg, dry_run=True, echo=lambda m: None)

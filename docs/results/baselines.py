@@ -121,8 +121,9 @@ def labels_and_skills(root: Path) -> None:
             cells += [" / ".join(f"{model[f'val_termination_{k}']:.2f}" for k in ("precision", "recall", "f1")),
                       f"{model['val_action_mse']:.3f}"]
         print(f"| {spec.label} | " + " | ".join(cells) + " |")
-    print("\nNBDI-NoTermDistr uses NBDI's labels and skill model (its head ignored at run time); the "
-          "cumulative-sum threshold is the sum at which that rule makes as many skills as NBDI's labels.\n")
+    print("\nNBDI-NoTermDistr has no labels of its own: its skills are SPiRL's at H = 30 (learnt without "
+          "termination), ended at run time by the novelty module at NBDI's labels' threshold. The cumulative-sum "
+          "threshold is the sum at which that rule makes as many skills as NBDI's labels.\n")
 
 
 def _near(x: np.ndarray, y: np.ndarray, window: int) -> float:
