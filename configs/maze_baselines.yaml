@@ -3,12 +3,15 @@
 # training budgets of configs/maze_results.yaml.
 #   nbdi pipeline configs/maze_baselines.yaml --dry-run   # the stages, shared ones once
 #   nbdi pipeline configs/maze_baselines.yaml             # resumable: rerun the same command after a stop
-# Budget: the main comparisons (flat baselines, terminating criteria, relative novelty, SPiRL) at
-# 300k env steps, as the 300k sections of docs/results/maze.md; the threshold and fixed-length
-# sweeps at 100k. Each 300k image agent takes 20-30 minutes of this 2-core machine with two side by
-# side, so the whole grid at 300k would take ~20 hours; at this split ~15 hours: 12 methods x 3
-# seeds x ~25 min plus 6 x 3 x ~8 min, plus ~1 hour of data, novelty (28 min), 10 skill models and
-# the 2 offline policies. NBDI's 97th percentile is the nbdi runs (read at 100k for the sweep).
+# Budget: the main comparisons (flat baselines, terminating criteria, relative novelty,
+# NoTermDistr, cumulative sum, SPiRL) at 300k env steps, as the 300k sections of docs/results/maze.md;
+# the threshold and fixed-length sweeps at 100k. Measured on this 2-core machine, two agents side by
+# side: per 100k env steps ~23 min for a flat agent (one image-SAC update per lock-step of the 8
+# environments), ~18 min for SPiRL, ~7 min for NBDI (fewer, longer skills: fewer updates). The main
+# grid is ~11.5 hours (4 flat x 3 seeds x ~70 min, SPiRL 3 x ~55, 6 NBDI-like x 3 x ~21, halved by
+# the two slots), the sweeps ~1.3 hours, the data, novelty module (~28 min), 12 skill models
+# (~8 min each) and 2 offline policies ~1.2 hours: ~14 hours in all. NBDI's 97th percentile is the
+# nbdi runs (read at 100k for the sweep).
 out: runs/maze_baselines
 collect:
   episodes: 200
