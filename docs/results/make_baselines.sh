@@ -1,14 +1,17 @@
 #!/bin/sh
-# Regenerates docs/results/baselines_maze40.md, baselines_kitchenmkbl.md and the baselines_*.png
-# curves (docs/results/baselines.md reads them): every baseline and ablation of the method registry
-# on the 40x40 maze (configs/maze_baselines.yaml: 17 methods x 3 seeds, ~15 hours of this 2-core
-# machine) and the paper's kitchen subset (configs/kitchen_baselines.yaml, reusing the stages of
-# docs/results/kitchen.md: ~14 more agents x 3 seeds). Run from the repository root; both pipelines
-# resume where they stopped (rerun this script); the tables cover the runs finished so far.
+# Regenerates docs/results/baselines_maze40.md, baselines_maze40_run_time_novelty.md,
+# baselines_kitchenmkbl.md and the baselines_*.png curves (docs/results/baselines.md reads them):
+# every baseline and ablation of the method registry on the 40x40 maze (configs/maze_baselines.yaml:
+# 17 methods x 3 seeds, ~14 hours of this 2-core machine) and the paper's kitchen subset
+# (configs/kitchen_baselines.yaml, reusing the stages of docs/results/kitchen.md: ~14 more agents x 3
+# seeds). Run from the repository root; both pipelines resume where they stopped (rerun this
+# script); the tables cover the runs finished so far.
 set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 PY=${PY:-.venv/bin/python}
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/maze_baselines.yaml
 $PY docs/results/baselines.py runs/maze_baselines maze40 > docs/results/baselines_maze40.md
+$PY docs/results/maze_run_time_novelty.py runs/maze_baselines nbdi/Maze40-v0 8 \
+    > docs/results/baselines_maze40_run_time_novelty.md
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/kitchen_baselines.yaml
 $PY docs/results/baselines.py runs/kitchen_results kitchenmkbl > docs/results/baselines_kitchenmkbl.md
