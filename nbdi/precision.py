@@ -52,3 +52,21 @@ def flush_denormals(on: bool = True) -> bool:
     import torch
 
     return bool(torch.set_flush_denormal(on))
+
+
+@functools.lru_cache(maxsize=1)
+def bf16_lstm_runs() -> bool:
+    """Whether this CPU's oneDNN runs an LSTM under bfloat16 autocast (the skill model's encoder).
+
+    On CPUs without AVX-512 (AVX2 only) oneDNN cannot create the bf16 LSTM primitive at all
+    ("could not create a primitive descriptor"), so ``precision: bf16`` cannot fit a skill model
+    there; checked once, on a 1-step LSTM."""
+    import torch
+
+    try:
+        lstm = torch.nn.LSTM(4, 4, batch_first=True)
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+            lstm(torch.zeros(1, 2, 4))
+    except RuntimeError:
+        return False
+    return True

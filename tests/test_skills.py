@@ -12,6 +12,7 @@ from nbdi.data import TrajectoryDataset, save_dataset
 from nbdi.nets import gaussian_kl
 from nbdi.novelty.io import write_labels
 from nbdi.novelty.labels import segment, summarise
+from nbdi.precision import bf16_lstm_runs
 from nbdi.runs import read_metrics
 from nbdi.skills.data import fixed_segments, nbdi_segments
 from nbdi.skills.model import SkillModel, SkillModelConfig
@@ -65,6 +66,10 @@ def test_termination_at_switches_and_action_reconstruction(primitives, precision
     # vector data: the kitchen preset, alpha = 5e-4; bf16 autocast must learn as well as fp32
     cfg = SkillFitConfig(data=str(data), labels=str(labels), epochs=5, steps_per_epoch=150,
                          model=SkillModelConfig(precision=precision))
+    if precision == "bf16" and not bf16_lstm_runs():  # an AVX2-only CPU: a clear error instead
+        with pytest.raises(ValueError, match="precision=bf16: this CPU's oneDNN cannot run the skill model's LSTM"):
+            fit_skills(cfg, root / f"nbdi_{precision}", progress=False)
+        pytest.skip("this CPU's oneDNN has no bf16 LSTM (no AVX-512)")
     s = fit_skills(cfg, root / f"nbdi_{precision}", progress=False)
     assert s["val_termination_f1"] >= 0.8
     # per-dimension MSE; the action noise alone is 0.0025, predicting from the state alone ~0.027
@@ -127,6 +132,8 @@ def _batch(lengths, h, state_dim=3, action_dim=2, seed=0, pad_value=0.0):
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_padding_never_changes_the_loss(precision):
+    if precision == "bf16" and not bf16_lstm_runs():
+        pytest.skip("this CPU's oneDNN has no bf16 LSTM (no AVX-512)")
     torch.manual_seed(0)
     model = SkillModel(SkillModelConfig(precision=precision), 3, 2, termination=True)
     short = _batch([3, 5, 2], 5)

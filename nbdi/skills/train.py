@@ -24,7 +24,7 @@ from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH, dataset_family
-from ..precision import resolve_precision
+from ..precision import bf16_lstm_runs, resolve_precision
 from ..seeding import derive_seed
 from .data import SkillData, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
@@ -187,6 +187,9 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     if model_cfg.alpha is None:  # a value the user set is kept, whatever the preset
         model_cfg.alpha = FAMILIES[preset].alpha if preset != "none" else DEFAULT_ALPHA
     model_cfg.precision = resolve_precision(model_cfg.precision)  # the run folder says which was used
+    if model_cfg.precision == "bf16" and not bf16_lstm_runs():
+        raise ValueError("precision=bf16: this CPU's oneDNN cannot run the skill model's LSTM in bfloat16 (it needs "
+                         "AVX-512); use precision=fp32 or auto")
     obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
     if obs_kind not in ("state", "both"):
         raise ValueError(f"obs must be state, both or auto, got '{cfg.obs}'")
