@@ -70,7 +70,7 @@ class Method:
         if self.termination not in TERMINATIONS:
             raise ValueError(f"method {self.name}: termination must be one of {TERMINATIONS}, "
                              f"got '{self.termination}'")
-        if self.agent == "skills" and self.termination == "head" and self.skill_mode != "nbdi":
+        if self.uses_skills and self.termination == "head" and self.skill_mode != "nbdi":
             raise ValueError(f"method {self.name}: termination 'head' needs nbdi-mode skills (a {self.skill_mode} "
                              "model has no termination head); use horizon or novelty")
 

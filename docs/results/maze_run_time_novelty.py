@@ -61,7 +61,8 @@ def _skill_rows(root: Path) -> list[str]:
     for run in sorted((root / "rl").glob("nbdi-notermdistr_*_s*")):
         with open(run / "metrics.csv", newline="") as f:
             log = [r for r in csv.DictReader(f) if r["skill_len_mean"] not in ("", "nan")]
-        for r, when in zip((log[:1] + log[-1:]) if len(log) > 1 else log, ("before any update", "last")):
+        picks = [(log[0], "before any update")] + ([(log[-1], "last")] if len(log) > 1 else []) if log else []
+        for r, when in picks:
             rows.append(f"| {run.name} | {int(float(r['env_steps'])):,} ({when}) | {float(r['skill_len_mean']):.1f} "
                         f"| {float(r['skill_len_1_5']):.0%} | {float(r['skill_len_30_30']):.0%} |")
     return rows
