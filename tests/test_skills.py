@@ -548,3 +548,25 @@ def test_calibrate_command_finds_a_shrunk_decoder(primitives, tmp_path, capsys):
                    tmp_path / "c", progress=False)
     assert s["action_gain"] == pytest.approx(gains[0], abs=1e-4)  # the same fit as "a"
     assert LoadedSkills.load(tmp_path / "c").meta["action_gain"] == pytest.approx(gains[0], abs=1e-4)
+
+
+def test_resume_continues_exactly(primitives, tmp_path):
+    """A skill fit stopped after an epoch and resumed trains exactly as one that never stopped: the
+    same metrics every epoch and the same weights at the end (the optimiser, the batch sampler's and
+    the posterior noise's generators all travel in checkpoints/last.pt)."""
+    from nbdi.runs import read_metrics
+
+    data, labels, _ = primitives
+    common = dict(data=str(data), labels=str(labels), steps_per_epoch=20, max_skill_length=10, seed=3,
+                  model=SkillModelConfig(precision="fp32"))
+    fit_skills(SkillFitConfig(epochs=3, **common), tmp_path / "full", progress=False)
+    fit_skills(SkillFitConfig(epochs=1, **common), tmp_path / "part", progress=False)
+    fit_skills(SkillFitConfig(epochs=3, **common), tmp_path / "part", resume=True, progress=False)
+    full, part = read_metrics(tmp_path / "full"), read_metrics(tmp_path / "part")
+    assert [r["epoch"] for r in part] == ["1", "2", "3"]
+    for a, b in zip(full, part):
+        for k in ("train_loss", "val_loss", "val_termination_f1"):
+            assert a[k] == b[k], (a["epoch"], k, a[k], b[k])
+    theirs = dict(LoadedSkills.load(tmp_path / "part").model.named_parameters())
+    for name, p in LoadedSkills.load(tmp_path / "full").model.named_parameters():
+        assert torch.equal(p, theirs[name]), name
