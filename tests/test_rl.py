@@ -210,6 +210,33 @@ def test_evaluation_policy_mean_or_sample():
         Learner(RLConfig(env="Pendulum-v1", method="sac", steps=2, envs=1, eval_policy="best"))
 
 
+def test_sampled_evaluation_samples_the_termination_where_training_does(tmp_path):
+    """A head pinned at p = 0.38 never fires at p > 0.5: the mean policy runs 7 skills per 200-step
+    Pendulum episode (6 of H = 30, one of 20). With sample_termination the sampled evaluation draws
+    the end as training does (a skill of ~1 / 0.38 steps); without it, it thresholds as the mean's."""
+    from nbdi.rl.train import Learner, RLConfig
+    from tests.test_skills import _skill_run_for_pendulum
+
+    run = _skill_run_for_pendulum(tmp_path / "sk", float(np.log(0.38 / 0.62)))
+
+    def choices(sample_termination: bool, deterministic: bool) -> int:
+        learner = Learner(RLConfig(env="Pendulum-v1", method="nbdi", skills=str(run), steps=2, envs=1,
+                                   eval_episodes=2, sample_termination=sample_termination))
+        n = [0]
+        choose = learner.choose
+
+        def counting(idx, *a, **kw):
+            n[0] += len(idx)
+            return choose(idx, *a, **kw)
+
+        learner.choose = counting
+        learner._evaluate(deterministic=deterministic)
+        return n[0]
+
+    assert choices(False, True) == choices(True, True) == choices(False, False) == 14
+    assert 2 * 200 * 0.3 < choices(True, False) < 2 * 200 * 0.5
+
+
 def test_evaluation_both_trains_as_mean(tmp_path):
     """eval_policy both (the default): the mean policy's figures as with ``mean`` plus the sampled
     policy's on the same episodes, and training exactly as with ``mean`` (the sampled episodes

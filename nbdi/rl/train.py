@@ -347,9 +347,14 @@ class Learner:
                 **{k.replace("eval_", "eval_sample_"): v for k, v in sampled.items()}}
 
     def _evaluate(self, deterministic: bool) -> dict[str, float]:
+        # the sampled policy samples the termination too where training does (sample_termination);
+        # the mean policy ends a skill at p > 0.5. Its draws come from a generator of their own.
+        sample_end = self.cfg.sample_termination and not deterministic
         col = SMDPCollector(self.eval_envs, self.executor, horizon=self.horizon, gamma=self.sac.gamma,
                             choice_dim=self.collector.choice.shape[1], preprocess=self.preprocess,
-                            min_skill_length=self.collector.min_skill_length, novelty=self.eval_novelty)
+                            min_skill_length=self.collector.min_skill_length, novelty=self.eval_novelty,
+                            sample_termination=sample_end,
+                            rng=np.random.default_rng(derive_seed(self.cfg.seed, "eval-termination", self.env_steps)))
         col.reset(episode_offset=self.env_steps)  # a new set of episodes for every evaluation
         n = self.eval_envs.n
         done = np.zeros(n, bool)
