@@ -412,6 +412,16 @@ def test_demo_counts_goals_reached_from_metrics(tmp_path):
     assert (found["sac"]["train_reached"], found["sac"]["train_episodes"]) == (0, 8)
 
 
+def test_table_cell_is_the_student_t_interval():
+    """A results cell by hand: 0.1, 0.2, 0.3 -> mean 0.2, half-width t(0.975, 2) 0.1 / sqrt(3) =
+    4.303 x 0.0577 = 0.248; non-finite values are left out."""
+    from nbdi.experiments.report import ci_cell
+
+    assert ci_cell([0.1, 0.2, 0.3, float("nan")]) == "0.20 +- 0.25"
+    assert ci_cell([0.5]) == "0.50" and ci_cell([float("nan")]) == "-"
+    assert ci_cell([2.0, 4.0], ".1f") == "3.0 +- 12.7"
+
+
 def test_report_mean_and_confidence_interval(tmp_path):
     """Three seeds with known success curves: the table's mean and std, the curve's 95 % CI."""
     import csv

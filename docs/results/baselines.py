@@ -25,7 +25,7 @@ import numpy as np
 
 from nbdi.config import load_config
 from nbdi.experiments.pipeline import PipelineConfig, label_suffix, skills_name
-from nbdi.experiments.report import fresh_evaluations, headline_metric, load_run, plot_curves, t975
+from nbdi.experiments.report import ci_cell, fresh_evaluations, headline_metric, load_run, plot_curves
 from nbdi.methods import METHODS
 from nbdi.runs import metric_float
 
@@ -83,16 +83,6 @@ def run_figures(run: dict, metric: str) -> dict[str, float]:
             "sampled, 2nd half": np.nanmean(col(sampled)[late]) if sampled in rows[-1] else math.nan,
             "training, last 10 %": float(tr.mean()) if len(tr) else math.nan,
             "mean skill length": weighted("skill_len_mean"), "skills < H": weighted("skill_frac_short")}
-
-
-def ci_cell(x: list[float], fmt: str = ".2f") -> str:
-    a = np.array([v for v in x if np.isfinite(v)])
-    if not len(a):
-        return "-"
-    if len(a) == 1:
-        return f"{a[0]:{fmt}}"
-    half = t975(len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a))
-    return f"{a.mean():{fmt}} +- {half:{fmt}}"
 
 
 def labels_and_skills(root: Path) -> None:

@@ -45,6 +45,18 @@ def t975(dof: int) -> float:
     return 1.96
 
 
+def ci_cell(values: list[float], fmt: str = ".2f") -> str:
+    """``mean +- half-width`` of the 95 % Student t interval over the finite values (one value: itself;
+    none: ``-``), as the results tables write a cell."""
+    a = np.array([v for v in values if np.isfinite(v)], float)
+    if not len(a):
+        return "-"
+    if len(a) == 1:
+        return f"{a[0]:{fmt}}"
+    half = t975(len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a))
+    return f"{a.mean():{fmt}} +- {half:{fmt}}"
+
+
 def load_run(path: Path) -> dict:
     cfg_path = path / "config.yaml"
     if not cfg_path.exists() or not (path / "metrics.csv").exists():

@@ -1,0 +1,82 @@
+"""What each method's starting policy does on the downstream task before any update: the skill
+prior (skill methods: SAC's policy starts as a copy of it), the offline policy (bc-sac, iql-sac)
+or a fresh actor (flat SAC), evaluated as `nbdi rl` evaluates, with the grid's own settings.
+
+  python docs/results/maze_zero_shot.py configs/maze_baselines.yaml [EPISODES] \
+      > docs/results/baselines_maze40_zero_shot.md
+
+For every rl stage of the pipeline config whose inputs exist (skills, offline policy, novelty
+labels), runs `nbdi --threads 1 rl` with the stage's own arguments and config section, a budget of
+one lock-step of the environments (no update) and EPISODES evaluation episodes (default 32), into
+OUT_zero_shot/ (OUT: the config's out; a run that exists is reused). The seeds differ in their
+evaluation episodes and sampling noise only: the starting policy is the same for every seed.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from nbdi.config import load_config
+from nbdi.experiments.pipeline import PipelineConfig, plan
+from nbdi.experiments.report import ci_cell
+from nbdi.methods import METHODS
+from nbdi.runs import read_metrics
+
+
+def zero_shot_runs(cfg: PipelineConfig, episodes: int, nbdi: str) -> dict[str, list[tuple[int, dict]]]:
+    """``{method: [(seed, last metrics row), ...]}`` for the rl stages whose inputs exist."""
+    stages = plan(cfg)
+    by_name = {st.name: st for st in stages}
+    home = Path(f"{cfg.out}_zero_shot")
+    found: dict[str, list[tuple[int, dict]]] = {}
+    for st in stages:
+        if not st.short.startswith("rl_"):
+            continue
+        if not all(p.exists() for d in st.deps for p in by_name[d].outputs):
+            continue
+        argv = list(st.argv)
+        method, seed = argv[argv.index("--method") + 1], int(argv[argv.index("--seed") + 1])
+        run = home / Path(argv[argv.index("--out") + 1]).name
+        argv[argv.index("--out") + 1] = str(run)
+        if not (run / "metrics.csv").exists() or not read_metrics(run):
+            config = dict(st.config or {})
+            envs = int(config.get("envs", 8))
+            config.update(steps=envs, learning_starts=envs + 1, eval_episodes=episodes, checkpoint_interval=0)
+            path = home / "configs" / f"{run.name}.yaml"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(yaml.safe_dump(config, sort_keys=False))
+            print(f"zero-shot {run.name}", file=sys.stderr)
+            subprocess.run([nbdi, "--threads", "1", *argv, "--config", str(path), "--overwrite"], check=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        found.setdefault(method, []).append((seed, read_metrics(run)[-1]))
+    return found
+
+
+def main() -> None:
+    config = sys.argv[1] if len(sys.argv) > 1 else "configs/maze_baselines.yaml"
+    episodes = int(sys.argv[2]) if len(sys.argv) > 2 else 32
+    nbdi = str(Path(sys.executable).with_name("nbdi"))
+    cfg = load_config(PipelineConfig, config, [])
+    found = zero_shot_runs(cfg, episodes, nbdi)
+    env = cfg.envs[0]
+    print(f"## The starting policies on {env}, before any update\n")
+    print(f"`python docs/results/maze_zero_shot.py {config} {episodes}`: each method's policy at 0 env steps "
+          f"(skill methods: their skill prior; bc-sac / iql-sac: the offline policy; flat SAC: a fresh actor), "
+          f"{episodes} evaluation episodes per seed. Cells: success rate, mean +- 95 % CI over the seeds "
+          "(Student t), and the goals reached of all episodes.\n")
+    print("| method | seeds | mean choice | sampled | goals reached (mean choice / sampled) |")
+    print("|---|---|---|---|---|")
+    for m, runs in found.items():
+        mean = [float(r["eval_success"]) for _, r in runs]
+        sampled = [float(r["eval_sample_success"]) for _, r in runs]
+        n = episodes * len(runs)
+        print(f"| {METHODS[m].label} | {len(runs)} | {ci_cell(mean)} | {ci_cell(sampled)} | "
+              f"{round(sum(mean) * episodes)} / {round(sum(sampled) * episodes)} of {n} |")
+
+
+if __name__ == "__main__":
+    main()
