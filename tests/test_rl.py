@@ -384,6 +384,9 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     walls = np.array([list(r) for r in res["layout"]]) == "#"
     assert res["visits"][walls].sum() == 0 and res["terminations"][walls].sum() == 0
     assert res["terminations"].sum() > 0
+    # progress: in [0, 1] per episode, 1 for an episode that reached the goal, at least the success rate
+    prog = np.array(res["episode_progress"])
+    assert len(prog) == 4 and ((prog >= 0) & (prog <= 1)).all() and res["progress"] >= res["success"]
 
 
 def test_demo_counts_goals_reached_from_metrics(tmp_path):

@@ -3,7 +3,9 @@
 trajectories of each run's final policy.
 
 "Terminations" are the cells where a skill ended before the episode did: by the termination
-head (NBDI) or at the horizon H (SPiRL, and NBDI skills that ran the full H).
+head (NBDI) or at the horizon H (SPiRL, and NBDI skills that ran the full H). "Progress" is each
+episode's share of the start's path distance to the goal that its closest cell covered (1 at the
+goal), a graded reading of runs whose success is all zeros.
 """
 
 from __future__ import annotations
@@ -46,6 +48,11 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
     finished = np.zeros(envs, int)
     per_env = -(-episodes // envs)
     counted: list[float] = []  # success of each counted episode
+    # progress of each counted episode: the share of the start's path distance to the goal (in
+    # cells) that its closest cell covered, 1 at the goal: a graded reading where few episodes succeed
+    progress: list[float] = []
+    start_d, best_d = np.full(envs, -1.0), np.full(envs, np.inf)
+    to_goal: list = [None] * envs  # each env's distances to its episode's goal (a random goal changes)
 
     def cells(xy):
         uv = xy_to_uv(xy, layout)
@@ -58,13 +65,22 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
         active = finished < per_env
         r, c = cells(batch.state[:, :2])
         np.add.at(visits, (r[active], c[active]), 1)
+        for i in np.flatnonzero(start_d < 0):  # the first step of an episode: its start and goal
+            env = batch.envs[i].unwrapped
+            to_goal[i] = env.distances_from(tuple(env.goal_rc))
+            start_d[i] = to_goal[i][r[i] * w + c[i]]
+        d = np.array([to_goal[i][r[i] * w + c[i]] for i in range(envs)], float)
+        best_d = np.minimum(best_d, np.where(d >= 0, d, np.inf))
         n_before = len(col.stats.returns)
         tr = col.step()
         just_ended = col.stats.envs[n_before:]
         for j, i in enumerate(just_ended):  # only the episodes of environments still under their quota
             if active[i]:
                 finished[i] += 1
-                counted.append(col.stats.successes[n_before + j])
+                success = col.stats.successes[n_before + j]
+                counted.append(success)
+                progress.append(1.0 if success > 0 or start_d[i] <= 0 else 1.0 - best_d[i] / start_d[i])
+            start_d[i], best_d[i] = -1.0, np.inf
         # skills that ended while the episode went on (an env whose episode just ended was reset,
         # so its batch.state is a new start): the state after the skill's last action
         ended_episode = np.isin(tr["env"], just_ended)
@@ -78,7 +94,9 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
     learner.envs.close()
     learner.eval_envs.close()
     return {"run": str(run), "method": cfg.method, "env": cfg.env, "episodes": int(finished.sum()),
-            "success": float(np.nanmean(succ)) if len(succ) else float("nan"), "layout": list(layout.rows),
+            "success": float(np.nanmean(succ)) if len(succ) else float("nan"),
+            "progress": float(np.mean(progress)) if progress else float("nan"), "episode_progress": progress,
+            "layout": list(layout.rows),
             "start": list(base.fixed_start) if base.fixed_start else None,
             "goal": list(base.fixed_goal) if base.fixed_goal else None, "visits": visits, "terminations": ends}
 
@@ -110,7 +128,7 @@ def draw_behaviour(results: list[dict], path: str | Path) -> Path:
             ax.set_xticks([])
             ax.set_yticks([])
             ax.set_title(f"{res['method'].upper()} {key} (log count), {res['episodes']} episodes, "
-                         f"success {res['success']:.2f}", fontsize=8)
+                         f"success {res['success']:.2f}, progress {res['progress']:.2f}", fontsize=8)
     return save_figure(fig, path)
 
 
@@ -141,8 +159,8 @@ def cmd_behaviour(args: argparse.Namespace) -> int:
          "visits": r["visits"].astype(int).tolist(), "terminations": r["terminations"].astype(int).tolist()}
         for r in results])
     for r in results:
-        print(f"{r['run']}: {r['method']}, {r['episodes']} episodes, success {r['success']:.2f}, "
-              f"{int(r['terminations'].sum())} skill ends")
+        print(f"{r['run']}: {r['method']}, {r['episodes']} episodes, success {r['success']:.2f}, progress "
+              f"{r['progress']:.2f}, {int(r['terminations'].sum())} skill ends")
     print(f"wrote {png}", file=sys.stderr)
     return 0
 
