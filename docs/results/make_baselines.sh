@@ -1,6 +1,6 @@
 #!/bin/sh
 # Regenerates docs/results/baselines_maze40.md, baselines_maze40_run_time_novelty.md,
-# baselines_maze40_zero_shot.md, baselines_maze40_progress.md,
+# baselines_maze40_zero_shot.md, baselines_maze40_progress.md, baselines_maze40_behaviour.png,
 # baselines_kitchenmkbl.md and the baselines_*.png curves (docs/results/baselines.md reads them):
 # every baseline and ablation of the method registry on the 40x40 maze (configs/maze_baselines.yaml:
 # 17 methods x 3 seeds, ~14 hours of this 2-core machine) and the paper's kitchen subset
@@ -16,5 +16,9 @@ $PY docs/results/maze_run_time_novelty.py runs/maze_baselines nbdi/Maze40-v0 8 \
     > docs/results/baselines_maze40_run_time_novelty.md
 $PY docs/results/maze_zero_shot.py configs/maze_baselines.yaml 32 > docs/results/baselines_maze40_zero_shot.md
 $PY docs/results/maze_progress.py runs/maze_baselines 32 > docs/results/baselines_maze40_progress.md
+R=runs/maze_baselines/rl
+$NBDI --threads 1 behaviour $R/sac_maze40_v0_s0 $R/sac-novelty_maze40_v0_s0 $R/bc-sac_maze40_v0_s0 \
+    $R/nbdi_maze40_v0_s0 --episodes 16 --envs 8 --out runs/maze_baselines_behaviour
+cp runs/maze_baselines_behaviour/behaviour.png docs/results/baselines_maze40_behaviour.png
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/kitchen_baselines.yaml
 $PY docs/results/baselines.py runs/kitchen_results kitchenmkbl > docs/results/baselines_kitchenmkbl.md

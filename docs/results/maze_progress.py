@@ -8,7 +8,7 @@ starting policy (the zero-shot runs of maze_zero_shot.py), read by `nbdi behavio
 Progress of an episode: the share of the start's path distance to the goal (in maze cells) that
 its closest cell covered, 1 at the goal. Final policies: EPISODES episodes (default 32) per seed,
 mean +- 95 % CI over the seeds (Student t). Starting policies: 3 x EPISODES episodes of seed 0's
-(every seed starts from the same policy).
+(every seed starts from the same policy). Each run's figures are kept in RUN/progress_N.json.
 """
 
 from __future__ import annotations
@@ -37,6 +37,22 @@ def finished_runs(folder: Path) -> dict[str, list[Path]]:
     return found
 
 
+def behaviour(run: Path, episodes: int) -> dict:
+    """sample_behaviour's success and progress of ``run``, kept in RUN/progress_EPISODES.json (the
+    sampler is seeded: a rerun of the table samples only the runs finished since)."""
+    import json
+
+    from nbdi.io import write_json_atomic
+
+    cache = run / f"progress_{episodes}.json"
+    if cache.exists():
+        return json.loads(cache.read_text())
+    res = sample_behaviour(run, episodes=episodes, envs=8)
+    out = {"success": res["success"], "progress": res["progress"], "episode_progress": res["episode_progress"]}
+    write_json_atomic(cache, out)
+    return out
+
+
 def main() -> None:
     root = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/maze_baselines")
     episodes = int(sys.argv[2]) if len(sys.argv) > 2 else 32
@@ -55,11 +71,11 @@ def main() -> None:
             continue
         cells = ["-", "-"]
         if m in starting:
-            s = sample_behaviour(starting[m][0], episodes=3 * episodes, envs=8)
+            s = behaviour(starting[m][0], 3 * episodes)
             cells = [f"{s['success']:.2f}", f"{s['progress']:.2f}"]
         final = ["0", "-", "-"]
         if m in trained:
-            res = [sample_behaviour(r, episodes=episodes, envs=8) for r in trained[m]]
+            res = [behaviour(r, episodes) for r in trained[m]]
             steps = {int(float(read_metrics(r)[-1]["env_steps"])) for r in trained[m]}
             final = [f"{len(res)} ({'/'.join(f'{k // 1000}k' for k in sorted(steps))})",
                      ci_cell([r["success"] for r in res]), ci_cell([r["progress"] for r in res])]
