@@ -387,6 +387,8 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     # progress: in [0, 1] per episode, 1 for an episode that reached the goal, at least the success rate
     prog = np.array(res["episode_progress"])
     assert len(prog) == 4 and ((prog >= 0) & (prog <= 1)).all() and res["progress"] >= res["success"]
+    again = sample_behaviour(tmp_path / "p" / "rl" / "nbdi_mazerandom_v0_s0", episodes=4, envs=2)
+    assert again["episode_progress"] == res["episode_progress"] and (again["visits"] == res["visits"]).all()
 
 
 def test_demo_counts_goals_reached_from_metrics(tmp_path):

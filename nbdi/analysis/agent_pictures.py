@@ -18,6 +18,16 @@ import numpy as np
 
 
 def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed: int = 12345) -> dict:
+    """Visits, skill ends, success and progress of ``episodes`` sampled episodes of ``run``'s final
+    policy; ``seed`` fixes the episodes and the policy's samples (the same call, the same answer)."""
+    import torch
+
+    with torch.random.fork_rng(devices=[]):  # the caller's torch stream is left as it was
+        torch.manual_seed(seed)
+        return _sample_behaviour(Path(run), episodes, envs, seed)
+
+
+def _sample_behaviour(run: Path, episodes: int, envs: int, seed: int) -> dict:
     import torch
 
     from ..config import load_config
@@ -25,7 +35,6 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
     from ..rl.collector import EnvBatch, SMDPCollector
     from ..rl.train import Learner, RLConfig, make_env_fn
 
-    run = Path(run)
     cfg = load_config(RLConfig, run / "config.yaml")
     policy = run / "checkpoints" / "policy.pt"
     if not policy.exists():
