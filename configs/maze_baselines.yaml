@@ -4,14 +4,15 @@
 #   nbdi pipeline configs/maze_baselines.yaml --dry-run   # the stages, shared ones once
 #   nbdi pipeline configs/maze_baselines.yaml             # resumable: rerun the same command after a stop
 # Budget: the main comparisons (flat baselines, terminating criteria, relative novelty,
-# NoTermDistr, cumulative sum, SPiRL) at 300k env steps, as the 300k sections of docs/results/maze.md;
-# the threshold and fixed-length sweeps at 100k. Measured on this 2-core machine, two agents side by
-# side: per 100k env steps ~23 min for a flat agent (one image-SAC update per lock-step of the 8
-# environments), ~18 min for SPiRL, ~7 min for NBDI (fewer, longer skills: fewer updates). The main
-# grid is ~11.5 hours (4 flat x 3 seeds x ~70 min, SPiRL 3 x ~55, 6 NBDI-like x 3 x ~21, halved by
-# the two slots), the sweeps ~1.3 hours, the data, novelty module (~28 min), 12 skill models
-# (~8 min each) and 2 offline policies ~1.2 hours: ~14 hours in all. NBDI's 97th percentile is the
-# nbdi runs (read at 100k for the sweep).
+# cumulative sum, SPiRL) at 300k env steps, as the 300k sections of docs/results/maze.md;
+# NoTermDistr and the threshold and fixed-length sweeps at 100k. Measured on this 2-core machine,
+# two agents side by side: per 100k env steps ~23 min for a flat agent (one image-SAC update per
+# lock-step of the 8 environments), ~18 min for SPiRL, ~7 min for NBDI (fewer, longer skills:
+# fewer updates), ~60 min for NoTermDistr (short skills: many updates). The main grid is ~12
+# hours (4 flat x 3 seeds x ~70 min, SPiRL 3 x ~55, 5 NBDI-like x 3 x ~21, NoTermDistr 3 x ~60,
+# halved by the two slots), the sweeps ~1.3 hours, the data, novelty module (~28 min), 12 skill
+# models (~8 min each) and 2 offline policies ~1.2 hours: ~14.5 hours in all. NBDI's 97th
+# percentile is the nbdi runs (read at 100k for the sweep).
 out: runs/maze_baselines
 collect:
   episodes: 200
@@ -39,6 +40,10 @@ rl:
 rl_sac:
   updates_per_choice: 0.125      # flat methods: one update per lock-step of the 8 environments
 rl_methods:                      # the sweeps' smaller budget
+  # NoTermDistr too: the ICM ends its skills after 2.6-7.8 steps on average (docs/results/
+  # baselines.md), ~1,200 choices and as many updates per 5k env steps against NBDI's ~210, so
+  # 300k would take ~3 hours per seed here
+  nbdi-notermdistr: {steps: 100000}
   nbdi-p90: {steps: 100000}
   nbdi-p95: {steps: 100000}
   nbdi-p99: {steps: 100000}
