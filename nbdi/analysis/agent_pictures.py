@@ -136,7 +136,7 @@ def draw_behaviour(results: list[dict], path: str | Path) -> Path:
                 ax.plot(res["goal"][1], res["goal"][0], "*", color="tab:red", ms=12)
             ax.set_xticks([])
             ax.set_yticks([])
-            ax.set_title(f"{res['method'].upper()} {key} (log count), {res['episodes']} episodes, "
+            ax.set_title(f"{res['method'].upper()} {key} (log count)\n{res['episodes']} episodes, "
                          f"success {res['success']:.2f}, progress {res['progress']:.2f}", fontsize=8)
     return save_figure(fig, path)
 
