@@ -23,23 +23,24 @@ import yaml
 from nbdi.config import load_config
 from nbdi.experiments.pipeline import PipelineConfig, plan
 from nbdi.experiments.report import ci_cell
+from nbdi.io import write_text_atomic
 from nbdi.methods import METHODS
 from nbdi.runs import read_metrics
 
 
-def zero_shot_runs(cfg: PipelineConfig, episodes: int, nbdi: str) -> dict[str, list[tuple[int, dict]]]:
-    """``{method: [(seed, last metrics row), ...]}`` for the rl stages whose inputs exist."""
+def zero_shot_runs(cfg: PipelineConfig, episodes: int, nbdi: str) -> dict[str, list[dict]]:
+    """``{method: [last metrics row of each seed, ...]}`` for the rl stages whose inputs exist."""
     stages = plan(cfg)
     by_name = {st.name: st for st in stages}
     home = Path(f"{cfg.out}_zero_shot")
-    found: dict[str, list[tuple[int, dict]]] = {}
+    found: dict[str, list[dict]] = {}
     for st in stages:
         if not st.short.startswith("rl_"):
             continue
         if not all(p.exists() for d in st.deps for p in by_name[d].outputs):
             continue
         argv = list(st.argv)
-        method, seed = argv[argv.index("--method") + 1], int(argv[argv.index("--seed") + 1])
+        method = argv[argv.index("--method") + 1]
         run = home / Path(argv[argv.index("--out") + 1]).name
         argv[argv.index("--out") + 1] = str(run)
         if not (run / "metrics.csv").exists() or not read_metrics(run):
@@ -47,12 +48,11 @@ def zero_shot_runs(cfg: PipelineConfig, episodes: int, nbdi: str) -> dict[str, l
             envs = int(config.get("envs", 8))
             config.update(steps=envs, learning_starts=envs + 1, eval_episodes=episodes, checkpoint_interval=0)
             path = home / "configs" / f"{run.name}.yaml"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(yaml.safe_dump(config, sort_keys=False))
+            write_text_atomic(path, yaml.safe_dump(config, sort_keys=False))
             print(f"zero-shot {run.name}", file=sys.stderr)
             subprocess.run([nbdi, "--threads", "1", *argv, "--config", str(path), "--overwrite"], check=True,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        found.setdefault(method, []).append((seed, read_metrics(run)[-1]))
+        found.setdefault(method, []).append(read_metrics(run)[-1])
     return found
 
 
@@ -71,8 +71,8 @@ def main() -> None:
     print("| method | seeds | mean choice | sampled | goals reached (mean choice / sampled) |")
     print("|---|---|---|---|---|")
     for m, runs in found.items():
-        mean = [float(r["eval_success"]) for _, r in runs]
-        sampled = [float(r["eval_sample_success"]) for _, r in runs]
+        mean = [float(r["eval_success"]) for r in runs]
+        sampled = [float(r["eval_sample_success"]) for r in runs]
         n = episodes * len(runs)
         print(f"| {METHODS[m].label} | {len(runs)} | {ci_cell(mean)} | {ci_cell(sampled)} | "
               f"{round(sum(mean) * episodes)} / {round(sum(sampled) * episodes)} of {n} |")

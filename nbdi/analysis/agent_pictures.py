@@ -61,7 +61,8 @@ def _sample_behaviour(run: Path, episodes: int, envs: int, seed: int) -> dict:
     # cells) that its closest cell covered, 1 at the goal: a graded reading where few episodes succeed
     progress: list[float] = []
     start_d, best_d = np.full(envs, -1.0), np.full(envs, np.inf)
-    to_goal: list = [None] * envs  # each env's distances to its episode's goal (a random goal changes)
+    to_goal = np.zeros((envs, h * w))  # each env's distances to its episode's goal (a random goal changes)
+    rows = np.arange(envs)
 
     def cells(xy):
         uv = xy_to_uv(xy, layout)
@@ -77,8 +78,8 @@ def _sample_behaviour(run: Path, episodes: int, envs: int, seed: int) -> dict:
         for i in np.flatnonzero(start_d < 0):  # the first step of an episode: its start and goal
             env = batch.envs[i].unwrapped
             to_goal[i] = env.distances_from(tuple(env.goal_rc))
-            start_d[i] = to_goal[i][r[i] * w + c[i]]
-        d = np.array([to_goal[i][r[i] * w + c[i]] for i in range(envs)], float)
+            start_d[i] = to_goal[i, r[i] * w + c[i]]
+        d = to_goal[rows, r * w + c]
         best_d = np.minimum(best_d, np.where(d >= 0, d, np.inf))
         n_before = len(col.stats.returns)
         tr = col.step()
