@@ -27,7 +27,7 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/nbdi demo --out runs/demo
 
 test: $(TEST_STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest
+	MPLBACKEND=Agg $(PY) -m pytest --durations=15
 
 # ruff: pycodestyle, pyflakes, import order, bugbear (config in pyproject.toml)
 lint: $(STAMP)

@@ -54,7 +54,8 @@ def test_iql_prefers_the_action_that_ends_the_demonstration(tmp_path):
     """From state 0, half the demonstrations take +0.5 and end at once (IQL's terminal reward);
     the other half take -0.5 and wander 20 more steps. BC's mean sits between the two; IQL's
     advantage weights pull it toward +0.5 (an inverse temperature of 3 instead of the paper's 0.5,
-    so that the pull is large next to the optimisation's noise)."""
+    so that the pull is large next to the optimisation's noise; 64-unit networks, which a 1-d
+    problem does not need wider)."""
     eps, final = [], []
     for i in range(40):
         if i % 2:
@@ -70,7 +71,8 @@ def test_iql_prefers_the_action_that_ends_the_demonstration(tmp_path):
     means = {}
     for algo in ("bc", "iql"):
         fit_offline(OfflineFitConfig(data=str(data), algo=algo, steps=2000, eval_every=1000, gamma=0.9,
-                                     inverse_temperature=3.0, val_fraction=0.0), tmp_path / algo, progress=False)
+                                     inverse_temperature=3.0, val_fraction=0.0, hidden=64), tmp_path / algo,
+                    progress=False)
         means[algo] = float(_mean_action(load_offline_policy(tmp_path / algo)[0], np.zeros((1, 1)))[0, 0])
     print(means)
     assert abs(means["bc"]) < 0.15

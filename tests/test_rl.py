@@ -181,7 +181,9 @@ def test_flat_sac_learns_pendulum(tmp_path):
     further than a 1e-6 perturbation of the reference does (benchmarks/sac_drift.py)."""
     from nbdi.rl.train import RLConfig, train_rl
 
-    sac = SACConfig(omega_init=1.0)
+    # 64-unit networks: Pendulum needs no more, and the 9,000 updates cost a third of the default
+    # 256-unit ones' (the same update code runs at either width)
+    sac = SACConfig(omega_init=1.0, critic_hidden=64, actor_hidden=64)
     cfg = RLConfig(env="Pendulum-v1", method="sac", steps=10_000, envs=1, seed=0, learning_starts=1000,
                    log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000, sac=sac)
     s = train_rl(cfg, tmp_path / "pend", progress=False)
@@ -245,9 +247,11 @@ def test_evaluation_both_trains_as_mean(tmp_path):
 
     rows = {}
     for policy in ("mean", "both"):
+        # the analytic update at 64 units: what is tested is the evaluation's random streams, which
+        # no update implementation touches, so the two runs need not compile one each
         cfg = RLConfig(env="Pendulum-v1", method="sac", steps=1200, envs=2, learning_starts=400,
                        log_interval=200, eval_interval=400, eval_episodes=2, checkpoint_interval=0,
-                       eval_policy=policy)
+                       eval_policy=policy, sac=SACConfig(update="analytic", critic_hidden=64, actor_hidden=64))
         train_rl(cfg, tmp_path / policy, progress=False)
         rows[policy] = read_metrics(tmp_path / policy)
     assert RLConfig().eval_policy == "both"
