@@ -181,8 +181,8 @@ def test_flat_sac_learns_pendulum(tmp_path):
     further than a 1e-6 perturbation of the reference does (benchmarks/sac_drift.py)."""
     from nbdi.rl.train import RLConfig, train_rl
 
-    # 64-unit networks: Pendulum needs no more, and the 9,000 updates cost a third of the default
-    # 256-unit ones' (the same update code runs at either width)
+    # 64-unit networks: Pendulum needs no more, and the run takes ~0.4 of its time with the default
+    # 256-unit ones (the same update code runs at either width)
     sac = SACConfig(omega_init=1.0, critic_hidden=64, actor_hidden=64)
     cfg = RLConfig(env="Pendulum-v1", method="sac", steps=10_000, envs=1, seed=0, learning_starts=1000,
                    log_interval=2000, eval_interval=5000, eval_episodes=5, checkpoint_interval=5000, sac=sac)
