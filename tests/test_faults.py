@@ -440,12 +440,16 @@ def test_an_interrupted_collect_with_workers_stops_them_at_once(tmp_path):
     import time
 
     out = tmp_path / "demos.h5"
+    metrics = tmp_path / "demos.collect" / "metrics.csv"
     proc = subprocess.Popen([sys.executable, "-m", "nbdi", "collect", "maze", "--episodes", "4000", "--workers", "2",
                              "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # wait for the first episodes: both workers are then past their start-up imports. A worker
+    # killed while importing MuJoCo's stack orphans glfw's version-probe subprocess, whose own
+    # BrokenPipeError traceback (third-party, not nbdi's) would land on the shared stderr.
     deadline = time.time() + 120
-    while not list(tmp_path.glob(".demos.h5.*")) and time.time() < deadline and proc.poll() is None:
+    while time.time() < deadline and proc.poll() is None and not (
+            metrics.is_file() and len(metrics.read_text().splitlines()) >= 2):
         time.sleep(0.05)
-    time.sleep(1.0)
     # the pool's workers (not multiprocessing's resource tracker, which ends on its own)
     workers = [c for c in _children(proc.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
     assert proc.poll() is None and len(workers) == 2
