@@ -1,9 +1,9 @@
 #!/bin/sh
-# NBDI on the 40x40 maze: the RL code against the skill model (docs/results/maze.md, "NBDI here and
-# in the baselines grid"). docs/results/maze.md's NBDI (code 3323ef1, its own skill model) reached
-# the goal in 3 of 5 seeds; the baselines grid's NBDI (runs/maze_baselines, today's code, a skill
-# model fit on this machine from the same demonstrations) in none. This runs, into
-# runs/maze_nbdi_draws:
+# NBDI on the 40x40 maze: the RL code against the skill model (docs/results/maze.md, "One skill
+# model decides NBDI's result on the 40x40 maze"). docs/results/maze.md's NBDI (code 3323ef1, its
+# own skill model) reached the goal in 3 of 5 seeds; the baselines grid's NBDI (runs/maze_baselines,
+# today's code, a skill model fit on this machine from the same demonstrations) in none. This runs,
+# into runs/maze_nbdi_draws:
 #   1. the rl code of commit 3323ef1 (a git worktree) on the grid's NBDI skill model, seeds 0 and 1;
 #   2. two more draws of that skill model (`nbdi skills fit --seed 1 | 2`, the grid's data, labels and
 #      skills_nbdi settings), each with today's NBDI agent, seeds DRAW_SEEDS (default 0);

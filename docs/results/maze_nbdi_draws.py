@@ -1,5 +1,5 @@
-"""NBDI on the 40x40 maze, the RL code against the skill model (docs/results/maze.md, "NBDI here
-and in the baselines grid"). Two commands, run by make_maze_nbdi_draws.sh:
+"""NBDI on the 40x40 maze, the RL code against the skill model (docs/results/maze.md, "One skill
+model decides NBDI's result on the 40x40 maze"). Two commands, run by make_maze_nbdi_draws.sh:
 
   python docs/results/maze_nbdi_draws.py convert SKILLS DEST
       a copy of the skill run SKILLS that the rl code of commit 3323ef1 loads: its skill-model
