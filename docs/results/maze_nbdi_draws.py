@@ -21,7 +21,8 @@ import shutil
 import sys
 from pathlib import Path
 
-from nbdi.experiments.report import ci_cell
+import yaml
+
 from nbdi.runs import metric_float, read_metrics
 
 NEW_HEAD_KEYS = ("termination_head", "termination_hidden", "termination_layers")
@@ -106,18 +107,11 @@ def table(out: Path) -> None:
         print("|---|---|---|---|")
         for m in zero:
             last = read_metrics(m)[-1]
-            n = int(metric_float(read_config_value(m.parent, "eval_episodes")))
+            n = int(yaml.safe_load((m.parent / "config.yaml").read_text())["eval_episodes"])
             mean, sampled = metric_float(last["eval_success"]), metric_float(last["eval_sample_success"])
             name = "the grid's (seed 0)" if m.parent.name == "skills_grid" else m.parent.name.replace("skills_seed",
                                                                                                       "seed ")
-            print(f"| {name} | {n} | {round(mean * n)} ({ci_cell([mean])}) | "
-                  f"{round(sampled * n)} ({ci_cell([sampled])}) |")
-
-
-def read_config_value(run: Path, key: str) -> str:
-    import yaml
-
-    return str(yaml.safe_load((run / "config.yaml").read_text())[key])
+            print(f"| {name} | {n} | {round(mean * n)} ({fmt(mean)}) | {round(sampled * n)} ({fmt(sampled)}) |")
 
 
 def main() -> None:
