@@ -7,10 +7,13 @@
 #   1. the rl code of commit 3323ef1 (a git worktree) on the grid's NBDI skill model, seeds 0 and 1;
 #   2. two more draws of that skill model (`nbdi skills fit --seed 1 | 2`, the grid's data, labels and
 #      skills_nbdi settings), each with today's NBDI agent, seeds DRAW_SEEDS (default 0);
-#   3. every skill model's prior before any update, 96 evaluation episodes;
+#   3. the control: the same two draws of SPiRL's skill model (`--mode spirl`, the grid's skills_spirl
+#      settings), each with today's SPiRL agent, seeds DRAW_SEEDS;
+#   4. every skill model's prior before any update, 96 evaluation episodes;
 # then the table docs/results/maze_nbdi_draws.md. Needs runs/maze_baselines (data.h5,
-# novelty/labels.h5, skills_nbdi). Each step is skipped or resumed when done or started: rerun it
-# after a stop. About 2.5 hours of one core (a 300k NBDI run ~20 min, a skill fit ~14 min).
+# novelty/labels.h5, skills_nbdi, skills_spirl). Each step is skipped or resumed when done or
+# started: rerun it after a stop. About 5 hours of one core (a 300k NBDI run ~20 min, a 300k SPiRL
+# run ~55 min, a skill fit ~14 min).
 set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 PY=${PY:-.venv/bin/python}
@@ -52,10 +55,26 @@ for k in 1 2; do
     done
 done
 
-# 3. the priors before any update (one lock-step, no update, 96 evaluation episodes)
-for skills in $G/skills_nbdi $OUT/skills_seed1 $OUT/skills_seed2; do
-    name=$(basename $skills); [ "$name" = skills_nbdi ] && name=skills_grid
-    [ -f $OUT/zero_shot/$name/metrics.csv ] || $NBDI --threads 1 rl --env nbdi/Maze40-v0 --method nbdi --seed 0 \
+# 3. the control: the same draws of SPiRL's skill model, each with today's SPiRL agent
+for k in 1 2; do
+    $NBDI --threads 1 skills fit --data $G/data.h5 --mode spirl --config $G/configs/skills_spirl.yaml --seed $k \
+        --out $OUT/skills_spirl_seed$k --resume > $OUT/logs/skills_spirl_seed$k.log 2>&1
+    for s in $DRAW_SEEDS; do
+        $NBDI rl --env nbdi/Maze40-v0 --method spirl --seed $s --skills $OUT/skills_spirl_seed$k --config $OUT/rl.yaml \
+            --out $OUT/rl_spirl_skills_seed${k}_s$s --resume > $OUT/logs/rl_spirl_skills_seed${k}_s$s.log 2>&1
+    done
+done
+
+# 4. the priors before any update (one lock-step, no update, 96 evaluation episodes)
+for skills in $G/skills_nbdi $OUT/skills_seed1 $OUT/skills_seed2 $G/skills_spirl $OUT/skills_spirl_seed1 \
+              $OUT/skills_spirl_seed2; do
+    name=$(basename $skills); method=nbdi
+    case $name in
+        skills_nbdi) name=skills_grid ;;
+        skills_spirl) name=skills_spirl_grid; method=spirl ;;
+        skills_spirl_*) method=spirl ;;
+    esac
+    [ -f $OUT/zero_shot/$name/metrics.csv ] || $NBDI --threads 1 rl --env nbdi/Maze40-v0 --method $method --seed 0 \
         --skills $skills --steps 8 --set learning_starts=9 --set eval_episodes=96 --set checkpoint_interval=0 \
         --out $OUT/zero_shot/$name --overwrite > $OUT/logs/zero_shot_$name.log 2>&1
 done
