@@ -3,9 +3,12 @@ plans each method's labels, skills and run-time novelty, shared stages once; the
 of the collector (sac-novelty's intrinsic reward, nbdi-notermdistr's termination); relative
 novelty along a sequence."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
+import yaml
 from test_rl import CounterEnv, scripted_executor
 
 from nbdi.methods import METHODS, Method, get_method
@@ -150,20 +153,26 @@ def test_rl_names_what_a_method_is_missing(tmp_path, capsys):
         check_skills_fit_method(spirl10, "RUN", get_method("nbdi-cumsum"))
 
 
-def test_every_label_stage_runs_without_a_config_file(tmp_path):
+def test_every_label_stage_runs_without_a_config_file_on_one_thread(tmp_path):
     """`nbdi novelty label` takes no --config: with stages side by side (one torch thread each),
-    no label stage of any method may get one."""
+    no label stage of any method may get one, and each still runs on one thread (nbdi's own
+    --threads), as every torch stage does."""
     from nbdi.experiments.pipeline import PipelineConfig, plan
     from nbdi.experiments.stages import _command
 
     stages = plan(PipelineConfig(out=str(tmp_path), methods=["nbdi", "nbdi-cumsum", "relative-novelty", "nbdi-p90"],
-                                 seeds=[0]))
+                                 seeds=[0], skills={"epochs": 2}))
     labels = [st for st in stages if st.name.startswith("label")]
     assert len(labels) == 4
     for st in labels:
-        assert "--config" not in _command(tmp_path, st, threads=1), st.name
+        argv = _command(tmp_path, st, threads=1)
+        assert "--config" not in argv, st.name
+        assert argv[:4] == ["--threads", "1", "novelty", "label"], st.name
     skills = next(st for st in stages if st.name == "skills_nbdi_cumsum")
-    assert "--config" in _command(tmp_path, skills, threads=1)
+    argv = _command(tmp_path, skills, threads=1)
+    assert "--config" in argv and argv[:2] == ["--threads", "1"]
+    assert "threads" not in yaml.safe_load(Path(argv[argv.index("--config") + 1]).read_text())
+    assert _command(tmp_path, skills)[:2] == ["skills", "fit"]  # one stage at a time: torch's own threads
 
 
 def test_an_interrupted_stage_whose_section_changed_starts_again(tmp_path):

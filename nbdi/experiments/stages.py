@@ -66,15 +66,15 @@ def is_done(out: Path, st: Stage) -> bool:
 
 
 def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
-    """The stage's command line: its argv, ``--config`` with its config section (and ``threads``
-    torch threads where given), and ``--resume`` or ``--overwrite`` as its state asks."""
-    argv = list(st.argv)
+    """The stage's command line: nbdi's own ``--threads`` where ``threads`` is given (torch stages;
+    a ``threads`` value in the stage's section still takes precedence), its argv, ``--config`` with
+    its config section, and ``--resume`` or ``--overwrite`` as its state asks."""
     config = dict(st.config or {})
-    if threads and st.torch and not st.short.startswith("label"):  # `nbdi novelty label` takes no --config
-        config["threads"] = int(threads)
+    argv = (["--threads", str(int(threads))] if threads and st.torch else []) + list(st.argv)
     path = (st.home or out) / "configs" / f"{st.short}.yaml"
     # the section the stage last started with: an interrupted stage whose section changed since
     # cannot continue its checkpoint (another model, another budget) and is redone from scratch
+    # (its threads aside: sections written before --threads carried the pipeline's there)
     previous = (yaml.safe_load(path.read_text()) or {}) if path.exists() else None
     changed = previous is not None and {k: v for k, v in previous.items() if k != "threads"} != \
         {k: v for k, v in config.items() if k != "threads"}
