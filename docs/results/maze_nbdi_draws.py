@@ -94,8 +94,8 @@ def table(out: Path) -> None:
           "the skill models fit on the grid's data (NBDI: and its NBDI labels) with configs/maze_baselines.yaml's "
           "skills_nbdi or skills_spirl settings, `--seed K`. Goals: training episodes that reached the goal (first "
           "at env step). Evaluations: mean over the second half's evaluations, 8 episodes each (the code of 3323ef1 "
-          "evaluates the mean choice only). KL: the policy's divergence from the prior at the end (it leaves the "
-          "prior only after a reward).\n")
+          "evaluates the mean choice only). KL: the policy's divergence from the prior at the end (without a reward "
+          "it drifts off the prior as omega falls, one step per update: NBDI ~12k updates, SPiRL ~29.5k).\n")
     print("| method | skill model | rl code | seed | episodes | goals (first at) | evaluation, mean choice | "
           "evaluation, sampled | KL at the end | executed skills, last 5k steps |")
     print("|---|---|---|---|---|---|---|---|---|---|")
