@@ -57,7 +57,8 @@ def test_ray_backend_gives_the_local_backends_metrics(tmp_path, monkeypatch, loc
                              "rl_sac_mazerandom_v0_s0"} and not s.get("failed")
     assert {row["status"] for row in s["stages"]} == {"ran"} and all(row["node"] for row in s["stages"])
     record = json.loads(Path("p/stages/rl_nbdi_mazerandom_v0_s0.json").read_text())
-    assert record["attempts"] == 1 and record["command"].startswith("nbdi rl --env nbdi/MazeRandom-v0")
+    assert record["attempts"] == 1 and record["command"].startswith(
+        "nbdi --threads 1 rl --env nbdi/MazeRandom-v0")  # one torch thread per CPU the task asks for
     # the outputs and logs came back: the data, the labels, the skills, the agents
     assert Path("p/data.h5").exists() and Path("p/novelty/labels.h5").exists()
     assert "fitting skills" in Path("p/logs/skills_nbdi.log").read_text()
