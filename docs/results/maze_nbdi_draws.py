@@ -11,8 +11,8 @@ Two commands, run by make_maze_nbdi_draws.sh:
 
 Per rl run: the training episodes that reached the goal (and the env steps of the first), the
 evaluations over the second half (mean choice; sampled where the code evaluates both), the KL of
-the policy to the prior at the end (the policy moves off the prior only after a reward) and the
-executed skills' mean length.
+the policy to the prior at the end (without a reward it drifts off the prior as omega falls, one
+step per update) and the executed skills' mean length.
 """
 
 from __future__ import annotations
