@@ -3,6 +3,16 @@ folders of a baselines pipeline (configs/maze_baselines.yaml, configs/kitchen_ba
 one table and one set of curves (mean and 95 % CI over seeds) per comparison.
 
   python docs/results/baselines.py runs/maze_baselines maze40 > docs/results/baselines_maze40.md
+  python docs/results/baselines.py runs/maze_baselines maze40 --comparisons threshold,fixed   # those only
+
+``--comparisons`` (slugs of COMPARISONS, comma-separated) prints only those comparisons' sections,
+after the labels table: a comparison whose runs were made apart from the others' (another run of
+the pipeline, another machine) gets a page of its own rather than overwriting theirs.
+
+``--record FILE`` keeps what the page is made of (each rl run's evaluation rows, the labels' and
+skill models' figures) in a small JSON file beside the page, merged with the run folders found
+(a run folder replaces its recorded copy unless the copy reached more env steps): the page can
+be made again where the run folders are gone, and a later run of the pipeline adds its runs.
 
 Each comparison is read at one budget: its ``steps`` (the sweeps' 100k), or the largest budget
 its methods were configured with; a longer run is cut there (its rows up to it), a method run
@@ -14,18 +24,19 @@ training does; both on the same episodes (``eval_policy: both``).
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
-from nbdi.config import load_config
+from nbdi.config import from_dict, load_config, to_dict
 from nbdi.experiments.pipeline import PipelineConfig, label_suffix, skills_name
 from nbdi.experiments.report import ci_cell, fresh_evaluations, headline_metric, load_run, plot_curves
+from nbdi.io import write_json_atomic
 from nbdi.methods import METHODS
 from nbdi.runs import metric_float
 
@@ -85,22 +96,62 @@ def run_figures(run: dict, metric: str) -> dict[str, float]:
             "mean skill length": weighted("skill_len_mean"), "skills < H": weighted("skill_frac_short")}
 
 
-def labels_and_skills(root: Path) -> None:
+# what a record keeps of an rl run's metrics rows: the columns the tables and curves read
+RECORD_COLUMNS = ("env_steps", "choices", "skill_len_mean", "skill_frac_short", "success", "score", "return")
+
+
+def _finite_or_none(v: float) -> Optional[float]:
+    return v if math.isfinite(v) else None
+
+
+def run_record(run: dict) -> dict:
+    """An rl run as a record keeps it: its config's method, env, seed and budget, and the rows'
+    evaluation and training columns."""
+    keep = [k for k in run["rows"][-1] if k in RECORD_COLUMNS or k.startswith("eval_")]
+    return {"cfg": {k: run["cfg"].get(k) for k in ("method", "env", "seed", "steps", "eval_interval")},
+            "rows": [{k: _finite_or_none(metric_float(r.get(k))) for k in keep} for r in run["rows"]]}
+
+
+def upstream_record(root: Path) -> dict:
+    """The pipeline's config and the figures the labels table reads (label stages' summaries,
+    skills stages' held-out figures), from the run folder."""
+    if not (root / "pipeline.yaml").exists():
+        return {}
+    labels = {p.name: json.loads(p.read_text()) for p in sorted((root / "novelty").glob("labels*.json"))}
+    skills = {p.stem: json.loads(p.read_text())["summary"] for p in sorted((root / "stages").glob("skills_*.json"))}
+    return {"pipeline": to_dict(load_config(PipelineConfig, root / "pipeline.yaml")), "labels": labels,
+            "skills": skills}
+
+
+def merge_record(record: dict, runs: dict[str, dict], upstream: dict) -> dict:
+    """``record`` updated with the run folders found: a folder replaces its recorded copy unless
+    the copy reached more env steps (a rerun in progress does not shorten a finished run)."""
+    merged = dict(record.get("runs", {}))
+    for name, run in runs.items():
+        old = merged.get(name)
+        if old is None or metric_float(old["rows"][-1]["env_steps"]) <= metric_float(run["rows"][-1]["env_steps"]):
+            merged[name] = run_record(run)
+    out = {**record, "runs": dict(sorted(merged.items()))}
+    for key in ("pipeline", "labels", "skills"):
+        if upstream.get(key):
+            out[key] = upstream[key] if key == "pipeline" else {**record.get(key, {}), **upstream[key]}
+    return out
+
+
+def labels_and_skills(record: dict, notes: bool = True) -> None:
     """Per method with a variable-length skill model: its labels (the pipeline's label stage) and
     the skill model's held-out termination figures (its skills stage)."""
-    cfg = load_config(PipelineConfig, root / "pipeline.yaml")
+    cfg = from_dict(PipelineConfig, record["pipeline"], "the record's pipeline")
     print("## Labels and skill models\n")
     print("| method | threshold | decision points | mean skill length | skills ending at a decision point "
           "| held-out termination precision / recall / F1 | held-out action MSE |")
     print("|---|---|---|---|---|---|---|")
     for spec in METHODS.values():  # every method whose labels this pipeline made
         suffix = label_suffix(spec, cfg)
-        lab_path = root / "novelty" / (f"labels_{suffix}.json" if suffix else "labels.json")
-        if not spec.uses_labels or not lab_path.exists() or spec.percentile == cfg.label_percentile:
+        lab = record["labels"].get(f"labels_{suffix}.json" if suffix else "labels.json")
+        if not spec.uses_labels or lab is None or spec.percentile == cfg.label_percentile:
             continue  # (nbdi-pP at the pipeline's own percentile is nbdi)
-        stage = root / "stages" / f"{skills_name(spec, cfg)}.json"
-        lab = json.loads(lab_path.read_text()) if lab_path.exists() else None
-        model = json.loads(stage.read_text())["summary"] if stage.exists() else None
+        model = record["skills"].get(skills_name(spec, cfg))
         dps = f"{100 * lab['decision_point_fraction']:.1f} %" if lab and spec.segmentation == "threshold" else "-"
         cells = ["-"] * 4 if lab is None else [
             f"{lab['threshold']:.3g}", dps, f"{lab['mean_skill_length']:.1f}",
@@ -111,6 +162,9 @@ def labels_and_skills(root: Path) -> None:
             cells += [" / ".join(f"{model[f'val_termination_{k}']:.2f}" for k in ("precision", "recall", "f1")),
                       f"{model['val_action_mse']:.3f}"]
         print(f"| {spec.label} | " + " | ".join(cells) + " |")
+    if not notes:
+        print()
+        return
     print("\nNBDI-NoTermDistr has no labels of its own: its skills are SPiRL's at H = 30 (learnt without "
           "termination), ended at run time by the novelty module at NBDI's labels' threshold. The cumulative-sum "
           "threshold is the sum at which that rule makes as many skills as NBDI's labels.\n")
@@ -140,6 +194,8 @@ def label_overlap(root: Path, window: int = 2) -> None:
             path = root / "novelty" / (f"labels_{suffix}.h5" if suffix else "labels.h5")
             if path.exists() and path not in files.values():
                 files[spec.label] = path
+    if len(files) < 2:  # one variant's labels: nothing to compare
+        return
     beta = {}
     for label, path in files.items():
         with h5py.File(path, "r") as f:
@@ -153,25 +209,39 @@ def label_overlap(root: Path, window: int = 2) -> None:
     print()
 
 
-def main(root: Path, slug: str) -> None:
-    runs = []
+def main(root: Path, slug: str, only: Optional[list[str]] = None, record_path: Optional[Path] = None) -> None:
+    comparisons = COMPARISONS if only is None else [c for c in COMPARISONS if c.slug in only]
+    found = {}
     for p in sorted((root / "rl").glob("*/metrics.csv")):
         try:
-            runs.append(load_run(p.parent))
+            found[p.parent.name] = load_run(p.parent)
         except ValueError:  # started, nothing logged yet
             continue
+    upstream = upstream_record(root)
+    record = upstream
+    if record_path is not None:
+        old = json.loads(record_path.read_text()) if record_path.exists() else {}
+        record = merge_record(old, found, upstream)
+        write_json_atomic(record_path, record)
+        found = {name: {"path": None, **rec} for name, rec in record["runs"].items()}
+    runs = list(found.values())
     by_method: dict[str, list[dict]] = {}
     for r in runs:
         by_method.setdefault(r["cfg"]["method"], []).append(r)
     env = runs[0]["cfg"]["env"] if runs else "?"
-    print(f"# Baselines and ablations on {env}: the tables\n")
-    print(f"Generated by `python docs/results/baselines.py {root} {slug}` from the rl runs of `{root}`; the "
+    what = "the tables" if only is None else "; ".join(c.title for c in comparisons)
+    args = f"{root} {slug}" + ("" if only is None else f" --comparisons {','.join(only)}") + (
+        "" if record_path is None else f" --record {record_path}")
+    print(f"# Baselines and ablations on {env}: {what}\n")
+    source = f"the rl runs of `{root}`" + ("" if record_path is None else f" and those recorded in `{record_path}`")
+    print(f"Generated by `python docs/results/baselines.py {args}` from {source}; the "
           "reading is in docs/results/baselines.md. Cells: mean +- 95 % CI over the seeds that reached the "
           "comparison's budget (Student t).\n")
+    if record.get("pipeline"):
+        labels_and_skills(record, notes=any(c.slug == "ablations" for c in comparisons))
     if (root / "pipeline.yaml").exists():
-        labels_and_skills(root)
         label_overlap(root)
-    for comp in COMPARISONS:
+    for comp in comparisons:
         names = []
         for m in comp.methods:
             fixed = sorted((k for k in by_method if k.startswith("spirl-fixed-")),
@@ -212,6 +282,15 @@ def main(root: Path, slug: str) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
-        raise SystemExit(__doc__)
-    main(Path(sys.argv[1]), sys.argv[2])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("root", type=Path, help="a baselines pipeline's out folder (its rl/ holds the runs)")
+    parser.add_argument("slug", help="names the plots: docs/results/baselines_SLUG_COMPARISON_METRIC.png")
+    parser.add_argument("--comparisons", help="comma-separated slugs: " + ", ".join(c.slug for c in COMPARISONS))
+    parser.add_argument("--record", type=Path, help="a JSON record of the page's runs: read, merged with the run "
+                        "folders found, written back; the page is made from it")
+    args = parser.parse_args()
+    only = None if args.comparisons is None else args.comparisons.split(",")
+    unknown = sorted(set(only or []) - {c.slug for c in COMPARISONS})
+    if unknown:
+        parser.error(f"unknown comparison(s) {', '.join(unknown)}; known: {', '.join(c.slug for c in COMPARISONS)}")
+    main(args.root, args.slug, only, args.record)

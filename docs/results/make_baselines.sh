@@ -1,5 +1,6 @@
 #!/bin/sh
-# Regenerates docs/results/baselines_maze40.md, baselines_maze40_run_time_novelty.md,
+# Regenerates docs/results/baselines_maze40.md (the main comparisons), baselines_maze40_sweeps.md
+# (threshold and fixed lengths), baselines_maze40_run_time_novelty.md,
 # baselines_maze40_zero_shot.md, baselines_maze40_progress.md, baselines_maze40_behaviour.png,
 # baselines_kitchenmkbl.md and the baselines_*.png curves (docs/results/baselines.md reads them):
 # every baseline and ablation of the method registry on the 40x40 maze (configs/maze_baselines.yaml:
@@ -11,7 +12,10 @@ set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 PY=${PY:-.venv/bin/python}
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/maze_baselines.yaml
-$PY docs/results/baselines.py runs/maze_baselines maze40 > docs/results/baselines_maze40.md
+$PY docs/results/baselines.py runs/maze_baselines maze40 --comparisons flat,criteria,variable,ablations \
+    > docs/results/baselines_maze40.md
+$PY docs/results/baselines.py runs/maze_baselines maze40 --comparisons threshold,fixed \
+    --record docs/results/baselines_maze40_sweeps_runs.json > docs/results/baselines_maze40_sweeps.md
 $PY docs/results/maze_run_time_novelty.py runs/maze_baselines nbdi/Maze40-v0 8 \
     > docs/results/baselines_maze40_run_time_novelty.md
 $PY docs/results/maze_zero_shot.py configs/maze_baselines.yaml 32 > docs/results/baselines_maze40_zero_shot.md
