@@ -550,6 +550,31 @@ def test_calibrate_command_finds_a_shrunk_decoder(primitives, tmp_path, capsys):
     assert LoadedSkills.load(tmp_path / "c").meta["action_gain"] == pytest.approx(gains[0], abs=1e-4)
 
 
+def test_kept_checkpoint_and_its_held_out_figures(primitives, tmp_path):
+    """``checkpoint: last`` keeps the final epoch in best.pt (the model RL loads), ``checkpoint:
+    loss`` the epoch of the lowest held-out loss; either way the summary's held-out figures are the
+    kept epoch's, so a table of them describes the model that is run."""
+    data, labels, _ = primitives
+    base = dict(data=str(data), labels=str(labels), epochs=4, steps_per_epoch=10, max_skill_length=10,
+                model=SkillModelConfig(termination_head="shared"))
+    for rule in ("last", "loss"):
+        s = fit_skills(SkillFitConfig(**base, checkpoint=rule), tmp_path / rule, progress=False)
+        rows = read_metrics(tmp_path / rule)
+        losses = [float(r["val_loss"]) for r in rows]
+        want = len(rows) if rule == "last" else int(np.argmin(losses)) + 1
+        assert s["checkpoint"] == rule and s["kept_epoch"] == want
+        kept = rows[want - 1]
+        assert s["best_val_loss"] == pytest.approx(float(kept["val_loss"]))
+        for k in ("val_action_mse", "val_termination_f1", "val_prior_nll"):
+            assert s[k] == pytest.approx(float(kept[k])), k
+        best = torch.load(tmp_path / rule / "checkpoints" / "best.pt", weights_only=False)["model"]
+        last = torch.load(tmp_path / rule / "checkpoints" / "last.pt", weights_only=False)["model"]
+        same = all(torch.equal(best[k], last[k]) for k in best)
+        assert same == (want == len(rows)), rule
+    with pytest.raises(ValueError, match="checkpoint must be one of last, loss, got 'best'"):
+        SkillFitConfig(checkpoint="best")
+
+
 def test_resume_continues_exactly(primitives, tmp_path):
     """A skill fit stopped after an epoch and resumed trains exactly as one that never stopped: the
     same metrics every epoch and the same weights at the end (the optimiser, the batch sampler's and

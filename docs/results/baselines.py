@@ -13,6 +13,9 @@ the pipeline, another machine) gets a page of its own rather than overwriting th
 skill models' figures) in a small JSON file beside the page, merged with the run folders found
 (a run folder replaces its recorded copy unless the copy reached more env steps): the page can
 be made again where the run folders are gone, and a later run of the pipeline adds its runs.
+Where the folder's label stages or skill models differ from the recorded ones (their threshold,
+their held-out loss), a warning on stderr names them: the two sets of runs were made on different
+upstream fits.
 
 Each comparison is read at one budget: its ``steps`` (the sweeps' 100k), or the largest budget
 its methods were configured with; a longer run is cut there (its rows up to it), a method run
@@ -27,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -121,6 +125,20 @@ def upstream_record(root: Path) -> dict:
     skills = {p.stem: json.loads(p.read_text())["summary"] for p in sorted((root / "stages").glob("skills_*.json"))}
     return {"pipeline": to_dict(load_config(PipelineConfig, root / "pipeline.yaml")), "labels": labels,
             "skills": skills}
+
+
+def upstream_mismatches(record: dict, upstream: dict) -> list[str]:
+    """The label stages and skill models that the record and the run folder both hold but with other
+    figures (threshold, held-out loss): the folder's runs were made on another fit of the upstream
+    stages than the recorded runs (another machine type, another config), so the two sets of
+    runs should not share a page."""
+    out = []
+    for key, field in (("labels", "threshold"), ("skills", "best_val_loss")):
+        for name, new in upstream.get(key, {}).items():
+            old = record.get(key, {}).get(name)
+            if old is not None and old.get(field) != new.get(field):
+                out.append(f"{name}: {field} {old.get(field)} recorded, {new.get(field)} in the run folder")
+    return out
 
 
 def merge_record(record: dict, runs: dict[str, dict], upstream: dict) -> dict:
@@ -221,6 +239,8 @@ def main(root: Path, slug: str, only: Optional[list[str]] = None, record_path: O
     record = upstream
     if record_path is not None:
         old = json.loads(record_path.read_text()) if record_path.exists() else {}
+        for line in upstream_mismatches(old, upstream):
+            print(f"warning: {record_path} and {root} differ upstream: {line}", file=sys.stderr)
         record = merge_record(old, found, upstream)
         write_json_atomic(record_path, record)
         found = {name: {"path": None, **rec} for name, rec in record["runs"].items()}

@@ -25,6 +25,8 @@ $NBDI --threads 1 behaviour $R/sac_maze40_v0_s0 $R/sac-novelty_maze40_v0_s0 $R/b
     $R/nbdi_maze40_v0_s0 --episodes 16 --envs 8 --out runs/maze_baselines_behaviour
 cp runs/maze_baselines_behaviour/behaviour.png docs/results/baselines_maze40_behaviour.png
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/kitchen_baselines.yaml
-if [ -d runs/kitchen_results/rl ]; then  # (SKIP_RUNS=1 before the kitchen grid has run: the maze only)
-    $PY docs/results/baselines.py runs/kitchen_results kitchenmkbl > docs/results/baselines_kitchenmkbl.md
+# the kitchen page is kept with a record of its runs, as make_kitchen_slice.sh (the grid in parts) keeps it
+if [ -d runs/kitchen_results/rl ] || [ -f docs/results/baselines_kitchenmkbl_runs.json ]; then
+    $PY docs/results/baselines.py runs/kitchen_results kitchenmkbl \
+        --record docs/results/baselines_kitchenmkbl_runs.json > docs/results/baselines_kitchenmkbl.md
 fi

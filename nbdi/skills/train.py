@@ -3,9 +3,11 @@
 ``fit_skills`` trains on segments of the training episodes (``nbdi`` or ``spirl`` mode), evaluates
 on held-out episodes after every epoch (action reconstruction MSE; termination precision, recall
 and F1 at p > 0.5; KL to N(0, I); prior NLL of the posterior mean), keeps ``checkpoints/best.pt``
-(lowest validation loss) and ``checkpoints/last.pt`` (everything needed to resume), writes the
-metrics CSV and loss curves. ``LoadedSkills.load(run)`` gives the runtime API: batched over
-environments, ``prior(obs)`` and ``act(z, obs) -> actions, termination probabilities``.
+(the model RL loads: the final epoch, or with ``checkpoint: loss`` the lowest validation loss) and
+``checkpoints/last.pt`` (everything needed to resume), writes the metrics CSV and loss curves; the
+summary's held-out figures are best.pt's epoch's (``kept_epoch``). ``LoadedSkills.load(run)`` gives
+the runtime API: batched over environments, ``prior(obs)`` and ``act(z, obs) -> actions,
+termination probabilities``.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from .data import SkillData, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
+CHECKPOINT_RULES = ("last", "loss")  # SkillFitConfig.checkpoint
 
 
 @dataclass
@@ -56,11 +59,19 @@ class SkillFitConfig:
     # fit a per-dimension action gain on the held-out segments at the end (RUN/calibration.json,
     # applied whenever the model is loaded; `nbdi skills calibrate`, docs/skills.md)
     calibrate: bool = False
+    # the epoch checkpoints/best.pt (the model RL loads) keeps: `last` (the final epoch, as SPiRL's
+    # reference keeps its final weights) or `loss` (the lowest held-out loss). The held-out loss is
+    # no guide across epochs: its KL terms grow as the posterior learns to carry each skill, so it
+    # can be lowest before the decoder has learnt anything (a maze NBDI fit kept epoch 1 of 10, its
+    # termination head silent: docs/skills.md "Which epoch is kept")
+    checkpoint: str = "last"
 
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
                                            "batch_size", "val_segments"),
                        at_least_zero=("threads",), positive_finite=("lr",), fraction=("val_fraction",))
+        if self.checkpoint not in CHECKPOINT_RULES:
+            raise ValueError(f"checkpoint must be one of {', '.join(CHECKPOINT_RULES)}, got '{self.checkpoint}'")
 
 
 def horizon(cfg: SkillFitConfig) -> int:
@@ -299,13 +310,13 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
             row[f"val_{k}"] = val.get(k, float("nan"))
         row["elapsed_s"] = state["elapsed_s"] = time.perf_counter() - t0
         run.log_metrics(row)
-        # the checkpoint: the best held-out loss of the skills (reconstruction and KLs), so that a
+        # checkpoint "loss": the best held-out loss of the skills (reconstruction and KLs), so that a
         # separate termination head does not pick the skills' epoch; with the logit on the decoder
-        # (termination_head shared / detached) its loss is part of the skills', as it always was
+        # (termination_head shared / detached) its loss is part of the skills'
         separate = model.termination_net is not None
         score = val.get("skill_loss" if separate else "loss", row["train_loss"])
-        if score < state["best_val"]:
-            state["best_val"] = score
+        if cfg.checkpoint == "last" or score < state["best_val"]:
+            state["best_val"], state["kept_row"] = score, row
             save(best_path, with_opt=False)
             forget_calibration(run.path)  # a gain fitted on the previous best is not this one's
         save(last_path, with_opt=True)
@@ -318,14 +329,16 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         if cfg.mode == "nbdi":
             curves["val_termination_f1"] = [float(r["val_termination_f1"]) for r in rows]
         plot_curves(run.path / "plots" / "loss.png", ep, curves, xlabel="epoch", title=f"skill model ({cfg.mode})")
-    last = rows[-1] if rows else {}
+    # the held-out figures of the epoch best.pt keeps, the model RL loads (not the last epoch's)
+    kept = state.get("kept_row") or (rows[-1] if rows else {})  # (a run checkpointed before kept_row existed)
     summary = {"mode": cfg.mode, "horizon": h, "epochs": state["epoch"], "steps_per_epoch": steps_per_epoch,
-               "train_segments": int(n_tr), "val_segments": int(len(val_seg[0])), "best_val_loss": state["best_val"],
+               "train_segments": int(n_tr), "val_segments": int(len(val_seg[0])), "checkpoint": cfg.checkpoint,
+               "kept_epoch": int(kept["epoch"]) if "epoch" in kept else None, "best_val_loss": state["best_val"],
                "seconds": time.perf_counter() - t0}
     for k in ("val_action_mse", "val_termination_precision", "val_termination_recall", "val_termination_f1",
               "val_kl", "val_prior_nll"):
-        if k in last and math.isfinite(float(last[k])):  # spirl mode has no termination metrics
-            summary[k] = float(last[k])
+        if k in kept and math.isfinite(float(kept[k])):  # spirl mode has no termination metrics
+            summary[k] = float(kept[k])
     ds.close()
     if cfg.calibrate:
         cal = calibrate_run(run.path)
