@@ -12,18 +12,21 @@ set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 PY=${PY:-.venv/bin/python}
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/maze_baselines.yaml
-$PY docs/results/baselines.py runs/maze_baselines maze40 --comparisons flat,criteria,variable,ablations \
-    > docs/results/baselines_maze40.md
 $PY docs/results/baselines.py runs/maze_baselines maze40 --comparisons threshold,fixed \
     --record docs/results/baselines_maze40_sweeps_runs.json > docs/results/baselines_maze40_sweeps.md
-$PY docs/results/maze_run_time_novelty.py runs/maze_baselines nbdi/Maze40-v0 8 \
-    > docs/results/baselines_maze40_run_time_novelty.md
-$PY docs/results/maze_zero_shot.py configs/maze_baselines.yaml 32 > docs/results/baselines_maze40_zero_shot.md
-$PY docs/results/maze_progress.py runs/maze_baselines 32 > docs/results/baselines_maze40_progress.md
-R=runs/maze_baselines/rl
-$NBDI --threads 1 behaviour $R/sac_maze40_v0_s0 $R/sac-novelty_maze40_v0_s0 $R/bc-sac_maze40_v0_s0 \
-    $R/nbdi_maze40_v0_s0 --episodes 16 --envs 8 --out runs/maze_baselines_behaviour
-cp runs/maze_baselines_behaviour/behaviour.png docs/results/baselines_maze40_behaviour.png
+# the main page and the policy readings have no record: they are remade from the run folders only
+if [ -d runs/maze_baselines/rl ]; then
+    $PY docs/results/baselines.py runs/maze_baselines maze40 --comparisons flat,criteria,variable,ablations \
+        > docs/results/baselines_maze40.md
+    $PY docs/results/maze_run_time_novelty.py runs/maze_baselines nbdi/Maze40-v0 8 \
+        > docs/results/baselines_maze40_run_time_novelty.md
+    $PY docs/results/maze_zero_shot.py configs/maze_baselines.yaml 32 > docs/results/baselines_maze40_zero_shot.md
+    $PY docs/results/maze_progress.py runs/maze_baselines 32 > docs/results/baselines_maze40_progress.md
+    R=runs/maze_baselines/rl
+    $NBDI --threads 1 behaviour $R/sac_maze40_v0_s0 $R/sac-novelty_maze40_v0_s0 $R/bc-sac_maze40_v0_s0 \
+        $R/nbdi_maze40_v0_s0 --episodes 16 --envs 8 --out runs/maze_baselines_behaviour
+    cp runs/maze_baselines_behaviour/behaviour.png docs/results/baselines_maze40_behaviour.png
+fi
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/kitchen_baselines.yaml
 # the kitchen page is kept with a record of its runs, as make_kitchen_slice.sh (the grid in parts) keeps it
 if [ -d runs/kitchen_results/rl ] || [ -f docs/results/baselines_kitchenmkbl_runs.json ]; then
