@@ -28,13 +28,7 @@ from nbdi.config import load_config
 from nbdi.data import load_dataset
 from nbdi.skills.data import SkillData
 from nbdi.skills.train import LoadedSkills, SkillFitConfig, split_segments
-
-
-def _prf(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
-    tp = float((pred & true).sum())
-    p = tp / max(1.0, float(pred.sum()))
-    r = tp / max(1.0, float(true.sum()))
-    return p, r, 2 * p * r / max(1e-12, p + r)
+from nbdi.skills.train import _prf as precision_recall_f1  # the skill fit's own held-out figures
 
 
 @torch.no_grad()
@@ -54,7 +48,7 @@ def z_sources(run: Path, seed: int = 0) -> dict[str, dict[str, float]]:
     for lo in range(0, len(val_seg[0]), 512):
         b = data.batch(*(a[lo:lo + 512] for a in val_seg), skills.horizon)
         state, action, mask, image = b["state"], b["action"], b["mask"], b.get("image")
-        feats = model.dec_obs(state, image) if image is not None else model.dec_obs(state)
+        feats = model.dec_obs(state, image)
         mu_q, _ = model.posterior(feats, action, b["beta"], b["lengths"])
         mu_p, ls_p = model.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
         z_of = {"posterior": mu_q, "prior mean": mu_p,
@@ -67,7 +61,7 @@ def z_sources(run: Path, seed: int = 0) -> dict[str, dict[str, float]]:
     out = {}
     for name, ps in probs.items():
         p_all = np.concatenate(ps)
-        prec, rec, f1 = _prf(p_all > 0.5, true)
+        prec, rec, f1 = precision_recall_f1(p_all > 0.5, true)
         out[name] = {"precision": prec, "recall": rec, "f1": f1, "fire_rate": float((p_all > 0.5).mean()),
                      "p_at_label": float(p_all[true].mean()), "p_elsewhere": float(p_all[~true].mean())}
     out["labelled rate"] = float(true.mean())
