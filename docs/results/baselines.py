@@ -17,10 +17,11 @@ Where the folder's label stages or skill models differ from the recorded ones (t
 their held-out loss), a warning on stderr names them: the two sets of runs were made on different
 upstream fits.
 
-Each comparison is read at one budget: its ``steps`` (the sweeps' 100k), or the largest budget
-its methods were configured with; a longer run is cut there (its rows up to it), a method run
-with a smaller budget is read at its own (the table says so), and a run that has not reached its
-budget yet is left out and counted. Cells are mean +- 95 % CI half-width over the seeds
+Each comparison is read at one budget: the largest its methods were configured with, or for the
+sweeps (threshold, fixed lengths) the smallest (the maze's sweeps run at 100k beside main
+comparisons at 300k); a longer run is cut there (its rows up to it), a method run with a smaller
+budget is read at its own (the table says so), and a run that has not reached its budget yet is
+left out and counted. Cells are mean +- 95 % CI half-width over the seeds
 (Student t). "mean choice" evaluates the policy's mean skill (or action), "sampled" draws it, as
 training does; both on the same episodes (``eval_policy: both``).
 """
@@ -50,7 +51,10 @@ class Comparison:
     slug: str
     title: str
     methods: list[str]  # registry names; spirl-fixed-* entries are taken from the runs that exist
-    steps: Optional[int] = None  # its budget (None: the smallest its methods ran to)
+    # its budget: the largest its methods were configured with (a method with a smaller one is read at
+    # its own), or with `sweep` the smallest (a sweep's methods run at a smaller budget than the main
+    # comparisons on the maze, and the methods they share with those, NBDI and SPiRL, are cut to it)
+    sweep: bool = False
 
 
 COMPARISONS = [
@@ -63,9 +67,9 @@ COMPARISONS = [
     Comparison("ablations", "No termination distribution, cumulative sum (Figures 9b, 9c)",
                ["spirl", "nbdi-notermdistr", "nbdi-cumsum", "nbdi"]),
     Comparison("threshold", "Threshold: the novelty percentile (Figure 9a)", ["spirl", "nbdi-p90", "nbdi-p95", "nbdi",
-                                                                              "nbdi-p99"], steps=100_000),
+                                                                              "nbdi-p99"], sweep=True),
     Comparison("fixed", "SPiRL at fixed lengths, the avg-fixed length among them (Figure 11)",
-               ["spirl", "spirl-fixed-*", "nbdi"], steps=100_000),
+               ["spirl", "spirl-fixed-*", "nbdi"], sweep=True),
 ]
 
 
@@ -268,7 +272,7 @@ def main(root: Path, slug: str, only: Optional[list[str]] = None, record_path: O
                            key=lambda k: int(k.rsplit("-", 1)[1]))
             names += fixed if m == "spirl-fixed-*" else [m]
         budgets = [by_method[m][0]["cfg"]["steps"] for m in names if m in by_method]
-        steps = comp.steps or (max(budgets) if budgets else 0)
+        steps = (min(budgets) if comp.sweep else max(budgets)) if budgets else 0
         print(f"## {comp.title}, {steps / 1000:.0f}k env steps\n")
         metric = headline_metric(runs) if runs else "eval_success"
         groups, rows = {}, []

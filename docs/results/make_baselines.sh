@@ -7,17 +7,22 @@
 # 17 methods x 3 seeds, ~14 hours of this 2-core machine) and the paper's kitchen subset
 # (configs/kitchen_baselines.yaml, reusing the stages of docs/results/kitchen.md: ~14 more agents x 3
 # seeds). Run from the repository root; both pipelines resume where they stopped (rerun this
-# script); the tables cover the runs finished so far.
+# script); the tables cover the runs finished so far. SKIP_RUNS=1 remakes the pages that have a
+# record of their runs (sweeps, main maze comparisons, kitchen) from it, and nothing else.
 set -eu
 NBDI=${NBDI:-.venv/bin/nbdi}
 PY=${PY:-.venv/bin/python}
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/maze_baselines.yaml
 $PY docs/results/baselines.py runs/maze_baselines maze40 --comparisons threshold,fixed \
     --record docs/results/baselines_maze40_sweeps_runs.json > docs/results/baselines_maze40_sweeps.md
-# the main page and the policy readings have no record: they are remade from the run folders only
-if [ -d runs/maze_baselines/rl ]; then
+# the main page is kept with a record of its runs, as make_slice.sh maze (the grid in parts) keeps it;
+# with SKIP_RUNS=1 it is remade only from an existing record
+if [ "${SKIP_RUNS:-0}" != 1 ] || [ -f docs/results/baselines_maze40_runs.json ]; then
     $PY docs/results/baselines.py runs/maze_baselines maze40 --comparisons flat,criteria,variable,ablations \
-        > docs/results/baselines_maze40.md
+        --record docs/results/baselines_maze40_runs.json > docs/results/baselines_maze40.md
+fi
+# the policy readings have no record: they read the run folders, so only after the whole grid has run
+if [ "${SKIP_RUNS:-0}" != 1 ]; then
     $PY docs/results/maze_run_time_novelty.py runs/maze_baselines nbdi/Maze40-v0 8 \
         > docs/results/baselines_maze40_run_time_novelty.md
     $PY docs/results/maze_zero_shot.py configs/maze_baselines.yaml 32 > docs/results/baselines_maze40_zero_shot.md
@@ -28,7 +33,7 @@ if [ -d runs/maze_baselines/rl ]; then
     cp runs/maze_baselines_behaviour/behaviour.png docs/results/baselines_maze40_behaviour.png
 fi
 [ "${SKIP_RUNS:-0}" = 1 ] || $NBDI pipeline configs/kitchen_baselines.yaml
-# the kitchen page is kept with a record of its runs, as make_kitchen_slice.sh (the grid in parts) keeps it
+# the kitchen page is kept with a record of its runs, as make_slice.sh kitchen (the grid in parts) keeps it
 if [ -d runs/kitchen_results/rl ] || [ -f docs/results/baselines_kitchenmkbl_runs.json ]; then
     $PY docs/results/baselines.py runs/kitchen_results kitchenmkbl \
         --record docs/results/baselines_kitchenmkbl_runs.json > docs/results/baselines_kitchenmkbl.md
