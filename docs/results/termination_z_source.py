@@ -27,8 +27,7 @@ import torch
 from nbdi.config import load_config
 from nbdi.data import load_dataset
 from nbdi.skills.data import SkillData
-from nbdi.skills.train import LoadedSkills, SkillFitConfig, split_segments
-from nbdi.skills.train import _prf as precision_recall_f1  # the skill fit's own held-out figures
+from nbdi.skills.train import LoadedSkills, SkillFitConfig, precision_recall_f1, split_segments
 
 
 @torch.no_grad()

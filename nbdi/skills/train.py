@@ -168,7 +168,8 @@ class LoadedSkills:
         return a.numpy(), p
 
 
-def _prf(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
+def precision_recall_f1(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
+    """Precision, recall and F1 of boolean termination predictions (0 where undefined)."""
     tp = float((pred & true).sum())
     p = tp / max(1.0, float(pred.sum()))
     r = tp / max(1.0, float(true.sum()))
@@ -279,7 +280,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         res["skill_loss"] = res["rec"] + model.cfg.alpha * res["kl"] + res["prior"]  # the loss less termination
         res["action_mse"] = sums["action_mse"] / max(1, n_steps)
         if preds:
-            p, r, f = _prf(np.concatenate(preds), np.concatenate(trues))
+            p, r, f = precision_recall_f1(np.concatenate(preds), np.concatenate(trues))
             res.update(termination_precision=p, termination_recall=r, termination_f1=f)
         return res
 
