@@ -9,6 +9,9 @@
 
 Opening an existing run folder with ``resume=True`` keeps its metrics and log; opening it
 without refuses to overwrite unless the folder is empty, so results are never lost by accident.
+A run folder has one writer at a time: :class:`Run` holds ``RUN/.lock`` (an OS file lock, freed
+when its process ends however it ends), and a second process that opens the folder, to resume or
+overwrite it, is refused with the first one's process id.
 """
 
 from __future__ import annotations
@@ -18,8 +21,15 @@ import logging
 import math
 import os
 import shutil
+import sys
+import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Optional
+
+try:
+    import fcntl
+except ImportError:  # Windows: no advisory locks, folders are not guarded
+    fcntl = None  # type: ignore[assignment]
 
 from .config import dump_config
 from .io import write_text_atomic
@@ -27,6 +37,53 @@ from .io import write_text_atomic
 
 class RunFolderError(ValueError):
     pass
+
+
+LOCK_FILE = ".lock"
+# the folders this process holds, resolved path -> [open lock file, holders]: a process may open
+# its own folder twice (a resumed fit reopening its run); only other processes are refused
+_HELD: dict[Path, list] = {}
+
+
+class FolderLock:
+    """An exclusive OS lock (``flock``) on ``folder/name``, held until :meth:`release` or the
+    end of the process. The file records the holder's pid and command, which the refusal quotes."""
+
+    def __init__(self, folder: str | os.PathLike, name: str = LOCK_FILE, what: str = "run folder"):
+        self.key = (Path(folder) / name).resolve()
+        self.released = False
+        if self.key in _HELD:
+            _HELD[self.key][1] += 1
+            return
+        self.key.parent.mkdir(parents=True, exist_ok=True)
+        f = open(self.key, "a+")
+        if fcntl is not None:
+            try:
+                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                f.seek(0)
+                holder = f.read().strip() or "another process"
+                f.close()
+                raise RunFolderError(
+                    f"{Path(folder)}: this {what} is in use by {holder}; two writers would mix their "
+                    "results: wait for it to finish, or stop it first (a stopped run resumes)") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()} (`{' '.join(sys.argv[1:])}`, since {time.strftime('%Y-%m-%d %H:%M:%S')})\n")
+        f.flush()
+        _HELD[self.key] = [f, 1]
+
+    def release(self) -> None:
+        if self.released:
+            return
+        self.released = True
+        held = _HELD.get(self.key)
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] == 0:
+            del _HELD[self.key]
+            held[0].close()  # closing the file frees the lock; the file stays, harmless
 
 
 # what a run folder holds, which --overwrite replaces
@@ -40,12 +97,15 @@ class Run:
         self.path = Path(path)
         if self.path.exists() and not self.path.is_dir():
             raise RunFolderError(f"{self.path}: exists and is not a folder")
-        existing = self.path.is_dir() and any(self.path.iterdir())
+        existing = self.path.is_dir() and any(p.name != LOCK_FILE for p in self.path.iterdir())
+        # taken before anything is read or removed: a second writer must not resume from, or
+        # --overwrite, a folder whose run is still going
+        self._lock: Optional[FolderLock] = FolderLock(self.path)
         if existing and not (resume or overwrite):
+            self._lock.release()
             raise RunFolderError(
                 f"{self.path}: run folder exists and is not empty; pass --resume to continue it "
                 f"or --overwrite to replace its results")
-        self.path.mkdir(parents=True, exist_ok=True)
         if overwrite and not resume:
             # the previous run's results go, checkpoints included: a stale last.pt would be resumed
             # as this run's after an interrupt, a stale policy.pt read as its result. Files a run
@@ -91,6 +151,9 @@ class Run:
     def close(self) -> None:
         self.logger.removeHandler(self._handler)
         self._handler.close()
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def __enter__(self):
         return self

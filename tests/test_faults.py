@@ -311,7 +311,8 @@ def test_an_interrupted_rl_run_stops_leaves_no_temporaries_and_resumes(tmp_path)
     proc.send_signal(signal.SIGTERM)
     err = proc.communicate(timeout=30)[1]
     assert proc.returncode == 143 and "interrupted" in err and "Traceback" not in err
-    assert not [p for p in run.rglob(".*") if p.is_file()], "a temporary file was left behind"
+    # (RUN/.lock, the run's writer lock, stays: it is no temporary, and a lock nobody holds is free)
+    assert not [p for p in run.rglob(".*") if p.is_file() and p.name != ".lock"], "a temporary file was left behind"
     done = subprocess.run(argv + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-800:]
     assert float(read_metrics(run)[-1]["env_steps"]) == 1600
@@ -462,3 +463,68 @@ def test_an_interrupted_collect_with_workers_stops_them_at_once(tmp_path):
     time.sleep(0.5)
     assert not [w for w in workers if Path(f"/proc/{w}").exists()]
     assert not out.exists() and not list(tmp_path.glob(".demos.h5.*"))
+
+
+def _hold(folder: Path, pipeline: bool = False) -> subprocess.Popen:
+    """A process that holds ``folder`` (as a run, or as a pipeline's folder) until it is killed."""
+    take = ("from nbdi.runs import FolderLock; from nbdi.experiments.pipeline import PIPELINE_LOCK; "
+            "FolderLock(sys.argv[1], PIPELINE_LOCK)" if pipeline else
+            "from nbdi.runs import Run; Run(sys.argv[1], resume=True)")
+    proc = subprocess.Popen([sys.executable, "-c", f"import sys, time; {take}; print('held', flush=True); "
+                             "time.sleep(300)", str(folder)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_run_folder_in_use_by_another_process_is_refused_and_left_as_it_was(tmp_path):
+    """A second writer (resume or --overwrite) of a run folder another process holds is refused
+    with the holder's pid, before anything is removed; once the holder is killed (no clean-up of
+    its own), the folder opens again. The same process may reopen its own folder."""
+    import signal
+
+    from nbdi.runs import Run, RunFolderError
+
+    run = tmp_path / "run"
+    with Run(run) as r:
+        r.log_metrics({"step": 1})
+        with Run(run, resume=True):  # one process, twice: allowed
+            pass
+    (run / "checkpoints" / "last.pt").write_bytes(b"state")
+    holder = _hold(run)
+    try:
+        for kwargs in ({"resume": True}, {"overwrite": True}):
+            with pytest.raises(RunFolderError, match=f"in use by pid {holder.pid}"):
+                Run(run, **kwargs)
+        assert (run / "checkpoints" / "last.pt").read_bytes() == b"state"
+        assert (run / "metrics.csv").read_text().splitlines() == ["step", "1"]
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    with Run(run, overwrite=True):
+        assert not (run / "checkpoints" / "last.pt").exists()
+    # a folder that holds nothing but a lock file left behind counts as empty
+    (tmp_path / "fresh").mkdir()
+    (tmp_path / "fresh" / ".lock").write_text("pid 1\n")
+    Run(tmp_path / "fresh").close()
+
+
+def test_a_second_pipeline_into_the_same_folder_is_refused(tmp_path):
+    """`nbdi pipeline` while another pipeline holds its folder: exit 2, one line naming the folder
+    and the holder's pid, and no stage started (no stage record, config or log written)."""
+    import signal
+
+    import yaml
+
+    out = tmp_path / "p"
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump({"out": str(out), "envs": ["Pendulum-v1"], "methods": ["sac"],
+                                                     "seeds": [0], "rl": {"steps": 400}}))
+    holder = _hold(out, pipeline=True)
+    try:
+        res = subprocess.run([sys.executable, "-m", "nbdi", "pipeline", str(tmp_path / "p.yaml")],
+                             capture_output=True, text=True, timeout=120)
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert str(out) in res.stderr and f"in use by pid {holder.pid}" in res.stderr
+    assert sorted(p.name for p in out.iterdir()) == [".pipeline.lock"]

@@ -9,7 +9,8 @@ from is reused too. A stage that was interrupted (outputs exist, no record) is c
 ``--resume`` where the command supports it (novelty, skills, rl); one that finished before but
 must run again is redone from scratch. Stages whose inputs are ready run in parallel, up to
 ``parallel`` at a time; concurrent torch stages get one thread each (two torch processes that
-each use every core slow each other down many times over).
+each use every core slow each other down many times over). One pipeline runs in a folder at a
+time (it holds ``OUT/.pipeline.lock``; a second is refused), and each stage holds its run folder.
 
 Layout::
 
@@ -36,9 +37,11 @@ from ..config import to_dict
 from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
 from ..methods import METHODS, Method, get_method
+from ..runs import FolderLock
 from .stages import Stage, StageFailed, _command, _record_path, reused_stages, stage_log, stage_record
 
 COLLECTORS = ("maze", "kitchen", "stacking")
+PIPELINE_LOCK = ".pipeline.lock"  # OUT/.pipeline.lock: held while a pipeline runs there
 
 
 @dataclass
@@ -345,19 +348,23 @@ def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[
     write the report over the rl runs."""
     out = Path(cfg.out)
     stages = plan(cfg)
-    out.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out / "pipeline.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    summary = execute(stages, out, parallel=cfg.parallel, dry_run=dry_run, echo=echo, backend=backend,
-                      ray_options=ray_options)
     if dry_run:
-        return summary
-    if cfg.report:
-        from .report import write_report
+        return execute(stages, out, parallel=cfg.parallel, dry_run=True, echo=echo, backend=backend)
+    # one pipeline per folder: a second one would start the same stages again beside the first
+    # (each `--overwrite`s what the other is writing) and finish with a record of neither
+    lock = FolderLock(out, PIPELINE_LOCK, "pipeline's folder")
+    try:
+        write_text_atomic(out / "pipeline.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        summary = execute(stages, out, parallel=cfg.parallel, echo=echo, backend=backend, ray_options=ray_options)
+        if cfg.report:
+            from .report import write_report
 
-        rl_runs = sorted(p.parent.parent for p in (out / "rl").glob("*/checkpoints/policy.pt"))
-        if rl_runs:
-            summary["report"] = write_report(rl_runs, out / "report")
-    write_json_atomic(out / "pipeline_summary.json", summary)
+            rl_runs = sorted(p.parent.parent for p in (out / "rl").glob("*/checkpoints/policy.pt"))
+            if rl_runs:
+                summary["report"] = write_report(rl_runs, out / "report")
+        write_json_atomic(out / "pipeline_summary.json", summary)
+    finally:
+        lock.release()
     return summary
 
 
