@@ -2,6 +2,7 @@
 and flat SAC that starts from it with a KL penalty to it."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -88,13 +89,46 @@ def test_flat_sac_starts_from_the_offline_policy_and_pays_its_kl(tmp_path, capsy
     assert main(["offline", "fit", "--data", str(data), "--out", str(tmp_path / "bc"), "--steps", "300"]) == 0
     assert json.loads(capsys.readouterr().out)["algo"] == "bc"
     actor, _ = load_offline_policy(tmp_path / "bc")
-    sac = SAC(SACConfig(), 3, 1, prior_policy=actor, family="maze")
     s = torch.randn(64, 3)
-    mu, ls = sac.actor(s)
-    pmu, pls = sac.prior_dist(s)
+    unfloored = SAC(SACConfig(prior_min_std=0.0), 3, 1, prior_policy=actor, family="maze")
+    mu, ls = unfloored.actor(s)
+    pmu, pls = unfloored.prior_dist(s)
     assert torch.equal(mu, pmu) and torch.equal(ls, pls)  # the policy starts as the offline one
-    assert float(sac.divergence(mu, ls, prior_mu=pmu, prior_logstd=pls).detach().abs().max()) == 0.0
+    assert float(unfloored.divergence(mu, ls, prior_mu=pmu, prior_logstd=pls).detach().abs().max()) == 0.0
+    sac = SAC(SACConfig(), 3, 1, prior_policy=actor, family="maze")
     assert sac.delta == 1.0 and resolve_update(sac) == "reference"  # the maze family's delta; the KL path
+    # the default floor (std 0.1) on a prior made as narrow as the head allows (logstd -10): the
+    # KL of its own copy is log(0.1 / e^-10) + e^-20 / (2 * 0.01) - 1/2 per dimension, by hand,
+    # where without the floor a mean 0.1 away would cost 0.01 / (2 e^-20) = 2.4e6 nats
+    with torch.no_grad():
+        actor.net[-1].weight[1:].zero_()
+        actor.net[-1].bias[1:] = -10.0
+    sac = SAC(SACConfig(), 3, 1, prior_policy=actor, family="maze")
+    with torch.no_grad():
+        mu, ls = sac.actor(s)
+        pmu, pls = sac.prior_dist(s)
+    assert torch.equal(pmu, mu) and float(ls.max()) == -10.0
+    assert torch.allclose(pls, torch.full_like(pls, math.log(0.1)))
+    kl = sac.divergence(mu, ls, prior_mu=pmu, prior_logstd=pls).detach()
+    assert torch.allclose(kl, torch.full_like(kl, math.log(0.1) + 10 + math.exp(-20) / 0.02 - 0.5))
+    kl_moved = sac.divergence(mu + 0.1, ls, prior_mu=pmu, prior_logstd=pls).detach()
+    assert torch.allclose(kl_moved - kl, torch.full_like(kl, 0.01 / 0.02))
+    # far from the prior the KL is clipped at prior_max_divergence (100 nats), as SPiRL's agent does
+    far = sac.divergence(mu + 3.0, ls, prior_mu=pmu, prior_logstd=pls).detach()
+    assert torch.equal(far, torch.full_like(far, 100.0))
+    unclipped = SAC(SACConfig(prior_max_divergence=None), 3, 1, prior_policy=actor, family="maze")
+    assert float(unclipped.divergence(mu + 3.0, ls, prior_mu=pmu, prior_logstd=pls).min()) > 100.0
+    # the rollouts' prior outputs (cached in the replay) carry the floor on either backend: the
+    # ONNX graph is built from the layers, past PolicyPrior.prior_dist
+    from nbdi.rl.executor import RolloutPolicy
+
+    for backend in ("torch", "onnxruntime"):
+        _, cached = RolloutPolicy(sac, backend=backend).prior_outputs(s.numpy(), None)
+        assert np.allclose(cached, math.log(0.1)), backend
+    with pytest.raises(ValueError, match="prior_min_std"):
+        SACConfig(prior_min_std=-0.1)
+    with pytest.raises(ValueError, match="prior_max_divergence"):
+        SACConfig(prior_max_divergence=0.0)
     # end to end on Pendulum (3-d state, 1-d action): the replay caches the prior's outputs
     run = tmp_path / "rl"
     assert main(["rl", "--env", "Pendulum-v1", "--method", "bc-sac", "--offline", str(tmp_path / "bc"),

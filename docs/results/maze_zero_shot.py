@@ -4,6 +4,14 @@ or a fresh actor (flat SAC), evaluated as `nbdi rl` evaluates, with the grid's o
 
   python docs/results/maze_zero_shot.py configs/maze_baselines.yaml [EPISODES] \
       > docs/results/baselines_maze40_zero_shot.md
+  python docs/results/maze_zero_shot.py configs/kitchen_baselines.yaml 16 \
+      'methods=[nbdi,spirl,spirl-fixed-25,sac,sac-novelty,bc-sac,iql-sac]' \
+      > docs/results/baselines_kitchenmkbl_zero_shot.md
+
+Values after EPISODES override the config's, as `nbdi pipeline --set` does (here: the methods).
+
+The cells are the success rate where the environment reports one (the maze), else the return
+(the kitchen: subtasks solved).
 
 For every rl stage of the pipeline config whose inputs exist (skills, offline policy, novelty
 labels), runs `nbdi --threads 1 rl` with the stage's own arguments and config section, a budget of
@@ -25,7 +33,7 @@ from nbdi.experiments.pipeline import PipelineConfig, plan
 from nbdi.experiments.report import ci_cell
 from nbdi.io import write_text_atomic
 from nbdi.methods import METHODS
-from nbdi.runs import read_metrics
+from nbdi.runs import metric_float, read_metrics
 
 
 def zero_shot_runs(cfg: PipelineConfig, episodes: int, nbdi: str) -> dict[str, list[dict]]:
@@ -60,19 +68,26 @@ def main() -> None:
     config = sys.argv[1] if len(sys.argv) > 1 else "configs/maze_baselines.yaml"
     episodes = int(sys.argv[2]) if len(sys.argv) > 2 else 32
     nbdi = str(Path(sys.executable).with_name("nbdi"))
-    cfg = load_config(PipelineConfig, config, [])
+    overrides = sys.argv[3:]
+    cfg = load_config(PipelineConfig, config, overrides)
     found = zero_shot_runs(cfg, episodes, nbdi)
     env = cfg.envs[0]
+    # the maze reports success, the kitchen only its return (subtasks solved)
+    success = all(metric_float(r.get("eval_success")) == metric_float(r.get("eval_success"))
+                  for runs in found.values() for r in runs)
+    key, cell = ("success", "success rate") if success else ("return", "return")
     print(f"## The starting policies on {env}, before any update\n")
-    print(f"`python docs/results/maze_zero_shot.py {config} {episodes}`: each method's policy at 0 env steps "
+    quoted = "".join(f" '{o}'" for o in overrides)
+    print(f"`python docs/results/maze_zero_shot.py {config} {episodes}{quoted}`: each method's policy at 0 env steps "
           f"(skill methods: their skill prior; bc-sac / iql-sac: the offline policy; flat SAC: a fresh actor), "
-          f"{episodes} evaluation episodes per seed. Cells: success rate, mean +- 95 % CI over the seeds "
-          "(Student t), and the goals reached of all episodes.\n")
-    print("| method | seeds | mean choice | sampled | goals reached (mean choice / sampled) |")
+          f"{episodes} evaluation episodes per seed. Cells: {cell}, mean +- 95 % CI over the seeds "
+          f"(Student t), and {'the goals reached' if success else 'the subtasks solved'} of all episodes.\n")
+    print(f"| method | seeds | mean choice | sampled | {'goals reached' if success else 'subtasks solved'} "
+          "(mean choice / sampled) |")
     print("|---|---|---|---|---|")
     for m, runs in found.items():
-        mean = [float(r["eval_success"]) for r in runs]
-        sampled = [float(r["eval_sample_success"]) for r in runs]
+        mean = [float(r[f"eval_{key}"]) for r in runs]
+        sampled = [float(r[f"eval_sample_{key}"]) for r in runs]
         n = episodes * len(runs)
         print(f"| {METHODS[m].label} | {len(runs)} | {ci_cell(mean)} | {ci_cell(sampled)} | "
               f"{round(sum(mean) * episodes)} / {round(sum(sampled) * episodes)} of {n} |")

@@ -169,8 +169,11 @@ class RolloutPolicy:
 
     @torch.no_grad()
     def prior_outputs(self, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """The frozen skill prior's ``(mu, logstd)`` (skill SAC only)."""
+        """The frozen prior's ``(mu, logstd)``: the skill prior, or a flat prior policy's."""
         if self.prior is None:
             mu, logstd = self.sac.prior_dist(*self._tensors(state, view))
             return mu.numpy(), logstd.numpy()
-        return self.prior(state, view)
+        mu, logstd = self.prior(state, view)
+        # the graph is built from the prior's layers; its std floor (PolicyPrior: bc-sac, iql-sac) too
+        floor = getattr(self.sac.prior, "min_logstd", None)
+        return mu, (logstd if floor is None else np.maximum(logstd, np.float32(floor)))

@@ -90,16 +90,26 @@ class GaussianActor(nn.Module):
 class PolicyPrior(nn.Module):
     """A frozen copy of a flat policy (BC or IQL, :mod:`nbdi.rl.offline`) as the prior that SAC's
     KL penalty pulls toward; the attributes and ``prior_dist`` of a skill model's prior, so that
-    the rollouts and the replay cache treat both alike."""
+    the rollouts and the replay cache treat both alike.
 
-    def __init__(self, actor: GaussianActor):
+    ``min_std`` > 0 floors the prior's std (before the tanh). A policy fit to near-deterministic
+    demonstrations is nearly a point mass: on the kitchen's scripted data BC's std is below 0.02
+    on 10 % of the action dimensions and at the head's clamp (4.5e-5) on 1 % of them a little off
+    the data, where the KL of any other policy, ``(sigma^2 + (mu - mu_p)^2) / (2 sigma_p^2)`` per
+    dimension, runs to 1e4-1e6 nats and swamps the reward in the critic's targets."""
+
+    def __init__(self, actor: GaussianActor, min_std: float = 0.0):
         super().__init__()
         self.prior_obs = copy.deepcopy(actor.obs)
         self.prior = copy.deepcopy(actor.net)
+        self.min_logstd = math.log(min_std) if min_std > 0 else None
         for p in self.parameters():
             p.requires_grad_(False)
         self.eval()
 
     def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> tuple[torch.Tensor,
                    torch.Tensor]:
-        return gaussian_head(self.prior(self.prior_obs(state, image)))
+        mu, logstd = gaussian_head(self.prior(self.prior_obs(state, image)))
+        if self.min_logstd is not None:
+            logstd = logstd.clamp(min=self.min_logstd)
+        return mu, logstd

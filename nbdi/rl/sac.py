@@ -13,7 +13,7 @@ and the actor minimises ``omega D(s) - min_j Q_j(s, u)``, ``u ~ pi(. | s)``, whe
   diagonal Gaussians (no squashing in the latent space);
 * flat SAC with a prior policy (``bc-sac``, ``iql-sac``): ``KL(pi(. | s) || p(. | s))`` against the
   frozen offline policy, analytic on the Gaussians before the tanh (tanh is a bijection, so this is
-  the KL of the squashed action distributions).
+  the KL of the squashed action distributions), the prior's std floored at ``prior_min_std``.
 
 ``omega`` is tuned so that ``D`` tracks a target ``delta`` (``-target_entropy`` for flat SAC):
 ``loss(log omega) = -log omega * (D - delta)``. ``done`` is a true terminal only: a time-limit
@@ -61,6 +61,14 @@ class SACConfig:
     target_divergence: Optional[float] = None
     omega_init: float = 0.1
     tune_omega: bool = True
+    # bc-sac / iql-sac: the offline prior's std floor in the KL (PolicyPrior; 0: none). At 0.1, a
+    # mean 0.1 away from the prior's (before the tanh) costs 0.5 nats per dimension: the kitchen's
+    # delta of 5 lets the policy move about that far in each of its 9 dimensions. Without it the KL
+    # to a policy fit to scripted demonstrations reached 1e5-1e6 nats (docs/results/baselines.md)
+    prior_min_std: float = 0.1
+    # bc-sac / iql-sac: D is clipped at this many nats in the critic's targets, the actor's loss and
+    # omega's (SPiRL's flat-prior agent clips its divergence at 100 too); null: no clip
+    prior_max_divergence: Optional[float] = 100.0
     # which implementation computes the update (nbdi.rl.sac_updates): reference (autograd, this
     # module) | analytic (hand-derived backward passes, vector observations) | compiled (the
     # analytic update as one torch.compile'd graph; needs a C++ compiler) | auto (the fastest
@@ -82,6 +90,10 @@ class SACConfig:
         require(self.gamma is None or (positive(self.gamma) and self.gamma <= 1), "gamma",
                 "a discount in (0, 1] (or null for the default)", self.gamma)
         require(positive(self.omega_init), "omega_init", "a positive finite number", self.omega_init)
+        require(math.isfinite(self.prior_min_std) and self.prior_min_std >= 0, "prior_min_std",
+                "a finite number >= 0 (0: no floor)", self.prior_min_std)
+        require(self.prior_max_divergence is None or positive(self.prior_max_divergence), "prior_max_divergence",
+                "a positive finite number of nats (or null: no clip)", self.prior_max_divergence)
         require(self.target_divergence is None or math.isfinite(self.target_divergence), "target_divergence",
                 "a finite number (or null for the default)", self.target_divergence)
         require(self.update in UPDATES, "update", f"one of {', '.join(UPDATES)}", self.update)
@@ -147,7 +159,7 @@ class SAC:
                 p.requires_grad_(False)
         elif prior_policy is not None:
             self.actor = copy.deepcopy(prior_policy)
-            self.prior = PolicyPrior(prior_policy)
+            self.prior = PolicyPrior(prior_policy, cfg.prior_min_std)
         else:
             self.actor = GaussianActor(state_dim, action_dim, image_shape, cfg.actor_hidden, cfg.actor_layers)
             self.prior = None
@@ -186,7 +198,10 @@ class SAC:
         """``D``: the KL to the prior (skills, or a prior policy) or ``log pi(u)`` of the squashed
         Gaussian (flat)."""
         if self.kl_to_prior:
-            return gaussian_kl(mu, logstd, prior_mu, prior_logstd)
+            kl = gaussian_kl(mu, logstd, prior_mu, prior_logstd)
+            if not self.skills and self.cfg.prior_max_divergence is not None:
+                kl = kl.clamp(max=self.cfg.prior_max_divergence)
+            return kl
         return squashed_log_prob(mu, logstd, pre_tanh)
 
     def _sample_with_divergence(self, state, image, prior_mu, prior_logstd):
