@@ -96,7 +96,7 @@ class PolicyPrior(nn.Module):
     demonstrations is nearly a point mass: on the kitchen's scripted data BC's std is below 0.02
     on 10 % of the action dimensions and at the head's clamp (4.5e-5) on 1 % of them a little off
     the data, where the KL of any other policy, ``(sigma^2 + (mu - mu_p)^2) / (2 sigma_p^2)`` per
-    dimension, runs to 1e4-1e6 nats and swamps the reward in the critic's targets."""
+    dimension, ran to 1e5-1e6 nats and swamped the reward in the critic's targets."""
 
     def __init__(self, actor: GaussianActor, min_std: float = 0.0):
         super().__init__()

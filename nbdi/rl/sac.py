@@ -13,7 +13,8 @@ and the actor minimises ``omega D(s) - min_j Q_j(s, u)``, ``u ~ pi(. | s)``, whe
   diagonal Gaussians (no squashing in the latent space);
 * flat SAC with a prior policy (``bc-sac``, ``iql-sac``): ``KL(pi(. | s) || p(. | s))`` against the
   frozen offline policy, analytic on the Gaussians before the tanh (tanh is a bijection, so this is
-  the KL of the squashed action distributions), the prior's std floored at ``prior_min_std``.
+  the KL of the squashed action distributions), the prior's std floored at ``prior_min_std`` and
+  the KL clipped at ``prior_max_divergence``.
 
 ``omega`` is tuned so that ``D`` tracks a target ``delta`` (``-target_entropy`` for flat SAC):
 ``loss(log omega) = -log omega * (D - delta)``. ``done`` is a true terminal only: a time-limit
