@@ -5,10 +5,11 @@ or a fresh actor (flat SAC), evaluated as `nbdi rl` evaluates, with the grid's o
   python docs/results/maze_zero_shot.py configs/maze_baselines.yaml [EPISODES] \
       > docs/results/baselines_maze40_zero_shot.md
   python docs/results/maze_zero_shot.py configs/kitchen_baselines.yaml 16 \
-      'methods=[nbdi,spirl,spirl-fixed-25,sac,sac-novelty,bc-sac,iql-sac]' \
+      'methods=[nbdi,spirl,spirl-fixed-25,sac,bc-sac,iql-sac]' 'seeds=[0]' \
       > docs/results/baselines_kitchenmkbl_zero_shot.md
 
-Values after EPISODES override the config's, as `nbdi pipeline --set` does (here: the methods).
+Values after EPISODES override the config's, as `nbdi pipeline --set` does (here: the methods and
+seeds).
 
 The cells are the success rate where the environment reports one (the maze), else the return
 (the kitchen: subtasks solved).
@@ -22,6 +23,7 @@ evaluation episodes and sampling noise only: the starting policy is the same for
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -73,8 +75,7 @@ def main() -> None:
     found = zero_shot_runs(cfg, episodes, nbdi)
     env = cfg.envs[0]
     # the maze reports success, the kitchen only its return (subtasks solved)
-    success = all(metric_float(r.get("eval_success")) == metric_float(r.get("eval_success"))
-                  for runs in found.values() for r in runs)
+    success = not any(math.isnan(metric_float(r.get("eval_success"))) for runs in found.values() for r in runs)
     key, cell = ("success", "success rate") if success else ("return", "return")
     print(f"## The starting policies on {env}, before any update\n")
     quoted = "".join(f" '{o}'" for o in overrides)

@@ -145,7 +145,9 @@ class RolloutPolicy:
             try:
                 self.policy = OnnxGaussian(sac.actor.obs, sac.actor.net, image_shape, weights="inputs")
                 if sac.prior is not None:
-                    self.prior = OnnxGaussian(sac.prior.prior_obs, sac.prior.prior, image_shape)
+                    # a flat prior policy's std floor (PolicyPrior.min_logstd) goes into the graph's head
+                    self.prior = OnnxGaussian(sac.prior.prior_obs, sac.prior.prior, image_shape,
+                                              logstd_min=getattr(sac.prior, "min_logstd", None))
             except ValueError:
                 if backend == "onnxruntime":
                     raise
@@ -173,7 +175,4 @@ class RolloutPolicy:
         if self.prior is None:
             mu, logstd = self.sac.prior_dist(*self._tensors(state, view))
             return mu.numpy(), logstd.numpy()
-        mu, logstd = self.prior(state, view)
-        # the graph is built from the prior's layers; its std floor (PolicyPrior: bc-sac, iql-sac) too
-        floor = getattr(self.sac.prior, "min_logstd", None)
-        return mu, (logstd if floor is None else np.maximum(logstd, np.float32(floor)))
+        return self.prior(state, view)

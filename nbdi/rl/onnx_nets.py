@@ -214,11 +214,13 @@ class OnnxGaussian:
     """A diagonal Gaussian head on an observation encoder: the SAC policy
     (:class:`~nbdi.rl.networks.GaussianActor`) or a skill model's prior. ``net(features)`` gives
     ``[mu, raw log-std]``; ``__call__(state, view) -> (mu, logstd)`` NumPy float32, the log-std
-    clamped to [-10, 2] as both modules do. ``weights="inputs"`` (a policy in training): every call
-    reads the parameters' current values."""
+    clamped to [-10, 2] as both modules do (``logstd_min``: a higher floor, as a flat prior
+    policy's :class:`~nbdi.rl.networks.PolicyPrior` has). ``weights="inputs"`` (a policy in
+    training): every call reads the parameters' current values."""
 
     def __init__(self, obs_encoder: ObsEncoder, net: nn.Sequential, image_shape: Optional[tuple[int, int, int]] = None,
-                 *, weights: str = "constant"):
+                 *, weights: str = "constant", logstd_min: Optional[float] = None):
+        self.logstd_min = np.float32(LOGSTD_MIN if logstd_min is None else max(LOGSTD_MIN, logstd_min))
         g = _Graph(weights)
         image_shape = image_shape if obs_encoder.conv is not None else None
         _, state, view = _io(g, obs_encoder.state_dim, image_shape, None)
@@ -260,4 +262,4 @@ class OnnxGaussian:
         # (state and view are bound by reference; every call binds its own before running)
         out = self._binding.get_outputs()[0].numpy()
         # np.minimum / np.maximum: np.clip's argument handling costs more than the arithmetic here
-        return out[:, :self.dim], np.minimum(np.maximum(out[:, self.dim:], LOGSTD_MIN), LOGSTD_MAX)
+        return out[:, :self.dim], np.minimum(np.maximum(out[:, self.dim:], self.logstd_min), LOGSTD_MAX)
