@@ -59,8 +59,12 @@ def test_pipeline_plans_each_method_and_shares_equal_stages(tmp_path):
         assert argv[argv.index("--labels") + 1].endswith("novelty/labels.h5") and "label" in rl[m].deps
     assert "--skills" not in rl["sac-novelty"].argv and rl["sac"].deps == []
     assert rl["nbdi-p95"].config["steps"] == 1000 and "steps" not in (rl["nbdi"].config or {})
-    with pytest.raises(ValueError, match="rl_methods names \\['spirl-fixed-30'\\]"):
-        plan(PipelineConfig(out=str(tmp_path), methods=["nbdi"], rl_methods={"spirl-fixed-30": {}}))
+    # a section for a method left out of this run is kept and unused; a name not in the registry is refused
+    only_nbdi = plan(PipelineConfig(out=str(tmp_path), methods=["nbdi"], seeds=[0],
+                                  rl_methods={"spirl-fixed-30": {"steps": 5}}))
+    assert [st.name for st in only_nbdi if st.name.startswith("rl_")] == ["rl_nbdi_maze40_v0_s0"]
+    with pytest.raises(ValueError, match="rl_methods names unknown method\\(s\\) \\['spirl-fixed-31x'\\]"):
+        plan(PipelineConfig(out=str(tmp_path), methods=["nbdi"], rl_methods={"spirl-fixed-31x": {}}))
     with pytest.raises(ValueError, match="unknown method"):
         plan(PipelineConfig(out=str(tmp_path), methods=["nbdi-typo"]))
 

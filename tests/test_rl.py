@@ -266,7 +266,7 @@ def test_evaluation_both_trains_as_mean(tmp_path):
 def test_resume_after_sigkill(tmp_path):
     run = tmp_path / "killed"
     cmd = [sys.executable, "-m", "nbdi", "rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(run),
-           "--steps", "3000", "--envs", "2", "--set", "learning_starts=200", "--set", "log_interval=500",
+           "--steps", "3000", "--envs", "2", "--set", "learning_starts=200", "--set", "log_interval=400",
            "--set", "eval_interval=1000", "--set", "eval_episodes=1", "--set", "checkpoint_interval=1000",
            "--set", "threads=1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -281,7 +281,9 @@ def test_resume_after_sigkill(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     rows = read_metrics(run)
     steps = [int(r["env_steps"]) for r in rows]
-    assert steps == sorted(set(steps)) and steps[-1] == 3000  # no duplicate rows, same end
+    # the uninterrupted run's rows, no duplicates: a checkpoint (1000, 2000) between two rows (800 and
+    # 1200) does not shift the rows after the resume
+    assert steps == list(range(400, 3000, 400)) + [3000], steps
     episodes = [int(r["episodes"]) for r in rows]
     # the episode count carries on across the resume (Pendulum: 200 steps x 2 envs per 200 steps)
     assert episodes == sorted(episodes) and episodes[-1] >= 12
@@ -295,7 +297,7 @@ def test_resume_after_sigkill(tmp_path):
     assert more.returncode == 2 and "without keeping its replay buffer" in more.stderr, more.stderr[-800:]
     # rows between evaluations carry the last one on, across the resume too
     evals = [r["eval_return"] for r in rows]
-    assert evals[0] == "nan" and all(e != "nan" for e in evals[1:]), evals
+    assert all((e == "nan") == (s < 1000) for e, s in zip(evals, steps)), evals
 
 
 def test_resume_without_config_continues_the_run_as_recorded(tmp_path):
@@ -466,6 +468,14 @@ def test_report_mean_and_confidence_interval(tmp_path):
     x, mean, half = curves([load_run(p) for p in paths], "eval_success")
     assert x.tolist() == [1000, 1500, 2000] and mean[2] == pytest.approx(f.mean())
     assert half[2] == pytest.approx(4.303 * f.std(ddof=1) / np.sqrt(3), rel=1e-3)
+    # a run whose rows sit off the others' grid counts at every step with the row it held there
+    shifted = load_run(paths[0])
+    shifted["rows"] = [{**r, "env_steps": str(s)} for r, s in zip(shifted["rows"], (1000, 1700, 2000))]
+    x, mean, _ = curves([shifted] + [load_run(p) for p in paths[1:]], "eval_success")
+    assert x.tolist() == [1000, 1500, 1700, 2000]
+    # at 1500 the shifted run still holds its 1000 row (0.0); at 1700 all three hold their 1500 rows
+    assert mean[1] == pytest.approx((0.0 + (1 - 0.4) + (1 - 0.9)) / 3)
+    assert mean[2] == pytest.approx(((1 - 0.2) + (1 - 0.4) + (1 - 0.9)) / 3) and mean[3] == pytest.approx(f.mean())
     # skill lengths weighted by choices: (10 * 0.5 + 20 * 0 + 30 * 0) / 60 of the skills were 1-5 steps
     assert "8.3 %" in rep["skill_lengths"]
     # the sampled policy's evaluations get their own curve

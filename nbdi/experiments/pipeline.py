@@ -171,9 +171,11 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
     bad = [m for m in cfg.methods if m not in METHODS]
     if bad:
         raise ValueError(f"pipeline: unknown method(s) {bad}; known: {', '.join(METHODS)}")
-    unknown = sorted(set(cfg.rl_methods) - set(cfg.methods))
+    # rl_methods may name a method this run leaves out (a grid's config keeps its sections while
+    # `--set methods=[...]` runs part of it); a name the registry does not know is a typo
+    unknown = sorted(set(cfg.rl_methods) - set(METHODS))
     if unknown:
-        raise ValueError(f"pipeline: rl_methods names {unknown}, which are not in methods {cfg.methods}")
+        raise ValueError(f"pipeline: rl_methods names unknown method(s) {unknown}; known: {', '.join(METHODS)}")
     specs = [get_method(m) for m in dict.fromkeys(cfg.methods)]
     needs_novelty = any(sp.uses_labels or sp.uses_novelty_at_run_time for sp in specs)
     if cfg.data:

@@ -155,16 +155,19 @@ def _sampled_summary(finals: list[float], late: list[float], n_runs: int) -> dic
 
 
 def curves(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean and 95 % CI half-width of ``key`` over seeds, on the env-step grid all runs share."""
+    """Mean and 95 % CI half-width of ``key`` over seeds, at every env step a run logged between the
+    latest first row and the earliest last row; each run contributes its last row at or before that
+    step. Runs that log on one grid are compared row by row; a run whose rows sit elsewhere (another
+    ``log_interval``, or rows shifted by a resume) still counts at every step, with the value it held
+    there, where an intersection of the grids would leave the curve a few far-apart points."""
     grids = [_series(r["rows"], "env_steps") for r in runs]
-    common = sorted(set(grids[0]).intersection(*map(set, grids[1:])))
-    x = np.array(common)
+    lo, hi = max(g[0] for g in grids), min(g[-1] for g in grids)
+    x = np.unique(np.concatenate([g[(g >= lo) & (g <= hi)] for g in grids]))
     ys = []
     for r, g in zip(runs, grids):
         y = _series(r["rows"], key)
-        lookup = dict(zip(g, y))
-        ys.append([lookup[s] for s in common])
-    y = np.array(ys, dtype=float)
+        ys.append(y[np.searchsorted(g, x, side="right") - 1])  # rows are in env-step order
+    y = np.array(ys, dtype=float).reshape(len(runs), len(x))
     n = np.isfinite(y).sum(0)
     with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns (e.g. before the first eval)

@@ -309,6 +309,7 @@ class Learner:
         self.choices = 0  # transitions stored
         self.update_credit = 0.0
         self.episode_offset = 0
+        self.last_eval: Optional[dict[str, float]] = None  # the latest evaluation, which rows carry on
 
     # ------------------------------------------------------------------ acting
     def choose(self, idx: np.ndarray, state: np.ndarray, view: Optional[np.ndarray], *, deterministic: bool = False,
@@ -390,6 +391,7 @@ class Learner:
         obj = {"sac": self.sac.state_dict(), "env_steps": self.env_steps, "choices": self.choices,
                "episodes": self.episodes,
                "update_credit": self.update_credit, "episode_offset": self.envs._episode,
+               "last_eval": self.last_eval,
                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "replay": replay_name}
         with atomic_path(ckpt_dir / "last.pt", suffix=".pt") as tmp:
             torch.save(obj, tmp)
@@ -413,6 +415,7 @@ class Learner:
         self.episodes_before = int(ck["episodes"])
         self.update_credit = float(ck["update_credit"])
         self.episode_offset = int(ck["episode_offset"])
+        self.last_eval = ck.get("last_eval")  # absent from older checkpoints: the last row's then
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
 
@@ -500,13 +503,19 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     E = cfg.envs
     losses: dict[str, list[float]] = {}
     t0, steps0, upd0 = time.perf_counter(), learner.env_steps, learner.sac.updates
-    last_log, ep_seen = learner.env_steps, 0
+    previous = read_metrics(run.path) if learner.env_steps else []
+    # a resumed run logs where the uninterrupted one would: counted from its last kept row, not from
+    # the checkpoint (a checkpoint between two rows would shift every later row off the seeds' grid)
+    last_log, ep_seen = (int(float(previous[-1]["env_steps"])) if previous else 0), 0
     eval_keys = ("eval_return", "eval_success", "eval_score") if learner.scored else ("eval_return", "eval_success")
     last_eval = {k: math.nan for k in eval_keys}
     if cfg.eval_policy == "both":
         last_eval.update({k.replace("eval_", "eval_sample_"): math.nan for k in eval_keys})
-    previous = read_metrics(run.path) if learner.env_steps else []
-    if previous:  # a resumed run's rows carry the last evaluation on, as the uninterrupted run's do
+    # a resumed run's rows carry the last evaluation on, as the uninterrupted run's do: the one in the
+    # checkpoint (an evaluation between the last row and the checkpoint is in no row yet)
+    if learner.last_eval is not None:
+        last_eval.update(learner.last_eval)
+    elif previous:
         last_eval.update({k: float(previous[-1][k]) for k in last_eval if previous[-1].get(k) not in (None, "")})
     bar = progress_bar(total=cfg.steps, desc=f"rl {cfg.method}", unit="step", disable=not progress,
                        initial=learner.env_steps)
@@ -526,7 +535,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
                     losses.setdefault(k, []).append(v)
         s = learner.env_steps
         if _crossed(s, E, cfg.eval_interval) or s >= cfg.steps:
-            last_eval = learner.evaluate()
+            last_eval = learner.last_eval = learner.evaluate()
             run.log(f"eval at {s}: {last_eval}")
         if s - last_log >= cfg.log_interval or s >= cfg.steps:
             st = col.stats
