@@ -8,15 +8,15 @@ import pytest
 import torch
 
 from nbdi.cli import main
-from nbdi.data import TrajectoryDataset, save_dataset
+from nbdi.data import TrajectoryDataset, load_dataset, save_dataset
 from nbdi.nets import gaussian_kl
 from nbdi.novelty.io import write_labels
-from nbdi.novelty.labels import segment, summarise
+from nbdi.novelty.labels import segment, segment_episode, summarise
 from nbdi.precision import bf16_lstm_runs
 from nbdi.runs import read_metrics
-from nbdi.skills.data import fixed_segments, nbdi_segments
+from nbdi.skills.data import cumsum_segments, fixed_segments, nbdi_segments
 from nbdi.skills.model import SkillModel, SkillModelConfig
-from nbdi.skills.train import LoadedSkills, SkillFitConfig, fit_skills
+from nbdi.skills.train import LoadedSkills, SkillFitConfig, fit_skills, split_segments
 
 DIRS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
 
@@ -167,6 +167,45 @@ def test_segments_by_hand():
     assert rows.tolist() == [0, 1, 2, 3, 4, 5, 6, 7, 10, 11] and k.tolist() == [2, 1, 3, 3, 2, 1, 3, 3, 1, 3]
     rows, k, ended = fixed_segments(np.array([0, 10]), np.array([10, 4]), 5)
     assert rows.tolist() == [0, 1, 2, 3, 4, 5] and (k == 5).all() and not ended.any()
+
+
+def test_cumsum_segments_start_at_every_row():
+    # one episode of 7 unit novelties, threshold 2.5: from every row the sum reaches it on the 3rd step,
+    # unless fewer steps are left; the sum ending on the episode's last step is no label (as segment_episode)
+    rows, k, ended = cumsum_segments(np.ones(7), np.array([0]), np.array([7]), 2.5, 30)
+    assert rows.tolist() == list(range(7)) and k.tolist() == [3, 3, 3, 3, 3, 2, 1]
+    assert ended.astype(int).tolist() == [1, 1, 1, 1, 0, 0, 0]
+    rows, k, ended = cumsum_segments(np.ones(7), np.array([0]), np.array([7]), 2.5, 30, end_cut=False)
+    assert rows.tolist() == [0, 1, 2, 3]
+    # against the labelling rule itself, applied from each row: its first skill is that row's segment
+    rng = np.random.default_rng(3)
+    lengths = rng.integers(5, 80, size=12)
+    starts = np.r_[0, np.cumsum(lengths)[:-1]]
+    nov = rng.lognormal(-1.0, 1.0, size=int(lengths.sum()))
+    nov[starts + lengths - 1] = np.nan  # the last step of an episode has no successor
+    for h in (4, 30):
+        rows, k, ended = cumsum_segments(nov, starts, lengths, 1.3, h)
+        for s, n in zip(starts, lengths):
+            for r in range(s, s + n):
+                _, ln, _, _, by_rule = segment_episode(nov[r:s + n], 1.3, h, "cumsum")
+                assert (k[r], ended[r]) == (ln[0], by_rule[0])
+
+
+def test_a_cumsum_fit_trains_on_a_segment_per_start(primitives):
+    data, _, root = primitives
+    ds = load_dataset(data)
+    novelty = np.abs(np.random.default_rng(0).standard_normal(ds.num_transitions))
+    seg = segment(novelty, ds.starts, ds.lengths, 2.0, 30, "cumsum")
+    labels = write_labels(root / "labels_cumsum.h5", novelty, ds.starts, ds.lengths, seg,
+                          summarise(seg, 2.0, None, 30, "state_action", "cumsum"))
+    cfg = SkillFitConfig(data=str(data), labels=str(labels))
+    (train_rows, train_k, train_ended), _ = split_segments(cfg, ds, 30, np.arange(ds.num_episodes))
+    assert len(train_rows) == ds.num_transitions  # not only the labelled skills' starts
+    at = ds.starts[np.concatenate([np.full(len(st), e) for e, st in enumerate(seg.skill_starts)])]
+    at = at + np.concatenate(seg.skill_starts)
+    assert len(at) < ds.num_transitions / 2
+    assert train_k[at].tolist() == np.concatenate(seg.skill_lengths).tolist()
+    assert train_ended[at].tolist() == np.concatenate(seg.ended_by_rule).tolist()
 
 
 def test_gaussian_kl_against_monte_carlo():

@@ -3,9 +3,11 @@
 NBDI mode: a segment may start at any step ``i``; its length is
 ``k = min(H, next decision point after i - i, steps left in the episode)`` (SPEC stage 3), and
 ``beta = 1`` on its last step when it ended at a decision point with ``k < H``. Sampling every
-start (not only the segmentation's own skill starts) gives the model all the data. With labels
-from the cumulative-sum rule, whose skill boundaries depend on where a skill starts, the
-segments are exactly the labelled skills.
+start (not only the segmentation's own skill starts) gives the model all the data. With the
+cumulative-sum rule a segment's end depends on where it starts (the running sum counts from its
+first step), so each start gets its own sum: at the labelled skills' starts the segments are the
+labelled skills, and the model sees as many segments as under the threshold rule (training on
+the labelled skills alone gave it ~1/17 of them on the kitchen, and one pass as many steps).
 
 SPiRL mode: every window of exactly ``H`` steps inside an episode; no termination labels.
 """
@@ -40,6 +42,39 @@ def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.nd
     k_rule = nxt - rows
     k = np.minimum(np.minimum(h, k_rule), ep_end - rows)
     ended = (nxt < ep_end) & (k == k_rule) & (k < h)
+    if not end_cut:
+        keep = ended | (k == h)
+        return rows[keep], k[keep], ended[keep]
+    return rows, k, ended
+
+
+def cumsum_segments(novelty: np.ndarray, starts: np.ndarray, lengths: np.ndarray, threshold: float, h: int,
+                    end_cut: bool = True, block: int = 65536) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every row: ``(start row, length, ended_by_rule)`` of the segment starting there under the
+    cumulative-sum rule of :func:`nbdi.novelty.labels.segment_episode`: it ends on the first step
+    whose running sum of novelty (from the segment's first step; NaN adds nothing) reaches
+    ``threshold``, or at ``H``, cut by the episode's end; ``ended`` when the sum ended it before ``H``
+    and before the episode's last step. ``end_cut=False`` drops the segments the episode's end cuts
+    short, as :func:`nbdi_segments` does. The sums run over each row's ``H``-step window in the
+    order ``segment_episode`` adds them, so the labelled skills' lengths come out bit for bit."""
+    n = int(lengths.sum())
+    finite = np.where(np.isfinite(novelty), np.asarray(novelty, dtype=np.float64), 0.0)
+    left = np.repeat(starts + lengths, lengths) - np.arange(n)  # steps left in each row's episode
+    padded = np.concatenate([finite, np.zeros(h)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, h)[:n]  # (n, H) views, no copy
+    k = np.empty(n, dtype=np.int64)
+    ended = np.empty(n, dtype=bool)
+    steps = np.arange(h)
+    for a in range(0, n, block):  # (block, H) float64 sums at a time, whatever the dataset's size
+        sums = np.cumsum(windows[a:a + block], axis=1)
+        inside = steps[None, :] < np.minimum(h, left[a:a + block])[:, None]
+        hit = inside & (sums >= threshold)
+        any_hit = hit.any(axis=1)
+        first = np.where(any_hit, hit.argmax(axis=1) + 1, h + 1)  # length if the sum ended it
+        by_sum = first < h
+        k[a:a + block] = np.where(by_sum, first, np.minimum(h, left[a:a + block]))
+        ended[a:a + block] = by_sum & (first < left[a:a + block])
+    rows = np.arange(n)
     if not end_cut:
         keep = ended | (k == h)
         return rows[keep], k[keep], ended[keep]

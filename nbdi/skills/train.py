@@ -28,7 +28,7 @@ from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH, dataset_family
 from ..precision import bf16_lstm_runs, resolve_precision
 from ..seeding import derive_seed
-from .data import SkillData, fixed_segments, nbdi_segments
+from .data import SkillData, cumsum_segments, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 
 MODES = ("nbdi", "spirl")
@@ -93,8 +93,8 @@ def split_segments(cfg: SkillFitConfig, ds: TrajectoryDataset, h: int, train_eps
         labels = read_labels(cfg.labels)
         labels.check_matches(ds)
         if labels.summary.get("segmentation") == "cumsum":
-            rows = ds.starts[labels.skill_episode] + labels.skill_start
-            seg = (rows, np.minimum(labels.skill_length, h), labels.ended_by_rule & (labels.skill_length < h))
+            seg = cumsum_segments(labels.novelty, ds.starts, ds.lengths, float(labels.summary["threshold"]), h,
+                                  end_cut=cfg.end_cut_segments)
         else:
             seg = nbdi_segments(labels.decision_point, ds.starts, ds.lengths, h, end_cut=cfg.end_cut_segments)
     else:
