@@ -196,3 +196,25 @@ def test_an_interrupted_stage_whose_section_changed_starts_again(tmp_path):
     assert "--resume" in _command(tmp_path, st, threads=None)  # only the thread count differs
     edited = dataclasses.replace(st, config={**st.config, "model": {"termination_head": "shared"}})
     assert "--overwrite" in _command(tmp_path, edited, threads=1)
+
+
+def test_a_finished_stage_whose_section_differs_in_threads_alone_is_reused(tmp_path):
+    """The thread count sets how fast a stage runs, not what it computes: a finished stage whose
+    section gains ``threads`` is reused (it was rerun with --overwrite, wiping a finished agent)."""
+    import dataclasses
+    import json
+
+    from nbdi.experiments.pipeline import PipelineConfig, plan
+    from nbdi.experiments.stages import _record_path, is_done
+
+    cfg = PipelineConfig(out=str(tmp_path), methods=["nbdi-state"], seeds=[0], rl={"steps": 1000})
+    st = next(s for s in plan(cfg) if s.name.startswith("rl_nbdi-state"))
+    for p in st.outputs:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text("")
+    rec = _record_path(tmp_path, st)
+    rec.parent.mkdir(parents=True, exist_ok=True)
+    rec.write_text(json.dumps({"argv": st.argv, "config": st.config}))
+    assert is_done(tmp_path, st)
+    assert is_done(tmp_path, dataclasses.replace(st, config={**st.config, "threads": 1}))
+    assert not is_done(tmp_path, dataclasses.replace(st, config={**st.config, "steps": 2000}))

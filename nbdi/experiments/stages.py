@@ -54,6 +54,13 @@ class StageFailed(RuntimeError):
 OVERWRITE_COMMANDS = (("collect",), ("offline", "fit"))
 
 
+def _result_section(config: Optional[dict]) -> dict:
+    """A stage's config section less what does not change its result: ``threads`` (how fast it
+    runs). A finished stage whose section differs in threads alone is reused, an interrupted one
+    continues; redoing it would overwrite a finished run (hours of a flat maze agent) for nothing."""
+    return {k: v for k, v in (config or {}).items() if k != "threads"}
+
+
 def is_done(out: Path, st: Stage) -> bool:
     rec = _record_path(out, st)
     if not rec.exists():
@@ -62,7 +69,8 @@ def is_done(out: Path, st: Stage) -> bool:
         r = json.loads(rec.read_text())
     except json.JSONDecodeError:
         return False
-    return r.get("argv") == st.argv and r.get("config") == st.config and all(p.exists() for p in st.outputs)
+    return (r.get("argv") == st.argv and _result_section(r.get("config")) == _result_section(st.config)
+            and all(p.exists() for p in st.outputs))
 
 
 def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
@@ -76,8 +84,7 @@ def _command(out: Path, st: Stage, threads: Optional[int] = None) -> list[str]:
     # cannot continue its checkpoint (another model, another budget) and is redone from scratch
     # (its threads aside: sections written before --threads carried the pipeline's there)
     previous = (yaml.safe_load(path.read_text()) or {}) if path.exists() else None
-    changed = previous is not None and {k: v for k, v in previous.items() if k != "threads"} != \
-        {k: v for k, v in config.items() if k != "threads"}
+    changed = previous is not None and _result_section(previous) != _result_section(config)
     if config:
         write_text_atomic(path, yaml.safe_dump(config, sort_keys=False))
         argv += ["--config", str(path)]
