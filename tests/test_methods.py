@@ -200,7 +200,7 @@ def test_an_interrupted_stage_whose_section_changed_starts_again(tmp_path):
 
 def test_a_finished_stage_whose_section_differs_in_threads_alone_is_reused(tmp_path):
     """The thread count sets how fast a stage runs, not what it computes: a finished stage whose
-    section gains ``threads`` is reused (it was rerun with --overwrite, wiping a finished agent)."""
+    section gains ``threads`` is reused, not redone with --overwrite over its finished run."""
     import dataclasses
     import json
 

@@ -6,8 +6,8 @@ NBDI mode: a segment may start at any step ``i``; its length is
 start (not only the segmentation's own skill starts) gives the model all the data. With the
 cumulative-sum rule a segment's end depends on where it starts (the running sum counts from its
 first step), so each start gets its own sum: at the labelled skills' starts the segments are the
-labelled skills, and the model sees as many segments as under the threshold rule (training on
-the labelled skills alone gave it ~1/17 of them on the kitchen, and one pass as many steps).
+labelled skills, and the model sees as many segments (and, one pass per epoch, as many steps)
+as under the threshold rule, not the ~1/17 that the labelled skills alone are.
 
 SPiRL mode: every window of exactly ``H`` steps inside an episode; no termination labels.
 """
