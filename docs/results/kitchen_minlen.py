@@ -1,7 +1,8 @@
 """Groups of kitchen agents side by side (docs/results/kitchen.md, "chains of one-step skills"):
 per group of seeds, the evaluations (sampled and mean choice, the second half's mean and the final
 one), the critic (its largest mean Q over the run and its last loss), gradient updates and the
-share of executed skills of 1-5 steps. Mean +- standard deviation over the group's runs.
+share of executed skills of 1-5 steps. Mean +- standard deviation over the group's runs, or with
+``--ci`` first the 95 % Student t interval as the results tables write it.
 
   python docs/results/kitchen_minlen.py "NBDI=runs/kitchen_results/rl/nbdi_*" \\
       "NBDI, min_skill_length 5=runs/kitchen_minlen/nbdi_m5_s*" "SPiRL=runs/kitchen_results/rl/spirl_*"
@@ -40,8 +41,12 @@ def run_figures(run: Path) -> dict[str, float]:
 
 
 def main() -> None:
+    from nbdi.experiments.report import ci_cell
+
+    args = sys.argv[1:]
+    ci = bool(args) and args[0] == "--ci"
     groups = []
-    for arg in sys.argv[1:]:
+    for arg in args[ci:]:
         label, pattern = arg.split("=", 1)
         runs = sorted(Path(p).parent for p in glob.glob(f"{pattern}/metrics.csv"))
         if not runs:
@@ -55,7 +60,10 @@ def main() -> None:
         for _, figs in groups:
             x = np.array([f[key] for f in figs])
             fmt = ".0f" if key in ("updates", "env steps") else ".3f" if "loss" in key else ".2f"
-            cells.append(f"{x.mean():{fmt}} +- {x.std():{fmt}}" if len(x) > 1 else f"{x[0]:{fmt}}")
+            if ci:
+                cells.append(ci_cell(list(x), fmt))
+            else:
+                cells.append(f"{x.mean():{fmt}} +- {x.std():{fmt}}" if len(x) > 1 else f"{x[0]:{fmt}}")
         print(f"| {key} | " + " | ".join(cells) + " |")
 
 
