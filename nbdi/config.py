@@ -146,7 +146,11 @@ def from_dict(cls: type[C], data: dict[str, Any], where: str = "") -> C:
 
 def apply_override(cfg: C, override: str) -> C:
     """Return a copy of ``cfg`` with one ``dotted.key=value`` override applied; the value is
-    parsed as YAML (so ``3``, ``1e-3``, ``true``, ``null``, ``[1, 2]`` all work)."""
+    parsed as YAML (so ``3``, ``1e-3``, ``true``, ``null``, ``[1, 2]`` all work).
+
+    A key must be a field of the config (or of its nested configs), except inside a free-form
+    ``dict`` field (a pipeline's ``rl:`` section, say), which takes any key, new ones included:
+    what reads that section checks its keys (``nbdi pipeline`` before any stage runs)."""
     if "=" not in override:
         raise ConfigError(f"override '{override}' must look like key=value")
     key, raw = override.split("=", 1)
@@ -154,11 +158,16 @@ def apply_override(cfg: C, override: str) -> C:
     data = to_dict(cfg)
     node = data
     parts = key.strip().split(".")
+    cls: Any = type(cfg)  # the dataclass whose fields ``node`` holds; None inside a free-form dict
     for p in parts[:-1]:
+        tp = _hints(cls).get(p) if cls is not None and p in node else None
+        if cls is None and p not in node:
+            node[p] = {}  # a new sub-section of a free-form dict
         if not isinstance(node.get(p), dict):
             raise ConfigError(f"override '{override}': '{p}' is not a config section")
         node = node[p]
-    if parts[-1] not in node:
+        cls = tp if dataclasses.is_dataclass(tp) else None
+    if cls is not None and parts[-1] not in node:
         raise ConfigError(f"override '{override}': unknown key '{key}'; known: {sorted(node)}")
     node[parts[-1]] = value
     return from_dict(type(cfg), data)

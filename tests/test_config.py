@@ -19,6 +19,7 @@ class Outer:
     threshold: Optional[float] = None
     fast: bool = False
     model: Inner = field(default_factory=Inner)
+    extra: dict = field(default_factory=dict)  # free-form, as a pipeline's stage sections
 
 
 def test_defaults_yaml_then_overrides(tmp_path):
@@ -47,6 +48,18 @@ def test_saved_config_reloads_identically(tmp_path):
 def test_bad_overrides(override, message):
     with pytest.raises(ConfigError, match=message):
         apply_override(Outer(), override)
+
+
+def test_free_form_sections_take_new_keys_and_typed_ones_do_not():
+    """A dict field takes keys it does not hold yet (nested ones too); a dataclass field, nested
+    or not, keeps refusing unknown keys."""
+    cfg = apply_override(apply_override(Outer(), "extra.threads=1"), "extra.sac.update=reference")
+    assert cfg.extra == {"threads": 1, "sac": {"update": "reference"}}
+    assert apply_override(cfg, "extra.threads=2").extra["threads"] == 2
+    with pytest.raises(ConfigError, match="unknown key 'model.depth'"):
+        apply_override(cfg, "model.depth=3")
+    with pytest.raises(ConfigError, match="'threads' is not a config section"):
+        apply_override(cfg, "extra.threads.x=1")
 
 
 def test_bad_yaml_files(tmp_path):

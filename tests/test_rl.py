@@ -779,6 +779,24 @@ def test_bad_pipeline_configs_fail_before_any_stage(tmp_path, capsys, text, mess
     assert len(err) == 1 and message in err[0] and not (tmp_path / "out").exists()
 
 
+def test_pipeline_overrides_reach_keys_its_file_does_not_set(tmp_path, capsys):
+    """`--set rl.threads=1` works on a config whose rl section lacks the key (or is absent); a
+    misspelt key is still one error line before anything runs."""
+    from nbdi.cli import main
+    from nbdi.config import load_config
+    from nbdi.experiments.pipeline import PipelineConfig
+
+    config = tmp_path / "pipeline.yaml"
+    config.write_text(f"rl:\n  steps: 100\nout: {tmp_path / 'out'}\n")
+    cfg = load_config(PipelineConfig, config, ["rl.threads=1", "rl_nbdi.sac.update=reference"])
+    assert cfg.rl == {"steps": 100, "threads": 1} and cfg.rl_nbdi == {"sac": {"update": "reference"}}
+    assert main(["pipeline", str(config), "--dry-run", "--set", "rl.threads=1"]) == 0
+    capsys.readouterr()
+    assert main(["pipeline", str(config), "--dry-run", "--set", "rl.thredas=1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown key" in err[0] and "thredas" in err[0] and not (tmp_path / "out").exists()
+
+
 def _pendulum_batch(workers: int, n: int = 5):
     import gymnasium as gym
 
