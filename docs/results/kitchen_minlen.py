@@ -47,7 +47,7 @@ def main() -> None:
     ci = bool(args) and args[0] == "--ci"
     groups = []
     for arg in args[ci:]:
-        label, pattern = arg.split("=", 1)
+        label, pattern = arg.rsplit("=", 1)  # a label may hold "=", a run folder's path does not
         runs = sorted(Path(p).parent for p in glob.glob(f"{pattern}/metrics.csv"))
         if not runs:
             raise SystemExit(f"{pattern}: no run folder with a metrics.csv")
