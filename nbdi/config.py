@@ -160,11 +160,11 @@ def apply_override(cfg: C, override: str) -> C:
     parts = key.strip().split(".")
     cls: Any = type(cfg)  # the dataclass whose fields ``node`` holds; None inside a free-form dict
     for p in parts[:-1]:
-        tp = _hints(cls).get(p) if cls is not None and p in node else None
-        if cls is None and p not in node:
-            node[p] = {}  # a new sub-section of a free-form dict
+        if cls is None:
+            node.setdefault(p, {})  # a free-form dict may gain a sub-section
         if not isinstance(node.get(p), dict):
             raise ConfigError(f"override '{override}': '{p}' is not a config section")
+        tp = _hints(cls)[p] if cls is not None else None
         node = node[p]
         cls = tp if dataclasses.is_dataclass(tp) else None
     if cls is not None and parts[-1] not in node:
