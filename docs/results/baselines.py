@@ -13,9 +13,12 @@ the pipeline, another machine) gets a page of its own rather than overwriting th
 skill models' figures) in a small JSON file beside the page, merged with the run folders found
 (a run folder replaces its recorded copy unless the copy reached more env steps): the page can
 be made again where the run folders are gone, and a later run of the pipeline adds its runs.
-Where the folder's label stages or skill models differ from the recorded ones (their threshold,
-their held-out loss), a warning on stderr names them: the two sets of runs were made on different
-upstream fits.
+Each recorded run keeps the figures of the upstream fits it was made on (its labels' threshold, its
+skill model's held-out loss). Where the folder's label stages or skill models differ from the
+recorded ones, a warning on stderr names them: the two sets of runs were made on different upstream
+fits (another machine type: docs/results/baselines.md). The record's tables keep a recorded fit
+while a recorded run was made on it, and the page lists the runs made on another fit than its
+tables'. The label-overlap table is recorded too, from a folder whose label stages are the tables'.
 
 Each comparison is read at one budget: the largest its methods were configured with, or for the
 sweeps (threshold, fixed lengths) the smallest (the maze's sweeps run at 100k beside main
@@ -112,23 +115,59 @@ def _finite_or_none(v: float) -> Optional[float]:
     return v if math.isfinite(v) else None
 
 
-def run_record(run: dict) -> dict:
-    """An rl run as a record keeps it: its config's method, env, seed and budget, and the rows'
-    evaluation and training columns."""
+# the figure that tells one fit of an upstream stage from another, per table of the record
+FIT_FIELDS = {"labels": "threshold", "skills": "best_val_loss"}
+
+
+def run_stages(method: str, cfg: PipelineConfig) -> dict[str, list[str]]:
+    """The label stages and skill model an rl run of ``method`` uses, by their names in the record's
+    tables (labels: the summaries' file names; skills: the stages' names)."""
+    spec = METHODS.get(method)
+    if spec is None:
+        return {}
+    labels = []
+    if spec.uses_labels:
+        suffix = label_suffix(spec, cfg)
+        labels.append(f"labels_{suffix}.json" if suffix else "labels.json")
+    if spec.uses_novelty_at_run_time:
+        labels.append("labels.json")  # run-time novelty ends skills at NBDI's labels' threshold
+    return {"labels": labels, "skills": [skills_name(spec, cfg)] if spec.uses_skills else []}
+
+
+def fit_figures(method: str, cfg: PipelineConfig, tables: dict) -> dict:
+    """The figures (FIT_FIELDS) of the upstream fits a run of ``method`` is made on, read from
+    ``tables`` (a record's or a run folder's labels and skills)."""
+    out: dict[str, dict] = {}
+    for key, names in run_stages(method, cfg).items():
+        for name in names:
+            entry = tables.get(key, {}).get(name)
+            if entry is not None:
+                out.setdefault(key, {})[name] = entry.get(FIT_FIELDS[key])
+    return out
+
+
+def run_record(run: dict, upstream: Optional[dict] = None) -> dict:
+    """An rl run as a record keeps it: its config's method, env, seed and budget, the rows'
+    evaluation and training columns and the figures of the upstream fits it was made on."""
     keep = [k for k in run["rows"][-1] if k in RECORD_COLUMNS or k.startswith("eval_")]
     return {"cfg": {k: run["cfg"].get(k) for k in ("method", "env", "seed", "steps", "eval_interval")},
-            "rows": [{k: _finite_or_none(metric_float(r.get(k))) for k in keep} for r in run["rows"]]}
+            "rows": [{k: _finite_or_none(metric_float(r.get(k))) for k in keep} for r in run["rows"]],
+            "upstream": upstream or {}}
 
 
 def upstream_record(root: Path) -> dict:
-    """The pipeline's config and the figures the labels table reads (label stages' summaries,
-    skills stages' held-out figures), from the run folder."""
+    """The pipeline's config, the figures the labels table reads (label stages' summaries, skills
+    stages' held-out figures) and the label-overlap table, from the run folder."""
     if not (root / "pipeline.yaml").exists():
         return {}
     labels = {p.name: json.loads(p.read_text()) for p in sorted((root / "novelty").glob("labels*.json"))}
     skills = {p.stem: json.loads(p.read_text())["summary"] for p in sorted((root / "stages").glob("skills_*.json"))}
-    return {"pipeline": to_dict(load_config(PipelineConfig, root / "pipeline.yaml")), "labels": labels,
-            "skills": skills}
+    out = {"pipeline": to_dict(load_config(PipelineConfig, root / "pipeline.yaml")), "labels": labels,
+           "skills": skills}
+    overlap = label_overlap(root)
+    if overlap is not None:
+        out["label_overlap"] = overlap
+    return out
 
 
 def upstream_mismatches(record: dict, upstream: dict) -> list[str]:
@@ -145,19 +184,67 @@ def upstream_mismatches(record: dict, upstream: dict) -> list[str]:
     return out
 
 
+def _made_on(run: dict, key: str, name: str, entry: dict) -> bool:
+    return name in run.get("upstream", {}).get(key, {}) and run["upstream"][key][name] == entry.get(FIT_FIELDS[key])
+
+
 def merge_record(record: dict, runs: dict[str, dict], upstream: dict) -> dict:
     """``record`` updated with the run folders found: a folder replaces its recorded copy unless
-    the copy reached more env steps (a rerun in progress does not shorten a finished run)."""
-    merged = dict(record.get("runs", {}))
+    the copy reached more env steps (a rerun in progress does not shorten a finished run). A
+    recorded fit of a label stage or skill model stays in the tables while a run made on it is
+    recorded; the folder's other fit of it is then kept in its runs' figures alone."""
+    merged = {}
+    old_cfg = from_dict(PipelineConfig, record["pipeline"], "the record's pipeline") if record.get("pipeline") else None
+    for name, rec in record.get("runs", {}).items():
+        if "upstream" not in rec and old_cfg is not None:
+            # recorded before runs kept their fits' figures: made on the record's tables
+            rec = {**rec, "upstream": fit_figures(rec["cfg"]["method"], old_cfg, record)}
+        merged[name] = rec
+    new_cfg = from_dict(PipelineConfig, upstream["pipeline"], "the folder's pipeline") if upstream.get("pipeline") \
+        else None
     for name, run in runs.items():
         old = merged.get(name)
         if old is None or metric_float(old["rows"][-1]["env_steps"]) <= metric_float(run["rows"][-1]["env_steps"]):
-            merged[name] = run_record(run)
+            fits = fit_figures(run["cfg"]["method"], new_cfg, upstream) if new_cfg is not None else {}
+            merged[name] = run_record(run, fits)
     out = {**record, "runs": dict(sorted(merged.items()))}
-    for key in ("pipeline", "labels", "skills"):
-        if upstream.get(key):
-            out[key] = upstream[key] if key == "pipeline" else {**record.get(key, {}), **upstream[key]}
+    if upstream.get("pipeline"):
+        out["pipeline"] = upstream["pipeline"]
+    for key in FIT_FIELDS:
+        table = dict(record.get(key, {}))
+        for name, entry in upstream.get(key, {}).items():
+            old = table.get(name)
+            if old is None or not any(_made_on(r, key, name, old) for r in merged.values()):
+                table[name] = entry
+        if table:
+            out[key] = table
+    overlap = upstream.get("label_overlap")
+    if overlap is not None and all(out.get("labels", {}).get(name, {}).get("threshold") == threshold
+                                   for name, threshold in overlap["thresholds"].items()):
+        out["label_overlap"] = overlap
     return out
+
+
+def other_fits(record: dict) -> list[str]:
+    """One line per upstream fit that recorded runs were made on but the record's tables do not
+    hold: the stage, its figure and the table's, and the runs."""
+    groups: dict[tuple, list[dict]] = {}
+    for rec in record.get("runs", {}).values():
+        for key, fits in rec.get("upstream", {}).items():
+            for name, value in fits.items():
+                entry = record.get(key, {}).get(name)
+                if entry is not None and entry.get(FIT_FIELDS[key]) != value:
+                    groups.setdefault((key, name, value, entry.get(FIT_FIELDS[key])), []).append(rec)
+    lines = []
+    for (key, name, value, table), recs in sorted(groups.items(), key=lambda kv: kv[0][:2]):
+        by_method: dict[str, list[str]] = {}
+        for rec in recs:
+            by_method.setdefault(rec["cfg"]["method"], []).append(str(rec["cfg"]["seed"]))
+        who = "; ".join(f"{METHODS[m].label if m in METHODS else m} seeds {', '.join(sorted(s))}"
+                        for m, s in sorted(by_method.items()))
+        what = "threshold" if key == "labels" else "held-out loss"
+        lines.append(f"`{name}` at {what} {value:.4g} (the tables' {table:.4g}): {who}")
+    return lines
 
 
 def labels_and_skills(record: dict, notes: bool = True) -> None:
@@ -202,10 +289,11 @@ def _near(x: np.ndarray, y: np.ndarray, window: int) -> float:
     return float((gap <= window).mean())
 
 
-def label_overlap(root: Path, window: int = 2) -> None:
+def label_overlap(root: Path, window: int = 2) -> Optional[dict]:
     """How far the variants' termination labels (beta = 1 steps of the demonstrations) agree: per
-    pair, the share of the row's labels with one of the column's within ``window`` steps (exact
-    matches in parentheses)."""
+    pair, the share of the row's labels with one of the column's within ``window`` steps (``near``)
+    and at the same step (``exact``); with the thresholds of the label stages compared. None with
+    fewer than two variants' labels in the folder."""
     import h5py
 
     cfg = load_config(PipelineConfig, root / "pipeline.yaml")
@@ -217,17 +305,28 @@ def label_overlap(root: Path, window: int = 2) -> None:
             if path.exists() and path not in files.values():
                 files[spec.label] = path
     if len(files) < 2:  # one variant's labels: nothing to compare
-        return
-    beta = {}
+        return None
+    beta, thresholds = {}, {}
     for label, path in files.items():
         with h5py.File(path, "r") as f:
             beta[label] = f["steps/termination"][()].astype(bool)
-    print(f"### Where the variants' labels end skills: shared termination labels (within {window} steps; exact)\n")
-    print("| labels of | " + " | ".join(beta) + " |")
-    print("|---|" + "---|" * len(beta))
-    for a, x in beta.items():
-        print(f"| {a} ({x.sum()} labels) | " + " | ".join(
-            f"{_near(x, y, window):.2f} ({(x & y).sum() / max(1, x.sum()):.2f})" for y in beta.values()) + " |")
+        summary = path.with_suffix(".json")
+        if summary.exists():
+            thresholds[summary.name] = json.loads(summary.read_text()).get("threshold")
+    return {"window": window, "thresholds": thresholds, "rows": [
+        {"labels_of": a, "count": int(x.sum()), "near": [_near(x, y, window) for y in beta.values()],
+         "exact": [float((x & y).sum() / max(1, x.sum())) for y in beta.values()]} for a, x in beta.items()]}
+
+
+def print_label_overlap(overlap: dict) -> None:
+    rows = overlap["rows"]
+    print("### Where the variants' labels end skills: shared termination labels "
+          f"(within {overlap['window']} steps; exact)\n")
+    print("| labels of | " + " | ".join(r["labels_of"] for r in rows) + " |")
+    print("|---|" + "---|" * len(rows))
+    for r in rows:
+        print(f"| {r['labels_of']} ({r['count']} labels) | " + " | ".join(
+            f"{near:.2f} ({exact:.2f})" for near, exact in zip(r["near"], r["exact"])) + " |")
     print()
 
 
@@ -263,8 +362,13 @@ def main(root: Path, slug: str, only: Optional[list[str]] = None, record_path: O
           "comparison's budget (Student t).\n")
     if record.get("pipeline"):
         labels_and_skills(record, notes=any(c.slug == "ablations" for c in comparisons))
-    if (root / "pipeline.yaml").exists():
-        label_overlap(root)
+    others = other_fits(record)
+    if others:
+        print("Runs made on another fit of an upstream stage than these tables' (a rerun of the stage "
+              "on another machine type: docs/results/baselines.md):\n")
+        print("\n".join(f"- {line}" for line in others) + "\n")
+    if record.get("label_overlap"):
+        print_label_overlap(record["label_overlap"])
     for comp in comparisons:
         names = []
         for m in comp.methods:

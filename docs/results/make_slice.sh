@@ -8,8 +8,9 @@
 # A whole grid is more than one sitting of this 2-core machine, and run folders are not kept in git.
 # Each part runs the shared stages it needs (data, novelty module, the named methods' labels, skill
 # models and offline policies: reused while the run folder is kept; where they are rerun,
-# baselines.py warns if their thresholds or skill-model losses differ from the recorded ones) and
-# the named methods' agents, 3 seeds each:
+# baselines.py warns if their thresholds or skill-model losses differ from the recorded ones, keeps
+# the recorded fits in the tables while recorded runs were made on them, and lists on the page the
+# runs made on the other fit) and the named methods' agents, 3 seeds each:
 #   sh docs/results/make_slice.sh kitchen nbdi spirl sac     # kitchen.md's three (~1.6 hours from nothing)
 #   sh docs/results/make_slice.sh kitchen spirl-fixed-25     # one more method (~40 min: its skills, 3 agents)
 #   sh docs/results/make_slice.sh maze nbdi spirl            # NBDI and SPiRL at 300k
