@@ -13,6 +13,8 @@
 # halved by the two slots), the sweeps ~1.3 hours, the data, novelty module (~28 min), 12 skill
 # models (~8 min each) and 2 offline policies ~1.2 hours: ~14.5 hours in all. NBDI's 97th
 # percentile is the nbdi runs (read at 100k for the sweep).
+# (An AVX-512 machine of the same 2 cores runs faster: novelty module ~7 min, NoTermDistr ~27 min
+# per 100k, a flat agent ~48 min per 300k, two agents side by side.)
 out: runs/maze_baselines
 collect:
   episodes: 200

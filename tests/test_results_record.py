@@ -60,7 +60,7 @@ def test_a_refit_stage_keeps_the_recorded_fit_while_a_recorded_run_was_made_on_i
     assert len(lines) == 2
     assert lines[0].startswith("`labels.json` at threshold 0.138 (the tables' 0.131)")
     assert lines[1].startswith("`skills_spirl_h30` at held-out loss 0.264 (the tables' 0.268)")
-    assert all(line.endswith("NBDI-NoTermDistr seeds 1") for line in lines)
+    assert all(line.endswith("NBDI-NoTermDistr seed 1") for line in lines)
 
 
 def test_a_refit_stage_replaces_the_recorded_fit_once_no_recorded_run_is_made_on_it(baselines):

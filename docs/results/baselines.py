@@ -240,8 +240,8 @@ def other_fits(record: dict) -> list[str]:
         by_method: dict[str, list[str]] = {}
         for rec in recs:
             by_method.setdefault(rec["cfg"]["method"], []).append(str(rec["cfg"]["seed"]))
-        who = "; ".join(f"{METHODS[m].label if m in METHODS else m} seeds {', '.join(sorted(s))}"
-                        for m, s in sorted(by_method.items()))
+        who = "; ".join(f"{METHODS[m].label if m in METHODS else m} seed{'s' if len(s) > 1 else ''} "
+                        f"{', '.join(sorted(s))}" for m, s in sorted(by_method.items()))
         what = "threshold" if key == "labels" else "held-out loss"
         lines.append(f"`{name}` at {what} {value:.4g} (the tables' {table:.4g}): {who}")
     return lines
