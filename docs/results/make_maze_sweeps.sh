@@ -5,7 +5,9 @@
 # steps: configs/maze_baselines.yaml restricted to these 6 methods, NBDI and SPiRL run to the
 # sweeps' 100k rather than the main comparisons' 300k. One run of the pipeline, on its own data,
 # novelty module and skill models, so the page's comparisons share one set of upstream stages
-# (~2.5 hours of this 2-core machine). SPiRL at 20 and 30 (in the full config) are not in it.
+# (~2.5 hours of this 2-core machine). SPiRL at 20 and 30 (in the full config) ran apart, on a fresh
+# run folder: `nbdi pipeline configs/maze_baselines.yaml --set 'methods=[spirl-fixed-20,spirl-fixed-30]'`,
+# then `SKIP_RUNS=1 sh docs/results/make_maze_sweeps.sh` added them to the record (~30 min).
 # Resumable: rerun after a stop. Run from the repository root. The page's runs are kept in
 # docs/results/baselines_maze40_sweeps_runs.json (evaluation rows, labels and skill-model figures):
 # `SKIP_RUNS=1 sh docs/results/make_maze_sweeps.sh` remakes the page from it without the run folders.
