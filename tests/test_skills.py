@@ -559,11 +559,13 @@ def test_calibrate_command_finds_a_shrunk_decoder(primitives, tmp_path, capsys):
         out = json.loads(capsys.readouterr().out)
         assert out["held_out_steps"] > 0 and out["action_mse_raw"] > 0
         gains.append(np.array(out["action_gain"]))
-    assert gains[1] == pytest.approx(gains[0] / 0.8, rel=1e-4)
+    # 0.8 apart up to float rounding: the folded gain changes the decoder's float32 sums, and on an
+    # AVX-512 machine (oneDNN's wider kernels) the two fits' gains differ from the exact ratio by 4e-4
+    assert gains[1] == pytest.approx(gains[0] / 0.8, rel=2e-3)
     z, obs = np.random.default_rng(1).standard_normal((6, 10)), np.random.default_rng(2).standard_normal((6, 3))
     act = {name: LoadedSkills.load(tmp_path / name).act(z, obs)[0] for name in ("a", "b")}
     raw = LoadedSkills.load(tmp_path / "a", calibrated=False).act(z, obs)[0]
-    assert act["a"] == pytest.approx(act["b"], abs=1e-5)
+    assert act["a"] == pytest.approx(act["b"], rel=2e-3, abs=1e-5)  # (the gains' rounding, above)
     assert act["a"] == pytest.approx(raw * gains[0], abs=1e-5)
     assert LoadedSkills.load(tmp_path / "a").meta["action_gain"] == pytest.approx(gains[0].tolist())
     # --remove restores the raw decoder; a broken file is named in the error
