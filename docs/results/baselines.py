@@ -173,10 +173,10 @@ def upstream_record(root: Path) -> dict:
 def upstream_mismatches(record: dict, upstream: dict) -> list[str]:
     """The label stages and skill models that the record and the run folder both hold but with other
     figures (threshold, held-out loss): the folder's runs were made on another fit of the upstream
-    stages than the recorded runs (another machine type, another config), so the two sets of
-    runs should not share a page."""
+    stages than the recorded runs (another machine type, another config); the page lists which
+    runs were made on which (``other_fits``)."""
     out = []
-    for key, field in (("labels", "threshold"), ("skills", "best_val_loss")):
+    for key, field in FIT_FIELDS.items():
         for name, new in upstream.get(key, {}).items():
             old = record.get(key, {}).get(name)
             if old is not None and old.get(field) != new.get(field):
