@@ -33,6 +33,11 @@ from nbdi.rl.replay import ReplayBuffer
 from nbdi.rl.sac import SAC, SACConfig
 from nbdi.rl.sac_updates import make_update, resolve_update
 
+# issue 53: the default update against stable-baselines3's (3x where the CPU has native bf16), and
+# the skill rollouts on the 40x40 maze
+SB3_TARGET = 3.0 if cpu_has_native_bf16() else 2.5
+ROLLOUT_TARGET = 15_000
+
 
 def _random_transitions(n: int, obs_dim: int, act_dim: int) -> dict:
     rng = np.random.default_rng(0)
@@ -176,28 +181,43 @@ class _Timed:
         return out
 
 
-def skill_rollout_steps_per_s(seconds: float, skills_run: str | None, n_envs: int = 8,
-                              backend: str = "auto", parts: dict | None = None) -> tuple[float, float, float]:
-    """Env steps/s of the training loop's rollouts (the collector, the executor and the policy of
-    :class:`~nbdi.rl.train.Learner`, on ``backend``), no updates; then the environments alone.
-    ``parts``: filled with where a lock-step's time goes, in us per lock-step (timers around the
-    decoder, the environments' step and the policy's choices; the rest is bookkeeping)."""
-    import gymnasium as gym
-
-    import nbdi.envs  # noqa: F401
+def rollout_skills(skills_run: str | None):
+    """``(model, normaliser, horizon)`` of the skills every rollout rate below is timed on: a
+    fitted run's, or an untrained model of the maze shapes (the same cost per step) whose
+    termination head is silenced, so that its skills run ``H`` steps as most of a fitted NBDI
+    model's do. One model for every executor, so that their rates count the same skills."""
     from nbdi.data.preprocess import Normaliser
-    from nbdi.rl.collector import EnvBatch, SMDPCollector
-    from nbdi.rl.executor import RolloutPolicy, make_skill_executor
     from nbdi.skills.model import SkillModel, SkillModelConfig
 
     if skills_run:
         from nbdi.skills.train import LoadedSkills
 
         sk = LoadedSkills.load(skills_run)
-        model, norm, horizon = sk.model, sk.normaliser, sk.horizon
-    else:  # an untrained model of the maze shapes: the same cost per step
-        model = SkillModel(SkillModelConfig(), 4, 2, termination=True, image_shape=(32, 32, 6))
-        norm, horizon = Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), MAX_SKILL_LENGTH
+        return sk.model, sk.normaliser, sk.horizon
+    torch.manual_seed(0)
+    model = SkillModel(SkillModelConfig(termination_head="shared"), 4, 2, termination=True,
+                       image_shape=(32, 32, 6)).eval()
+    with torch.no_grad():
+        model.decoder[-1].bias[-1] = -30.0  # p(end) ~ 1e-13: every skill runs H steps
+    return model, Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), MAX_SKILL_LENGTH
+
+
+def skill_rollout_steps_per_s(seconds: float, skills, n_envs: int = 8,
+                              backend: str = "auto", parts: dict | None = None) -> tuple[float, float, float]:
+    """Env steps/s of the training loop's rollouts (the collector, the executor and the policy of
+    :class:`~nbdi.rl.train.Learner`, on ``backend``), no updates, with ``skills`` from
+    :func:`rollout_skills`; then the environments alone. ``parts``: filled with where a lock-step's
+    time goes, in us per lock-step (timers around the decoder, the environments' step and the
+    policy's choices; the rest is bookkeeping)."""
+    import gymnasium as gym
+
+    import nbdi.envs  # noqa: F401
+    from nbdi.rl.collector import EnvBatch, SMDPCollector
+    from nbdi.rl.executor import RolloutPolicy, make_skill_executor
+
+    model, norm, horizon = skills
+    torch.manual_seed(1)  # the policy's weights and draws: the same for every executor
+    np.random.seed(1)
     sac = SAC(SACConfig(), 4, model.cfg.latent_dim, model.image_shape, skill_model=model)
     policy = RolloutPolicy(sac, model.image_shape, backend)
     envs = EnvBatch(lambda i: gym.make("nbdi/Maze40-v0"), n_envs, seed=0)
@@ -249,6 +269,7 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, denormals flushed to zero "
           "(unless said otherwise)")
     print("(a) SAC updates/s, batch 256, actor + 2 critics of 256x256 (median of 8 interleaved rounds)")
+    sb3_ratios: dict[str, float] = {}
     for name, (o, a) in {"Pendulum (obs 3, act 1)": (3, 1), "kitchen-sized (obs 60, act 9)": (60, 9)}.items():
         default = resolve_update(SAC(SACConfig(), o, a)) + ", " + resolve_precision(SACConfig().precision)
         variants = {}
@@ -266,6 +287,9 @@ def main() -> None:
             print("  stable-baselines3 is not installed (pip install -e .[bench]): no ratios")
         rates = updates_per_s(variants, seconds / 5)
         base = rates.get("stable-baselines3")
+        default_label = next(v for v in rates if v.endswith("(default)"))
+        if base:
+            sb3_ratios[name.split(" ")[0].lower()] = rates[default_label] / base
         print(f"  {name}:")
         for v, r in rates.items():
             ratio = f"  {r / base:.2f}x stable-baselines3" if base and v != "stable-baselines3" else ""
@@ -274,18 +298,27 @@ def main() -> None:
         bound = f" = {1e3 / floor / base:.2f}x stable-baselines3" if base else ""
         print(f"    {'fp32 matrix products alone':44s} {floor:7.2f} ms per update: at most {1e3 / floor:.0f} "
               f"updates/s{bound} (fp32)")
-    where = f" ({skills_run})" if skills_run else ""
+    where = f" ({skills_run})" if skills_run else " (an untrained model, skills of H steps)"
+    skills = rollout_skills(skills_run)
+    rollout = {}
     for backend in ("torch", "onnxruntime"):
-        sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills_run, backend=backend)
+        sps, env_only, mean_k = skill_rollout_steps_per_s(seconds, skills, backend=backend)
+        rollout[backend] = sps
         print(f"(b) skill rollouts, Maze40, 8 envs, batched decoder{where}, {backend}: {sps:7.0f} env steps/s "
               f"; environments alone {env_only:7.0f} steps/s; mean skill length {mean_k:.1f}")
     parts: dict = {}
-    sps, _, _ = skill_rollout_steps_per_s(seconds, skills_run, parts=parts)
+    sps, _, _ = skill_rollout_steps_per_s(seconds, skills, parts=parts)
     print(f"    where a lock-step of 8 goes (onnxruntime, timed run: {sps:.0f} env steps/s): "
           + ", ".join(f"{name} {us:.0f} us" for name, us in parts.items()))
     # for scale: the per-call costs of the decoder and the policy are spread over more environments
-    sps32, env32, _ = skill_rollout_steps_per_s(seconds, skills_run, n_envs=32)
+    sps32, env32, _ = skill_rollout_steps_per_s(seconds, skills, n_envs=32)
     print(f"    the same with 32 envs (onnxruntime): {sps32:7.0f} env steps/s; environments alone {env32:7.0f} steps/s")
+    for name, ratio in sb3_ratios.items():
+        print(f"target sac-vs-sb3-{name} measured {ratio:.2f} required {SB3_TARGET:.1f} "
+              f"{'ok' if ratio >= SB3_TARGET else 'short'} (the default update)")
+    best = max(rollout.values())
+    print(f"target rollout-maze40 measured {best:.0f} required {ROLLOUT_TARGET} "
+          f"{'ok' if best >= ROLLOUT_TARGET else 'short'} (env steps/s, the faster executor, 8 envs)")
 
 
 if __name__ == "__main__":

@@ -636,3 +636,82 @@ def test_resume_continues_exactly(primitives, tmp_path):
     theirs = dict(LoadedSkills.load(tmp_path / "part").model.named_parameters())
     for name, p in LoadedSkills.load(tmp_path / "full").model.named_parameters():
         assert torch.equal(p, theirs[name]), name
+
+
+@pytest.mark.parametrize("head", ["shared", "separate"])
+def test_cached_view_features_equal_the_views(head):
+    """With its view encoders frozen, the model's losses and gradients from cached per-step view
+    features equal those from the views themselves, at the maze's sizes (two stacked 32x32 views,
+    batch 128 of H = 30 with NBDI-like lengths)."""
+    torch.manual_seed(0)
+    model = SkillModel(SkillModelConfig(termination_head=head, precision="fp32"), 4, 2, termination=True,
+                       image_shape=(32, 32, 6))
+    model.freeze_views()
+    assert model.views_frozen and not any(p.requires_grad for p in model.dec_obs.conv.parameters())
+    g = torch.Generator().manual_seed(1)
+    lengths = torch.randint(1, 31, (128,), generator=g)
+    b = _batch(lengths.tolist(), 30, state_dim=4, action_dim=2)
+    b["image"] = torch.randint(0, 256, (128, 30, 32, 32, 6), dtype=torch.uint8, generator=g)
+    b["image"][~b["mask"]] = 0
+    dec, prior = model.view_features(b["image"].reshape(-1, 32, 32, 6))
+    cached = {k: v for k, v in b.items() if k != "image"}
+    cached["dec_view"] = dec.reshape(128, 30, -1) * b["mask"][..., None]
+    cached["prior_view"] = prior.reshape(128, 30, -1)[:, 0]
+    results = []
+    for batch in (b, cached):
+        model.zero_grad(set_to_none=True)
+        out = model.losses(batch, sample=False)
+        out["loss"].backward()
+        results.append((out, {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}))
+    (a, ga), (c, gc) = results
+    for k in ("loss", "rec", "kl", "prior", "termination"):
+        assert torch.allclose(a[k], c[k], rtol=1e-5, atol=1e-6), k
+    assert ga.keys() == gc.keys() and not any(n.startswith(("dec_obs.conv", "prior_obs.conv")) for n in ga)
+    for n in ga:
+        assert torch.allclose(ga[n], gc[n], rtol=1e-4, atol=1e-6), n
+
+
+def _views_dataset(path, n_episodes=24, seed=0):
+    """Episodes whose 16x16 views show a bright column at the position the action heads for."""
+    rng = np.random.default_rng(seed)
+    eps = []
+    for _ in range(n_episodes):
+        t = int(rng.integers(12, 20))
+        col = rng.integers(0, 16, t)
+        img = np.zeros((t, 16, 16, 3), np.uint8)
+        img[np.arange(t), :, col] = 255
+        act = np.stack([col / 8.0 - 1, np.sin(np.arange(t) / 3)], 1).astype(np.float32)
+        eps.append({"observations": rng.standard_normal((t, 3)).astype(np.float32), "actions": act, "images": img})
+    return save_dataset(TrajectoryDataset.from_episodes(eps), path)
+
+
+def test_view_encoders_freeze_after_encoder_steps_and_resume_across(tmp_path):
+    """``encoder_steps``: the view encoders train for that many steps, then stay exactly as they
+    were while the rest trains on cached features; a fit stopped before the freeze and resumed after
+    it ends as one that never stopped."""
+    data = _views_dataset(tmp_path / "views.h5")
+    common = dict(data=str(data), mode="spirl", max_skill_length=6, steps_per_epoch=10, batch_size=16, seed=2,
+                  val_segments=32, model=SkillModelConfig(precision="fp32", conv_channels=[4, 8], image_features=16))
+    fit_skills(SkillFitConfig(epochs=3, encoder_steps=15, **common), tmp_path / "frozen", progress=False)
+    fit_skills(SkillFitConfig(epochs=2, encoder_steps=None, **common, ), tmp_path / "joint", progress=False)
+    fit_skills(SkillFitConfig(epochs=1, encoder_steps=15, **common), tmp_path / "part", progress=False)
+    fit_skills(SkillFitConfig(epochs=3, encoder_steps=15, **common), tmp_path / "part", resume=True, progress=False)
+    assert "step 15: view encoders frozen" in (tmp_path / "frozen" / "log.txt").read_text()
+    frozen, joint, part = (dict(LoadedSkills.load(tmp_path / r).model.named_parameters())
+                           for r in ("frozen", "joint", "part"))
+    views = [n for n in frozen if n.startswith(("dec_obs.", "prior_obs."))]
+    assert views
+    # the frozen fit's encoders after 30 steps are the joint fit's after its 15th step: compare with a
+    # joint fit of 15 steps
+    fit_skills(SkillFitConfig(epochs=1, encoder_steps=None, **dict(common, steps_per_epoch=15)), tmp_path / "j15",
+               progress=False)
+    j15 = dict(LoadedSkills.load(tmp_path / "j15").model.named_parameters())
+    for n in views:
+        assert torch.equal(frozen[n], j15[n]), n
+        assert not torch.equal(frozen[n], joint[n]), n  # the joint fit's kept training
+    assert not torch.equal(frozen["decoder.0.weight"], j15["decoder.0.weight"])
+    for n, p in frozen.items():
+        assert torch.equal(p, part[n]), n
+    full, resumed = read_metrics(tmp_path / "frozen"), read_metrics(tmp_path / "part")
+    assert [r["train_loss"] for r in full] == [r["train_loss"] for r in resumed]
+    assert [r["val_loss"] for r in full] == [r["val_loss"] for r in resumed]

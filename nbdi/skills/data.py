@@ -108,6 +108,16 @@ class SkillData:
         self.images = np.asarray(ds["images"][...]) if use_images else None
         self.episode = ds.episode_ids()
         self.step = np.arange(ds.num_transitions) - ds.starts[self.episode]
+        self.dec_view = self.prior_view = None  # per-row features of frozen view encoders
+
+    def set_view_features(self, dec_view: np.ndarray, prior_view: np.ndarray) -> None:
+        """Per-row view features ``(N, F)`` of the decoder's and the prior's frozen encoders:
+        batches then carry them (``dec_view``, ``prior_view``) instead of the views."""
+        n = len(self.states)
+        if dec_view.shape[0] != n or prior_view.shape[0] != n:
+            raise ValueError(f"view features for {dec_view.shape[0]} / {prior_view.shape[0]} rows, the data has {n}")
+        self.dec_view = np.ascontiguousarray(dec_view, dtype=np.float32)
+        self.prior_view = np.ascontiguousarray(prior_view, dtype=np.float32)
 
     def stacked(self, idx: np.ndarray) -> np.ndarray:
         """Views of rows ``idx`` (any shape) with ``frame_stack`` frames of history on channels."""
@@ -128,7 +138,12 @@ class SkillData:
         out = {"state": torch.from_numpy(state), "action": torch.from_numpy(action),
                "beta": torch.from_numpy(beta), "mask": torch.from_numpy(mask),
                "lengths": torch.from_numpy(length.astype(np.int64))}
-        if self.use_images:
+        if self.dec_view is not None:
+            dec_view = self.dec_view[idx]
+            dec_view[~mask] = 0.0
+            out["dec_view"] = torch.from_numpy(dec_view)
+            out["prior_view"] = torch.from_numpy(self.prior_view[start])
+        elif self.use_images:
             img = self.stacked(idx)
             img[~mask] = 0
             out["image"] = torch.from_numpy(img)

@@ -169,9 +169,37 @@ class SkillModel(nn.Module):
         logit = F.linear(hidden.detach(), last.weight[a:], last.bias[a:])
         return torch.cat([actions, logit], dim=-1)
 
+    # ------------------------------------------------------------------ frozen view encoders
+    def view_parameters(self) -> list[nn.Parameter]:
+        """The conv encoders' parameters (decoder side and prior side; none on state data)."""
+        return [*self.dec_obs.view_parameters(), *self.prior_obs.view_parameters()]
+
+    def freeze_views(self) -> None:
+        """Stop training the view encoders: from now on their features of a row never change, so a
+        fit can compute them once per row (:meth:`view_features`) and train on them (MLP work)."""
+        for p in self.view_parameters():
+            p.requires_grad_(False)
+
+    @property
+    def views_frozen(self) -> bool:
+        params = self.view_parameters()
+        return bool(params) and not any(p.requires_grad for p in params)
+
+    @torch.no_grad()
+    def view_features(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both encoders' view features ``(N, image_features)`` of uint8 views ``(N, H, W, C)``:
+        what ``losses`` reads from a batch's ``dec_view`` / ``prior_view`` instead of its images."""
+        return self.dec_obs.view_features(image), self.prior_obs.view_features(image)
+
     def _forward_nets(self, batch, state, action, mask, image, lengths, sample):
-        """Posterior, decoder on the valid steps, prior: the part that autocast may run in bf16."""
-        if image is not None:  # convolve the valid steps only
+        """Posterior, decoder on the valid steps, prior: the part that autocast may run in bf16.
+        A batch with cached view features (``dec_view (B, L, F)``, zero on padding, and
+        ``prior_view (B, F)``) reads them instead of convolving its images: the same numbers while
+        the view encoders are frozen."""
+        cached = "dec_view" in batch
+        if cached:
+            feats = self.dec_obs.join(state, batch["dec_view"])
+        elif image is not None:  # convolve the valid steps only
             valid_feats = self.dec_obs(state[mask], image[mask])
             feats = valid_feats.new_zeros(*mask.shape, valid_feats.shape[-1])
             feats[mask] = valid_feats
@@ -184,13 +212,17 @@ class SkillModel(nn.Module):
         flat_feats = feats.reshape(-1, feats.shape[-1])[valid]
         flat_z = z.unsqueeze(1).expand(-1, mask.shape[1], -1).reshape(-1, z.shape[-1])[valid]
         out_flat = self._decode_flat(torch.cat([flat_z.to(flat_feats.dtype), flat_feats], dim=-1))
-        mu_p, ls_p = self.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
+        if cached:
+            mu_p, ls_p = gaussian_head(self.prior(self.prior_obs.join(state[:, 0], batch["prior_view"])))
+        else:
+            mu_p, ls_p = self.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
         return mu_q, ls_q, out_flat, mu_p, ls_p
 
     # ------------------------------------------------------------------ training loss
     def losses(self, batch: dict, *, sample: bool = True) -> dict[str, torch.Tensor]:
         """``batch``: ``state (B, L, d)``, ``action (B, L, a)``, ``beta (B, L)``, ``mask (B, L)``,
-        ``lengths (B,)``, optional ``image (B, L, H, W, C)``. Every term averages over valid steps
+        ``lengths (B,)``, optional ``image (B, L, H, W, C)`` (or its cached features, see
+        ``_forward_nets``). Every term averages over valid steps
         (or skills), so padding never changes the loss."""
         state, action, mask = batch["state"], batch["action"], batch["mask"]
         image = batch.get("image")

@@ -56,6 +56,11 @@ class SkillFitConfig:
     val_segments: int = 2048
     seed: int = 0
     threads: int = 0
+    # image data: train the view encoders with the rest for this many steps, then freeze them and
+    # train on their features, computed once per row: the rest of the fit is MLP and LSTM work, ~5x
+    # faster per step, but on the maze its held-out action MSE stops where the frozen features leave it
+    # (docs/skills.md, "Frozen view encoders"). Unset (default): the encoders train throughout
+    encoder_steps: Optional[int] = None
     # fit a per-dimension action gain on the held-out segments at the end (RUN/calibration.json,
     # applied whenever the model is loaded; `nbdi skills calibrate`, docs/skills.md)
     calibrate: bool = False
@@ -69,7 +74,7 @@ class SkillFitConfig:
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
                                            "batch_size", "val_segments"),
-                       at_least_zero=("threads",), positive_finite=("lr",), fraction=("val_fraction",))
+                       at_least_zero=("threads", "encoder_steps"), positive_finite=("lr",), fraction=("val_fraction",))
         if self.checkpoint not in CHECKPOINT_RULES:
             raise ValueError(f"checkpoint must be one of {', '.join(CHECKPOINT_RULES)}, got '{self.checkpoint}'")
 
@@ -166,6 +171,20 @@ class LoadedSkills:
         a, logit = self.model.decode(torch.as_tensor(np.asarray(z, np.float32)), s, img)
         p = torch.sigmoid(logit).numpy() if logit is not None else np.zeros(len(s), np.float32)
         return a.numpy(), p
+
+
+@torch.no_grad()
+def freeze_view_encoders(model: SkillModel, data: SkillData, chunk: int = 2048) -> None:
+    """Freeze the model's view encoders and hand ``data`` every row's view features, computed in
+    one pass over the dataset's stacked views: batches then carry features instead of images."""
+    model.freeze_views()
+    n = len(data.states)
+    dec, prior = [], []
+    for lo in range(0, n, chunk):
+        d, p = model.view_features(torch.from_numpy(data.stacked(np.arange(lo, min(n, lo + chunk)))))
+        dec.append(d.numpy())
+        prior.append(p.numpy())
+    data.set_view_features(np.concatenate(dec), np.concatenate(prior))
 
 
 def precision_recall_f1(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
@@ -289,9 +308,15 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     bar = progress_bar(total=cfg.epochs * steps_per_epoch, initial=state["epoch"] * steps_per_epoch,
                        desc=f"fitting skills ({cfg.mode})", unit="step", disable=not progress)
     n_tr = len(train_seg[0])
+    freeze_at = cfg.encoder_steps if use_images else None
     while state["epoch"] < cfg.epochs:
         sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "termination": 0.0}
-        for _ in range(steps_per_epoch):
+        for i in range(steps_per_epoch):
+            if freeze_at is not None and not model.views_frozen and state["epoch"] * steps_per_epoch + i >= freeze_at:
+                t_freeze = time.perf_counter()
+                freeze_view_encoders(model, data)
+                run.log(f"step {state['epoch'] * steps_per_epoch + i}: view encoders frozen, training on the cached "
+                        f"features of {len(data.states)} rows ({time.perf_counter() - t_freeze:.1f} s)")
             pick = rng.integers(0, n_tr, cfg.batch_size)
             b = data.batch(*(a[pick] for a in train_seg), h)
             out = model.losses(b)
