@@ -26,20 +26,19 @@ $(TEST_STAMP): $(STAMP)
 demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/nbdi demo --out runs/demo
 
+# the JUnit report keeps the suite's wall time for `make bench`'s target line
 test: $(TEST_STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest --durations=15
+	mkdir -p runs
+	MPLBACKEND=Agg $(PY) -m pytest --durations=15 --junitxml=runs/test-report.xml
 
 # ruff: pycodestyle, pyflakes, import order, bugbear (config in pyproject.toml)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check nbdi tests benchmarks docs
 
+# every benchmark, then one line per target: `target NAME measured X required Y ok|short`
 bench: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[bench]"
-	$(PY) benchmarks/bench_sampling.py
-	$(PY) benchmarks/bench_maze.py
-	$(PY) benchmarks/bench_novelty.py
-	$(PY) benchmarks/bench_skills.py
-	$(PY) benchmarks/bench_rl.py
+	$(PY) benchmarks/run_all.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

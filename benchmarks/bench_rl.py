@@ -143,6 +143,43 @@ def matmul_floor_ms(obs_dim: int, act_dim: int, hidden: int = 256, batch: int = 
     return 1e3 * float(np.median(times))
 
 
+PRODUCTS = {"aten::mm": torch.mm, "aten::addmm": torch.addmm, "aten::bmm": torch.bmm, "aten::baddbmm": torch.baddbmm}
+
+
+def traced_floor_ms(obs_dim: int, act_dim: int, update: str, reps: int = 100) -> tuple[float, int]:
+    """The matrix products one of our updates (``update``) actually calls, traced with the profiler
+    over one update (their shapes as recorded), then timed alone on random operands: ``(ms per
+    update, products per update)``. A floor for that implementation, from its own calls."""
+    sac = SAC(SACConfig(update=update), obs_dim, act_dim)
+    step = make_update(sac)
+    buf = ReplayBuffer(10_000, obs_dim, act_dim)
+    buf.add(_random_transitions(10_000, obs_dim, act_dim))
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        step(buf.sample(256, rng))
+    batch = buf.sample(256, rng)
+    with torch.profiler.profile(record_shapes=True) as prof:
+        step(batch)
+    calls = []
+    for ev in prof.events():
+        fn = PRODUCTS.get(ev.name)
+        shapes = [tuple(sh) for sh in ev.input_shapes if sh]
+        if fn is not None and len(shapes) >= 2:
+            calls.append((fn, [torch.randn(sh) for sh in shapes[:3]]))
+
+    def run_all() -> None:
+        for fn, args in calls:
+            fn(*args)
+    run_all()
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(reps // 5):
+            run_all()
+        times.append((time.perf_counter() - t0) / (reps // 5))
+    return 1e3 * float(np.median(times)), len(calls)
+
+
 def updates_per_s(variants: dict, seconds: float, rounds: int = 8) -> dict[str, float]:
     """Interleaved rounds (this VM's speed drifts), the median rate of each variant."""
     rates = {name: [] for name in variants}
@@ -296,8 +333,12 @@ def main() -> None:
             print(f"    {v:44s} {r:7.0f} updates/s{ratio}")
         floor = matmul_floor_ms(o, a)
         bound = f" = {1e3 / floor / base:.2f}x stable-baselines3" if base else ""
-        print(f"    {'fp32 matrix products alone':44s} {floor:7.2f} ms per update: at most {1e3 / floor:.0f} "
-              f"updates/s{bound} (fp32)")
+        print(f"    {'fp32 matrix products of the shapes, modelled':44s} {floor:7.2f} ms per update: at most "
+              f"{1e3 / floor:.0f} updates/s{bound} (fp32)")
+        traced, n_products = traced_floor_ms(o, a, "analytic")
+        bound = f" = {1e3 / traced / base:.2f}x stable-baselines3" if base else ""
+        print(f"    {'the analytic update, its own products traced':44s} {traced:7.2f} ms per update ({n_products} "
+              f"products; the compiled graph calls the same): at most {1e3 / traced:.0f} updates/s{bound}")
     where = f" ({skills_run})" if skills_run else " (an untrained model, skills of H steps)"
     skills = rollout_skills(skills_run)
     rollout = {}

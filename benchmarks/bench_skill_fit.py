@@ -1,20 +1,21 @@
-"""The real `nbdi skills fit` loop on maze views, side by side: view encoders trained throughout
-(``encoder_steps: null``, the default) against frozen after a warm-up (``encoder_steps: K``), both
-NBDI at H 30, batch 128, in one run on this CPU.
+"""The real `nbdi skills fit` loop on maze views, side by side in one run on this CPU: NBDI at H 30,
+batch 128, with the view encoders' convolutions
+
+- trained throughout (the default, ``encoder_steps: null``),
+- frozen after a warm-up (``encoder_steps: K``),
+- taken from the novelty module and frozen from the first step (``view_convs: NOVELTY_RUN``).
 
   python benchmarks/bench_skill_fit.py [--steps 40] [--episodes 200] [--warmup 300]
 
 Data: ``nbdi collect maze`` episodes (random 20x20 mazes, two stacked 32x32 views + state), with
 decision points drawn at random on 3 % of the rows (the 97th-percentile rule's rate; the loop's
-cost depends on the segments' lengths, not on where they fall). Each fit runs 3 epochs of
-``--steps`` steps with its validation; the steps/s of an epoch come from the metrics' elapsed
-times, so the frozen fit's freeze (at the start of its second epoch here) and its one pass over the
-dataset's views are timed apart from its steady state. Whole fits of the results' budget (1,500
-steps) and of a long fit (15,000) with a warm-up of ``--warmup`` steps are then projected from the
-measured parts. The target line compares the default's loop with the loop before this issue: the
-same loop, so it reads short until a fast path that keeps the held-out figures is the default
-(docs/skills.md, "Frozen view encoders": frozen after 300 steps, the maze's held-out action MSE
-stays ~50 % above the joint fit's).
+cost depends on the segments' lengths, not on where they fall). The novelty run is a 20-step ICM
+fit: its weights do not change the cost. Each skill fit runs 3 epochs of ``--steps`` steps with
+its validation; an epoch's steps/s come from the metrics' elapsed times, so a freeze and its one
+pass over the dataset's views (timed apart, from the run's log) stay out of the steady state.
+Whole fits of the results' budget (1,500 steps) and of a long fit (15,000) are then projected from
+the measured parts. The held-out figures of each route at the same steps are in docs/skills.md,
+"Frozen convolutions": the target line compares the default's loop with the loop before issue 53.
 """
 
 from __future__ import annotations
@@ -30,11 +31,12 @@ from nbdi.collect.maze import MazeCollectConfig, collect_maze
 from nbdi.data import load_dataset
 from nbdi.novelty.io import write_labels
 from nbdi.novelty.labels import segment, summarise
+from nbdi.novelty.train import NoveltyFitConfig, fit_novelty
 from nbdi.runs import read_metrics
 from nbdi.skills.model import SkillModelConfig
 from nbdi.skills.train import SkillFitConfig, fit_skills
 
-TARGET = 6.0  # issue 53: whole-fit steps/s against the loop with the encoders trained throughout
+TARGET = 6.0  # issue 53: whole-fit steps/s against the loop with the convolutions trained throughout
 
 
 def make_data(root: Path, episodes: int) -> tuple[Path, Path]:
@@ -57,7 +59,7 @@ def epoch_rates(run: Path, steps: int) -> list[float]:
 
 def freeze_seconds(run: Path) -> float:
     for line in (run / "log.txt").read_text().splitlines():
-        if "view encoders frozen" in line:
+        if "convolutions frozen" in line:
             return float(line.rsplit("(", 1)[1].split(" s)")[0])
     return 0.0
 
@@ -72,31 +74,39 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         data, labels = make_data(root, args.episodes)
+        fit_novelty(NoveltyFitConfig(data=str(data), steps=20, eval_every=20, state_novelty_steps=0), root / "icm",
+                    progress=False)
         common = dict(data=str(data), labels=str(labels), mode="nbdi", epochs=3, steps_per_epoch=args.steps,
                       model=SkillModelConfig(termination_head="shared", precision="fp32"))
         fit_skills(SkillFitConfig(encoder_steps=None, **common), root / "joint", progress=False)
-        fit_skills(SkillFitConfig(encoder_steps=args.steps, **common), root / "frozen", progress=False)
-        joint = epoch_rates(root / "joint", args.steps)
-        frozen = epoch_rates(root / "frozen", args.steps)
-        cache_s = freeze_seconds(root / "frozen")
+        fit_skills(SkillFitConfig(encoder_steps=args.steps, **common), root / "warmup", progress=False)
+        fit_skills(SkillFitConfig(view_convs=str(root / "icm"), **common), root / "novelty", progress=False)
+        rates = {name: epoch_rates(root / name, args.steps) for name in ("joint", "warmup", "novelty")}
+        cache_s = {name: freeze_seconds(root / name) for name in ("warmup", "novelty")}
         n_rows = load_dataset(data).num_transitions
-    r_joint, r_frozen = float(np.mean(joint[1:])), frozen[2]
-    print(f"  {n_rows} rows; per epoch of {args.steps} steps (steps/s): encoders trained throughout "
-          f"{' / '.join(f'{r:.2f}' for r in joint)}; frozen at step {args.steps} "
-          f"{' / '.join(f'{r:.2f}' for r in frozen)} (its view features of every row: {cache_s:.1f} s)")
-    print(f"  steady state: {r_frozen:.1f} against {r_joint:.2f} steps/s, {r_frozen / r_joint:.1f}x")
-    warmup = args.warmup
-    ratios = {}
+    r_joint = float(np.mean(rates["joint"][1:]))
+    r_frozen = {"warmup": rates["warmup"][2], "novelty": float(np.mean(rates["novelty"][1:]))}
+    print(f"  {n_rows} rows; steps/s per epoch of {args.steps} steps (the freeze's pass over the views: warm-up "
+          f"{cache_s['warmup']:.1f} s, novelty convs {cache_s['novelty']:.1f} s):")
+    for name, label in (("joint", "convolutions trained throughout (default)"),
+                        ("warmup", f"frozen at step {args.steps}"), ("novelty", "the novelty module's, frozen")):
+        print(f"    {label:44s} {' / '.join(f'{r:.2f}' for r in rates[name])}")
+    print(f"  steady state, frozen: {r_frozen['warmup']:.1f} / {r_frozen['novelty']:.1f} against {r_joint:.2f} "
+          f"steps/s: {r_frozen['warmup'] / r_joint:.1f}x / {r_frozen['novelty'] / r_joint:.1f}x")
+    ratio = {}
     for total in (1_500, 15_000):
         t_joint = total / r_joint
-        t_frozen = min(warmup, total) / r_joint + cache_s + max(0, total - warmup) / r_frozen
-        ratios[total] = t_joint / t_frozen
-        print(f"  a fit of {total} steps, warm-up {warmup}: {t_joint:.0f} s -> {t_frozen:.0f} s, "
-              f"{ratios[total]:.1f}x")
-    default = 1.0 if SkillFitConfig().encoder_steps is None else ratios[15_000]
+        after = max(0, total - args.warmup) / r_frozen["warmup"]
+        t_warm = min(args.warmup, total) / r_joint + cache_s["warmup"] + after
+        t_nov = cache_s["novelty"] + total / r_frozen["novelty"]
+        ratio[total] = {"warmup": t_joint / t_warm, "novelty": t_joint / t_nov}
+        print(f"  a fit of {total} steps: {t_joint:.0f} s; warm-up {args.warmup} then frozen {t_warm:.0f} s "
+              f"({ratio[total]['warmup']:.1f}x); novelty convs {t_nov:.0f} s ({ratio[total]['novelty']:.1f}x)")
+    cfg = SkillFitConfig()
+    default = 1.0 if cfg.encoder_steps is None and not cfg.view_convs else ratio[15_000]["novelty"]
     print(f"target skill-fit-images measured {default:.1f} required {TARGET:.1f} "
           f"{'ok' if default >= TARGET else 'short'} (the default fit of 15,000 steps against the joint loop; "
-          f"frozen after {warmup}: {ratios[15_000]:.1f})")
+          f"opt-in: novelty convs {ratio[15_000]['novelty']:.1f}, warm-up {ratio[15_000]['warmup']:.1f})")
 
 
 if __name__ == "__main__":

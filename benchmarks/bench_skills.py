@@ -7,7 +7,7 @@ Kitchen-sized model: state 60, action 9, H = 30, batch 128, LSTM 128, decoder 6x
 65 ms per batch-128 step on a 2-core CPU (about 2,000 samples/s, measured once for an earlier
 issue); their code is not installed here, so it cannot be timed in the same run, and the ratio
 against it is only as good as that figure. Also the maze image model (two stacked 32x32 views +
-state 4, action 2), with its view encoders trained and frozen (the model step alone; the whole
+state 4, action 2), with its convolutions trained and frozen (the model step alone; the whole
 `nbdi skills fit` loop is benchmarks/bench_skill_fit.py). Segment lengths are drawn like NBDI
 skills (uniform 5-30); "full" uses every step (SPiRL-style fixed length 30). Each shape is timed
 in float32 and, where the CPU computes bf16 natively and oneDNN runs its LSTM in bf16, with bf16
@@ -80,17 +80,16 @@ def main() -> None:
         dt = time_steps(maze, b)
         print(f"  {precision} maze image model, lengths 5-30, view encoders trained: {dt * 1000:6.1f} ms/step, "
               f"{128 / dt:6.0f} samples/s")
-        maze.freeze_views()
-        with torch.no_grad():
-            dec, prior = maze.view_features(b["image"].reshape(-1, *b["image"].shape[2:]))
+        maze.freeze_convs()
+        dec, prior = maze.conv_features(b["image"].reshape(-1, *b["image"].shape[2:]))
         cached = {k: v for k, v in b.items() if k != "image"}
-        cached["dec_view"] = dec.reshape(*b["mask"].shape, -1) * b["mask"][..., None]
-        cached["prior_view"] = prior.reshape(*b["mask"].shape, -1)[:, 0]
+        cached["dec_conv"] = dec.reshape(*b["mask"].shape, -1)[b["mask"]]
+        cached["prior_conv"] = prior.reshape(*b["mask"].shape, -1)[:, 0]
         dt_frozen = time_steps(maze, cached)
-        print(f"  {precision} maze image model, lengths 5-30, view encoders frozen (cached features): "
+        print(f"  {precision} maze image model, lengths 5-30, convolutions frozen (cached outputs): "
               f"{dt_frozen * 1000:6.1f} ms/step, {dt / dt_frozen:.1f}x")
-    print(f"target skill-step-kitchen measured {kitchen_ratio:.1f} required 3.0 "
-          f"{'ok' if kitchen_ratio >= 3.0 else 'short'} (against the hard-coded reference)")
+    print(f"  the kitchen model at NBDI's lengths: {kitchen_ratio:.1f}x the hard-coded reference (an earlier issue's "
+          "3x was met with bf16 on a CPU with AMX)")
 
 
 if __name__ == "__main__":

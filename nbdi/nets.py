@@ -118,21 +118,20 @@ class ObsEncoder(nn.Module):
     def forward(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> torch.Tensor:
         if self.conv is None:
             return state
-        return self.join(state, self.view_features(image))
+        return self.from_conv(state, self.conv_features(image))
 
-    def view_features(self, image: torch.Tensor) -> torch.Tensor:
-        """The conv features ``(..., image_features)`` of uint8 views ``(..., H, W, C)``."""
+    def conv_features(self, image: torch.Tensor) -> torch.Tensor:
+        """The flattened conv stack's output ``(..., n)`` for uint8 views ``(..., H, W, C)``."""
         img = image_to_nchw(image.reshape(-1, *image.shape[-3:]))
-        return self.proj(self.conv(img)).reshape(*image.shape[:-3], -1)
+        return self.conv(img).reshape(*image.shape[:-3], -1)
 
-    @staticmethod
-    def join(state: torch.Tensor, view_feats: torch.Tensor) -> torch.Tensor:
-        """The encoder's output from the state and the views' features (computed, or cached)."""
-        return torch.cat([state, view_feats], dim=-1)
+    def from_conv(self, state: torch.Tensor, conv_feats: torch.Tensor) -> torch.Tensor:
+        """The encoder's output from the state and the conv stack's output (computed, or cached)."""
+        return torch.cat([state, self.proj(conv_feats)], dim=-1)
 
-    def view_parameters(self) -> list[nn.Parameter]:
-        """The parameters of the view features (none for a state-only encoder)."""
-        return [] if self.conv is None else [*self.conv.parameters(), *self.proj.parameters()]
+    def conv_parameters(self) -> list[nn.Parameter]:
+        """The conv stack's parameters (none for a state-only encoder)."""
+        return [] if self.conv is None else list(self.conv.parameters())
 
 
 def gaussian_kl(mu_q: torch.Tensor, logstd_q: torch.Tensor, mu_p: torch.Tensor, logstd_p: torch.Tensor) -> torch.Tensor:

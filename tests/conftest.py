@@ -55,13 +55,13 @@ def random_batch(n: int, obs_dim: int, act_dim: int, skills: bool, image_shape=N
 
 def tiny_pipeline(out, methods=("nbdi", "spirl", "sac"), seeds=(0,)):
     """A maze pipeline small enough for a test: 12 episodes, 100 novelty steps, one skills
-    epoch, 1,200 env steps per agent on 4 environments."""
+    epoch of 15 batches of 32, 1,200 env steps per agent on 4 environments."""
     from nbdi.experiments.pipeline import PipelineConfig
 
     return PipelineConfig(
         out=str(out), collect={"episodes": 12, "episodes_per_maze": 6, "max_episode_steps": 200},
         novelty={"steps": 100, "eval_every": 50, "val_transitions": 256, "state_novelty_steps": 0},
-        skills={"epochs": 1, "steps_per_epoch": 15, "val_segments": 64},
+        skills={"epochs": 1, "steps_per_epoch": 15, "batch_size": 32, "val_segments": 64},
         envs=["nbdi/MazeRandom-v0"],
         rl={"steps": 1200, "envs": 4, "sac": {"batch_size": 32}, "learning_starts": 400, "log_interval": 400,
             "eval_interval": 1200,

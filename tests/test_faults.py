@@ -290,6 +290,7 @@ def test_resume_drops_metric_rows_after_the_checkpoint_and_a_row_cut_short(tmp_p
     assert [r["env_steps"] for r in read_metrics(path)] == ["10000", "20000"]
 
 
+@pytest.mark.slow
 def test_an_interrupted_rl_run_stops_leaves_no_temporaries_and_resumes(tmp_path):
     """SIGTERM in the middle of `nbdi rl` (environments in a worker process): exit 143 with one
     line, no temporary file left in the run folder, and `--resume` finishes the run."""
@@ -302,7 +303,9 @@ def test_an_interrupted_rl_run_stops_leaves_no_temporaries_and_resumes(tmp_path)
     argv = [sys.executable, "-m", "nbdi", "--threads", "1", "rl", "--env", "Pendulum-v1", "--method", "sac",
             "--steps", "1600", "--envs", "2", "--out", str(run), "--set", "learning_starts=200",
             "--set", "checkpoint_interval=400", "--set", "log_interval=400", "--set", "eval_interval=1000",
-            "--set", "eval_episodes=1", "--set", "env_workers=1", "--set", "updates_per_choice=0.25"]
+            "--set", "eval_episodes=1", "--set", "env_workers=1", "--set", "updates_per_choice=0.25",
+            # small networks on the eager update: the test is of the signal and the resume
+            "--set", "sac.update=analytic", "--set", "sac.critic_hidden=64", "--set", "sac.actor_hidden=64"]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline and proc.poll() is None:

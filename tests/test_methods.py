@@ -33,6 +33,19 @@ def test_registry_entries_name_what_the_stages_compute():
         get_method("nbdi-typo")
 
 
+def test_pipeline_hands_its_novelty_module_to_skill_fits_that_ask(tmp_path):
+    """``skills: {view_convs: novelty}``: every skill fit reads the pipeline's novelty run (SPiRL's
+    too, which has no labels), after that stage; without it no skill stage waits for it."""
+    from nbdi.experiments.pipeline import PipelineConfig, plan
+
+    stages = {st.name: st for st in plan(PipelineConfig(out=str(tmp_path), methods=["spirl"], seeds=[0],
+                                                        skills={"view_convs": "novelty"}))}
+    assert "novelty" in stages and "novelty" in stages["skills_spirl"].deps
+    assert stages["skills_spirl"].config["view_convs"] == str(tmp_path / "novelty")
+    stages = {st.name: st for st in plan(PipelineConfig(out=str(tmp_path), methods=["spirl", "nbdi"], seeds=[0]))}
+    assert "view_convs" not in stages["skills_spirl"].config and "novelty" not in stages["skills_spirl"].deps
+
+
 def test_pipeline_plans_each_method_and_shares_equal_stages(tmp_path):
     from nbdi.experiments.pipeline import PipelineConfig, plan
 

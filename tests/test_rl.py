@@ -22,6 +22,10 @@ from nbdi.tensorboard import read_scalars
 
 from conftest import random_batch, tiny_pipeline
 
+# what a test of the run's mechanics (resume, kill, config) needs of SAC: small networks on the eager
+# analytic update, so that no process compiles a graph or spends its time on 256-unit products
+SMALL_SAC = ["--set", "sac.update=analytic", "--set", "sac.critic_hidden=64", "--set", "sac.actor_hidden=64"]
+
 
 class CounterEnv(gym.Env):
     """State = the step counter t; reward t + 1 at each step; terminal at t = ``terminal_at``;
@@ -174,6 +178,7 @@ def test_replay_save_load_keeps_order(tmp_path):
         buf.add({"state": np.zeros((1, 2))})
 
 
+@pytest.mark.slow
 def test_flat_sac_learns_pendulum(tmp_path):
     """The default update (compiled, bf16 where native, when a C++ compiler is installed) learns
     Pendulum. The other implementations are not trained here too: tests/test_sac_updates.py pins
@@ -263,12 +268,13 @@ def test_evaluation_both_trains_as_mean(tmp_path):
     assert "eval_sample_return" not in rows["mean"][0]
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill(tmp_path):
     run = tmp_path / "killed"
     cmd = [sys.executable, "-m", "nbdi", "rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(run),
            "--steps", "3000", "--envs", "2", "--set", "learning_starts=200", "--set", "log_interval=400",
            "--set", "eval_interval=1000", "--set", "eval_episodes=1", "--set", "checkpoint_interval=1000",
-           "--set", "threads=1"]
+           "--set", "threads=1", *SMALL_SAC]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline and proc.poll() is None:
@@ -307,7 +313,8 @@ def test_resume_without_config_continues_the_run_as_recorded(tmp_path):
     run = tmp_path / "run"
     assert main(["rl", "--env", "Pendulum-v1", "--method", "sac", "--out", str(run), "--steps", "400", "--envs", "1",
                  "--set", "learning_starts=200", "--set", "log_interval=200", "--set", "eval_interval=400",
-                 "--set", "eval_episodes=1", "--set", "keep_replay=true", "--set", "sac.batch_size=32"]) == 0
+                 "--set", "eval_episodes=1", "--set", "keep_replay=true", "--set", "sac.batch_size=32",
+                 *SMALL_SAC]) == 0
     assert main(["rl", "--out", str(run), "--resume", "--steps", "600"]) == 0
     rows = read_metrics(run)
     assert [int(r["env_steps"]) for r in rows] == [200, 400, 600]
@@ -335,6 +342,7 @@ def test_bad_method_and_skills(tmp_path, capsys):
         capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_pipeline_end_to_end_then_reuse(tmp_path):
     """collect -> novelty -> label -> skills (both modes) -> rl (3 methods) -> report on a tiny
     maze problem; a second call reuses every stage."""
@@ -575,6 +583,7 @@ def test_sac_flushes_denormals_in_every_compute_thread():
         torch.set_flush_denormal(True)
 
 
+@pytest.mark.slow
 def test_compiled_update_takes_batches_of_one_shape():
     from nbdi.rl.sac_updates import make_update
 

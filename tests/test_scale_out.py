@@ -46,6 +46,7 @@ def _pendulum_stage(out: Path, name: str, steps: int = 800, deps=(), **sets) -> 
     return Stage(name, argv, config, [run / "checkpoints" / "policy.pt"], list(deps), True, True)
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_local_backends_metrics(tmp_path, monkeypatch, local_ray):
     """Every stage of the tiny pipeline as a Ray task, with --sync (each task runs in a scratch
     folder of its own, its inputs shipped to it and its outputs back); then its rl stages rerun
@@ -86,6 +87,7 @@ def _stage_pid(run: Path) -> int | None:
     return None
 
 
+@pytest.mark.slow
 def test_a_failing_stage_is_reported_a_killed_one_resumes_and_independent_ones_finish(tmp_path, local_ray):
     """One run of three stages: ``bad`` fails at once (an unknown environment), twice, and is
     reported with its log; ``after_bad``, downstream of it, is skipped; ``killed``, independent of

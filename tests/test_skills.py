@@ -60,6 +60,7 @@ def primitives(tmp_path_factory):
     return data, labels, root
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
 def test_termination_at_switches_and_action_reconstruction(primitives, precision):
     data, labels, root = primitives
@@ -639,24 +640,23 @@ def test_resume_continues_exactly(primitives, tmp_path):
 
 
 @pytest.mark.parametrize("head", ["shared", "separate"])
-def test_cached_view_features_equal_the_views(head):
-    """With its view encoders frozen, the model's losses and gradients from cached per-step view
-    features equal those from the views themselves, at the maze's sizes (two stacked 32x32 views,
-    batch 128 of H = 30 with NBDI-like lengths)."""
+def test_cached_conv_outputs_equal_the_views(head):
+    """With its conv stacks frozen, the model's losses and gradients from cached per-step conv
+    outputs equal those from the views themselves, at the maze's sizes (two stacked 32x32 views,
+    batch 128 of H = 30 with NBDI-like lengths); the projections still get their gradients."""
     torch.manual_seed(0)
     model = SkillModel(SkillModelConfig(termination_head=head, precision="fp32"), 4, 2, termination=True,
                        image_shape=(32, 32, 6))
-    model.freeze_views()
-    assert model.views_frozen and not any(p.requires_grad for p in model.dec_obs.conv.parameters())
+    model.freeze_convs()
+    assert model.convs_frozen and not any(p.requires_grad for p in model.dec_obs.conv.parameters())
     g = torch.Generator().manual_seed(1)
     lengths = torch.randint(1, 31, (128,), generator=g)
     b = _batch(lengths.tolist(), 30, state_dim=4, action_dim=2)
     b["image"] = torch.randint(0, 256, (128, 30, 32, 32, 6), dtype=torch.uint8, generator=g)
-    b["image"][~b["mask"]] = 0
-    dec, prior = model.view_features(b["image"].reshape(-1, 32, 32, 6))
+    dec, prior = model.conv_features(b["image"].reshape(-1, 32, 32, 6))
     cached = {k: v for k, v in b.items() if k != "image"}
-    cached["dec_view"] = dec.reshape(128, 30, -1) * b["mask"][..., None]
-    cached["prior_view"] = prior.reshape(128, 30, -1)[:, 0]
+    cached["dec_conv"] = dec.reshape(128, 30, -1)[b["mask"]]
+    cached["prior_conv"] = prior.reshape(128, 30, -1)[:, 0]
     results = []
     for batch in (b, cached):
         model.zero_grad(set_to_none=True)
@@ -666,7 +666,8 @@ def test_cached_view_features_equal_the_views(head):
     (a, ga), (c, gc) = results
     for k in ("loss", "rec", "kl", "prior", "termination"):
         assert torch.allclose(a[k], c[k], rtol=1e-5, atol=1e-6), k
-    assert ga.keys() == gc.keys() and not any(n.startswith(("dec_obs.conv", "prior_obs.conv")) for n in ga)
+    assert ga.keys() == gc.keys() and {"dec_obs.proj.0.weight", "prior_obs.proj.0.weight"} <= ga.keys()
+    assert not any(n.startswith(("dec_obs.conv", "prior_obs.conv")) for n in ga)
     for n in ga:
         assert torch.allclose(ga[n], gc[n], rtol=1e-4, atol=1e-6), n
 
@@ -685,33 +686,61 @@ def _views_dataset(path, n_episodes=24, seed=0):
     return save_dataset(TrajectoryDataset.from_episodes(eps), path)
 
 
-def test_view_encoders_freeze_after_encoder_steps_and_resume_across(tmp_path):
-    """``encoder_steps``: the view encoders train for that many steps, then stay exactly as they
-    were while the rest trains on cached features; a fit stopped before the freeze and resumed after
-    it ends as one that never stopped."""
+VIEWS_MODEL = SkillModelConfig(precision="fp32", conv_channels=[4, 8], image_features=16)
+
+
+def test_convs_freeze_after_encoder_steps_and_resume_across(tmp_path):
+    """``encoder_steps``: the conv stacks train for that many steps, then stay exactly as they were
+    while the rest (their projections included) trains on cached outputs; a fit stopped before the
+    freeze and resumed after it ends as one that never stopped."""
     data = _views_dataset(tmp_path / "views.h5")
     common = dict(data=str(data), mode="spirl", max_skill_length=6, steps_per_epoch=10, batch_size=16, seed=2,
-                  val_segments=32, model=SkillModelConfig(precision="fp32", conv_channels=[4, 8], image_features=16))
+                  val_segments=32, model=VIEWS_MODEL)
     fit_skills(SkillFitConfig(epochs=3, encoder_steps=15, **common), tmp_path / "frozen", progress=False)
-    fit_skills(SkillFitConfig(epochs=2, encoder_steps=None, **common, ), tmp_path / "joint", progress=False)
     fit_skills(SkillFitConfig(epochs=1, encoder_steps=15, **common), tmp_path / "part", progress=False)
     fit_skills(SkillFitConfig(epochs=3, encoder_steps=15, **common), tmp_path / "part", resume=True, progress=False)
-    assert "step 15: view encoders frozen" in (tmp_path / "frozen" / "log.txt").read_text()
-    frozen, joint, part = (dict(LoadedSkills.load(tmp_path / r).model.named_parameters())
-                           for r in ("frozen", "joint", "part"))
-    views = [n for n in frozen if n.startswith(("dec_obs.", "prior_obs."))]
-    assert views
-    # the frozen fit's encoders after 30 steps are the joint fit's after its 15th step: compare with a
-    # joint fit of 15 steps
-    fit_skills(SkillFitConfig(epochs=1, encoder_steps=None, **dict(common, steps_per_epoch=15)), tmp_path / "j15",
-               progress=False)
-    j15 = dict(LoadedSkills.load(tmp_path / "j15").model.named_parameters())
-    for n in views:
+    # a joint fit of exactly 15 steps: the frozen fit's convolutions must be its
+    fit_skills(SkillFitConfig(epochs=1, **dict(common, steps_per_epoch=15)), tmp_path / "j15", progress=False)
+    assert "step 15: convolutions frozen" in (tmp_path / "frozen" / "log.txt").read_text()
+    frozen, part, j15 = (dict(LoadedSkills.load(tmp_path / r).model.named_parameters())
+                         for r in ("frozen", "part", "j15"))
+    convs = [n for n in frozen if n.startswith(("dec_obs.conv", "prior_obs.conv"))]
+    assert convs
+    for n in convs:
         assert torch.equal(frozen[n], j15[n]), n
-        assert not torch.equal(frozen[n], joint[n]), n  # the joint fit's kept training
-    assert not torch.equal(frozen["decoder.0.weight"], j15["decoder.0.weight"])
+    for n in ("dec_obs.proj.0.weight", "prior_obs.proj.0.weight", "decoder.0.weight"):
+        assert not torch.equal(frozen[n], j15[n]), n  # trained on after the freeze
     for n, p in frozen.items():
         assert torch.equal(p, part[n]), n
     full, resumed = read_metrics(tmp_path / "frozen"), read_metrics(tmp_path / "part")
     assert [r["train_loss"] for r in full] == [r["train_loss"] for r in resumed]
     assert [r["val_loss"] for r in full] == [r["val_loss"] for r in resumed]
+
+
+def test_view_convs_from_the_novelty_module(tmp_path):
+    """``view_convs``: both view encoders start from the ICM's conv stack and keep it, frozen, from
+    the first step; a novelty model that reads no views, or other ones, is refused clearly."""
+    from nbdi.novelty.icm import ICMConfig
+    from nbdi.novelty.train import NoveltyFitConfig, NoveltyModel, fit_novelty
+
+    data = _views_dataset(tmp_path / "views.h5")
+    fit_novelty(NoveltyFitConfig(data=str(data), steps=20, eval_every=10, state_novelty_steps=0,
+                                 icm=ICMConfig(conv_channels=[4, 8])), tmp_path / "icm", progress=False)
+    icm_conv = NoveltyModel.load(tmp_path / "icm").icm.encoder.conv.state_dict()
+    cfg = SkillFitConfig(data=str(data), mode="spirl", max_skill_length=6, epochs=1, steps_per_epoch=8,
+                         batch_size=16, val_segments=32, model=VIEWS_MODEL, view_convs=str(tmp_path / "icm"))
+    fit_skills(cfg, tmp_path / "skills", progress=False)
+    model = LoadedSkills.load(tmp_path / "skills").model
+    for enc in (model.dec_obs, model.prior_obs):
+        for k, v in enc.conv.state_dict().items():
+            assert torch.equal(v, icm_conv[k]), k
+    assert "step 0: convolutions frozen" in (tmp_path / "skills" / "log.txt").read_text()
+    with pytest.raises(ValueError, match="encoder_steps must be unset or 0"):
+        dataclasses.replace(cfg, encoder_steps=5)
+    with pytest.raises(ValueError, match="differs from this model's"):
+        fit_skills(dataclasses.replace(cfg, model=dataclasses.replace(VIEWS_MODEL, conv_channels=[8, 8])),
+                   tmp_path / "other", progress=False)
+    fit_novelty(NoveltyFitConfig(data=str(data), steps=10, eval_every=10, state_novelty_steps=0,
+                                 icm=ICMConfig(obs="state")), tmp_path / "icm_state", progress=False)
+    with pytest.raises(ValueError, match="reads no views"):
+        fit_skills(dataclasses.replace(cfg, view_convs=str(tmp_path / "icm_state")), tmp_path / "o2", progress=False)

@@ -257,6 +257,7 @@ def test_collector_reads_the_episode_score_at_the_last_step():
     assert col.stats.scores == [3.0, -3.0, 3.0, -3.0] and col.stats.envs == [0, 1, 0, 1]
 
 
+@pytest.mark.slow
 def test_stacking_pipeline_end_to_end(tmp_path):
     """collect stacking -> novelty (image + state, stacking preset) -> label -> skills (stacking KL
     weight) -> rl on the 11-block task -> report, whose metric is the episode score (blocks stacked)."""
@@ -269,7 +270,7 @@ def test_stacking_pipeline_end_to_end(tmp_path):
     cfg = PipelineConfig(
         out=str(out), collector="stacking", collect={"episodes": 4, "chunk": 2},
         novelty={"steps": 60, "eval_every": 30, "val_transitions": 256, "state_novelty_steps": 0},
-        skills={"epochs": 1, "steps_per_epoch": 10, "val_segments": 32},
+        skills={"epochs": 1, "steps_per_epoch": 10, "batch_size": 32, "val_segments": 32},
         envs=["nbdi/StackingSparse-v0"],
         rl={"steps": 200, "envs": 2, "sac": {"batch_size": 32}, "learning_starts": 100, "log_interval": 100,
             "eval_interval": 200, "eval_episodes": 2, "checkpoint_interval": 200,

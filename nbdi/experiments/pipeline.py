@@ -162,6 +162,11 @@ def _label_stage(out: Path, data: Path, spec: Method, cfg: PipelineConfig) -> St
                  ["novelty"], False, True)
 
 
+# `skills: {view_convs: novelty}`: each skill fit takes the pipeline's novelty module's convolutions,
+# frozen (docs/skills.md, "Frozen convolutions")
+NOVELTY_CONVS = "novelty"
+
+
 def plan(cfg: PipelineConfig) -> list[Stage]:
     out = Path(cfg.out)
     stages: list[Stage] = []
@@ -177,7 +182,9 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
     if unknown:
         raise ValueError(f"pipeline: rl_methods names unknown method(s) {unknown}; known: {', '.join(METHODS)}")
     specs = [get_method(m) for m in dict.fromkeys(cfg.methods)]
-    needs_novelty = any(sp.uses_labels or sp.uses_novelty_at_run_time for sp in specs)
+    convs_from_novelty = any(_deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}")).get("view_convs")
+                             == NOVELTY_CONVS for sp in specs if sp.uses_skills)
+    needs_novelty = convs_from_novelty or any(sp.uses_labels or sp.uses_novelty_at_run_time for sp in specs)
     if cfg.data:
         data = Path(cfg.data)
         if not data.exists() and not str(data).startswith("minari:"):
@@ -221,8 +228,11 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
             argv += ["--labels", str(label.outputs[0])]
             deps = [label.name]
         extra = {"max_skill_length": sp.skill_length} if sp.skill_length else {}
-        add(Stage(name, argv, _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra),
-                  [out / name / "checkpoints" / "best.pt"], deps, True, True))
+        stage_cfg = _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra)
+        if stage_cfg.get("view_convs") == NOVELTY_CONVS:  # the convolutions of this pipeline's ICM
+            stage_cfg["view_convs"] = str(out / "novelty")
+            deps = [*deps, "novelty"]
+        add(Stage(name, argv, stage_cfg, [out / name / "checkpoints" / "best.pt"], deps, True, True))
     for sp in specs:
         if sp.offline:
             run = out / f"offline_{sp.offline}"

@@ -108,16 +108,17 @@ class SkillData:
         self.images = np.asarray(ds["images"][...]) if use_images else None
         self.episode = ds.episode_ids()
         self.step = np.arange(ds.num_transitions) - ds.starts[self.episode]
-        self.dec_view = self.prior_view = None  # per-row features of frozen view encoders
+        self.dec_conv = self.prior_conv = None  # per-row outputs of frozen conv stacks
 
-    def set_view_features(self, dec_view: np.ndarray, prior_view: np.ndarray) -> None:
-        """Per-row view features ``(N, F)`` of the decoder's and the prior's frozen encoders:
-        batches then carry them (``dec_view``, ``prior_view``) instead of the views."""
+    def set_conv_features(self, dec_conv: np.ndarray, prior_conv: np.ndarray) -> None:
+        """Per-row outputs ``(N, n)`` of the decoder's and the prior's frozen conv stacks (the same
+        array for both when they are the same convs): batches then carry them instead of the views,
+        ``dec_conv (n_valid, n)`` for the valid steps and ``prior_conv (B, n)`` for each first step."""
         n = len(self.states)
-        if dec_view.shape[0] != n or prior_view.shape[0] != n:
-            raise ValueError(f"view features for {dec_view.shape[0]} / {prior_view.shape[0]} rows, the data has {n}")
-        self.dec_view = np.ascontiguousarray(dec_view, dtype=np.float32)
-        self.prior_view = np.ascontiguousarray(prior_view, dtype=np.float32)
+        if dec_conv.shape[0] != n or prior_conv.shape[0] != n:
+            raise ValueError(f"conv features for {dec_conv.shape[0]} / {prior_conv.shape[0]} rows, the data has {n}")
+        self.dec_conv = np.ascontiguousarray(dec_conv, dtype=np.float32)
+        self.prior_conv = self.dec_conv if prior_conv is dec_conv else np.ascontiguousarray(prior_conv, np.float32)
 
     def stacked(self, idx: np.ndarray) -> np.ndarray:
         """Views of rows ``idx`` (any shape) with ``frame_stack`` frames of history on channels."""
@@ -138,11 +139,9 @@ class SkillData:
         out = {"state": torch.from_numpy(state), "action": torch.from_numpy(action),
                "beta": torch.from_numpy(beta), "mask": torch.from_numpy(mask),
                "lengths": torch.from_numpy(length.astype(np.int64))}
-        if self.dec_view is not None:
-            dec_view = self.dec_view[idx]
-            dec_view[~mask] = 0.0
-            out["dec_view"] = torch.from_numpy(dec_view)
-            out["prior_view"] = torch.from_numpy(self.prior_view[start])
+        if self.dec_conv is not None:  # the valid steps' rows only, in the order of out["state"][mask]
+            out["dec_conv"] = torch.from_numpy(self.dec_conv[idx[mask]])
+            out["prior_conv"] = torch.from_numpy(self.prior_conv[start])
         elif self.use_images:
             img = self.stacked(idx)
             img[~mask] = 0

@@ -169,38 +169,44 @@ class SkillModel(nn.Module):
         logit = F.linear(hidden.detach(), last.weight[a:], last.bias[a:])
         return torch.cat([actions, logit], dim=-1)
 
-    # ------------------------------------------------------------------ frozen view encoders
-    def view_parameters(self) -> list[nn.Parameter]:
-        """The conv encoders' parameters (decoder side and prior side; none on state data)."""
-        return [*self.dec_obs.view_parameters(), *self.prior_obs.view_parameters()]
+    # ------------------------------------------------------------------ frozen convolutions
+    def conv_parameters(self) -> list[nn.Parameter]:
+        """The view encoders' conv stacks' parameters (decoder side and prior side; none on state data)."""
+        return [*self.dec_obs.conv_parameters(), *self.prior_obs.conv_parameters()]
 
-    def freeze_views(self) -> None:
-        """Stop training the view encoders: from now on their features of a row never change, so a
-        fit can compute them once per row (:meth:`view_features`) and train on them (MLP work)."""
-        for p in self.view_parameters():
+    def freeze_convs(self) -> None:
+        """Stop training the conv stacks: from now on their output for a row never changes, so a fit
+        can compute it once per row (:meth:`conv_features`) and train the rest on it; the
+        projections to ``image_features`` keep training."""
+        for p in self.conv_parameters():
             p.requires_grad_(False)
 
     @property
-    def views_frozen(self) -> bool:
-        params = self.view_parameters()
+    def convs_frozen(self) -> bool:
+        params = self.conv_parameters()
         return bool(params) and not any(p.requires_grad for p in params)
 
+    def load_convs(self, conv_state: dict[str, torch.Tensor]) -> None:
+        """Both view encoders' conv stacks from one conv stack's ``state_dict`` (e.g. the novelty
+        module's image encoder, which has the same layers)."""
+        for enc in (self.dec_obs, self.prior_obs):
+            enc.conv.load_state_dict(conv_state)
+
     @torch.no_grad()
-    def view_features(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Both encoders' view features ``(N, image_features)`` of uint8 views ``(N, H, W, C)``:
-        what ``losses`` reads from a batch's ``dec_view`` / ``prior_view`` instead of its images."""
-        return self.dec_obs.view_features(image), self.prior_obs.view_features(image)
+    def conv_features(self, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Both conv stacks' outputs ``(N, n)`` for uint8 views ``(N, H, W, C)``: what ``losses``
+        reads from a batch's ``dec_conv`` / ``prior_conv`` instead of its images."""
+        return self.dec_obs.conv_features(image), self.prior_obs.conv_features(image)
 
     def _forward_nets(self, batch, state, action, mask, image, lengths, sample):
         """Posterior, decoder on the valid steps, prior: the part that autocast may run in bf16.
-        A batch with cached view features (``dec_view (B, L, F)``, zero on padding, and
-        ``prior_view (B, F)``) reads them instead of convolving its images: the same numbers while
-        the view encoders are frozen."""
-        cached = "dec_view" in batch
-        if cached:
-            feats = self.dec_obs.join(state, batch["dec_view"])
-        elif image is not None:  # convolve the valid steps only
-            valid_feats = self.dec_obs(state[mask], image[mask])
+        A batch with cached conv outputs (``dec_conv (n_valid, n)`` for the valid steps, in the order
+        of ``state[mask]``, and ``prior_conv (B, n)`` for the first steps) reads them instead of
+        convolving its images: the same numbers while the convs are frozen."""
+        cached = "dec_conv" in batch
+        if image is not None or cached:  # encode the valid steps only
+            valid_feats = (self.dec_obs.from_conv(state[mask], batch["dec_conv"]) if cached
+                           else self.dec_obs(state[mask], image[mask]))
             feats = valid_feats.new_zeros(*mask.shape, valid_feats.shape[-1])
             feats[mask] = valid_feats
         else:
@@ -213,7 +219,7 @@ class SkillModel(nn.Module):
         flat_z = z.unsqueeze(1).expand(-1, mask.shape[1], -1).reshape(-1, z.shape[-1])[valid]
         out_flat = self._decode_flat(torch.cat([flat_z.to(flat_feats.dtype), flat_feats], dim=-1))
         if cached:
-            mu_p, ls_p = gaussian_head(self.prior(self.prior_obs.join(state[:, 0], batch["prior_view"])))
+            mu_p, ls_p = gaussian_head(self.prior(self.prior_obs.from_conv(state[:, 0], batch["prior_conv"])))
         else:
             mu_p, ls_p = self.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
         return mu_q, ls_q, out_flat, mu_p, ls_p

@@ -26,6 +26,7 @@ from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH, dataset_family
+from ..novelty.train import NoveltyModel
 from ..precision import bf16_lstm_runs, resolve_precision
 from ..seeding import derive_seed
 from .data import SkillData, cumsum_segments, fixed_segments, nbdi_segments
@@ -56,11 +57,14 @@ class SkillFitConfig:
     val_segments: int = 2048
     seed: int = 0
     threads: int = 0
-    # image data: train the view encoders with the rest for this many steps, then freeze them and
-    # train on their features, computed once per row: the rest of the fit is MLP and LSTM work, ~5x
-    # faster per step, but on the maze its held-out action MSE stops where the frozen features leave it
-    # (docs/skills.md, "Frozen view encoders"). Unset (default): the encoders train throughout
+    # image data (docs/skills.md, "Frozen convolutions"): the view encoders' conv stacks train with the
+    # rest for this many steps, then freeze; their output is computed once per row and the rest of the
+    # fit (the projections to image_features included) trains on it, ~5x faster per step. Unset
+    # (default): the convolutions train throughout
     encoder_steps: Optional[int] = None
+    # image data: a `nbdi novelty fit` run on the same views whose ICM conv stack (the same layers)
+    # becomes both view encoders' convolutions, frozen from the first step (encoder_steps unset or 0)
+    view_convs: str = ""
     # fit a per-dimension action gain on the held-out segments at the end (RUN/calibration.json,
     # applied whenever the model is loaded; `nbdi skills calibrate`, docs/skills.md)
     calibrate: bool = False
@@ -75,6 +79,9 @@ class SkillFitConfig:
         require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
                                            "batch_size", "val_segments"),
                        at_least_zero=("threads", "encoder_steps"), positive_finite=("lr",), fraction=("val_fraction",))
+        if self.view_convs and self.encoder_steps:
+            raise ValueError(f"view_convs freezes the convolutions from the first step: encoder_steps must be unset "
+                             f"or 0, got {self.encoder_steps}")
         if self.checkpoint not in CHECKPOINT_RULES:
             raise ValueError(f"checkpoint must be one of {', '.join(CHECKPOINT_RULES)}, got '{self.checkpoint}'")
 
@@ -174,17 +181,34 @@ class LoadedSkills:
 
 
 @torch.no_grad()
-def freeze_view_encoders(model: SkillModel, data: SkillData, chunk: int = 2048) -> None:
-    """Freeze the model's view encoders and hand ``data`` every row's view features, computed in
-    one pass over the dataset's stacked views: batches then carry features instead of images."""
-    model.freeze_views()
+def freeze_convs(model: SkillModel, data: SkillData, chunk: int = 2048) -> None:
+    """Freeze the model's conv stacks and hand ``data`` every row's conv outputs, computed in one
+    pass over the dataset's stacked views: batches then carry those instead of images."""
+    model.freeze_convs()
+    same = all(torch.equal(a, b) for a, b in zip(model.dec_obs.conv_parameters(), model.prior_obs.conv_parameters()))
     n = len(data.states)
     dec, prior = [], []
     for lo in range(0, n, chunk):
-        d, p = model.view_features(torch.from_numpy(data.stacked(np.arange(lo, min(n, lo + chunk)))))
-        dec.append(d.numpy())
-        prior.append(p.numpy())
-    data.set_view_features(np.concatenate(dec), np.concatenate(prior))
+        image = torch.from_numpy(data.stacked(np.arange(lo, min(n, lo + chunk))))
+        dec.append(model.dec_obs.conv_features(image).numpy())
+        if not same:
+            prior.append(model.prior_obs.conv_features(image).numpy())
+    dec = np.concatenate(dec)
+    data.set_conv_features(dec, dec if same else np.concatenate(prior))
+
+
+def novelty_convs(run: str | Path, image_shape: tuple[int, int, int]) -> dict[str, torch.Tensor]:
+    """The conv stack of the ICM in novelty run ``run``, as a state_dict for
+    :meth:`SkillModel.load_convs`; a clear error when its ICM reads no views or other ones."""
+    nov = NoveltyModel.load(run)
+    conv = getattr(nov.icm.encoder, "conv", None)
+    if conv is None:
+        raise ValueError(f"view_convs: the novelty model of {run} reads no views (its obs: {nov.cfg.obs})")
+    shape = nov.meta.get("dims", {}).get("image_shape")
+    if shape is not None and tuple(shape) != tuple(image_shape):
+        raise ValueError(f"view_convs: the novelty model of {run} reads views of shape {tuple(shape)}, this fit's are "
+                         f"{tuple(image_shape)}")
+    return conv.state_dict()
 
 
 def precision_recall_f1(pred: np.ndarray, true: np.ndarray) -> tuple[float, float, float]:
@@ -237,6 +261,15 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         image_shape = (hh, ww, cc * cfg.frame_stack)
     state_dim, action_dim = data.states.shape[1], data.actions.shape[1]
     model = SkillModel(model_cfg, state_dim, action_dim, termination=cfg.mode == "nbdi", image_shape=image_shape)
+    if cfg.view_convs:
+        if not use_images:
+            raise ValueError("view_convs: this fit reads no views (obs: state)")
+        try:
+            model.load_convs(novelty_convs(cfg.view_convs, image_shape))
+        except RuntimeError as exc:  # other conv sizes: load_state_dict's size mismatch
+            raise ValueError(f"view_convs: the conv stack of {cfg.view_convs} differs from this model's "
+                             f"(conv_channels {list(model_cfg.conv_channels)}, kernel 4): {str(exc).splitlines()[-1]}"
+                             ) from None
     # training's noise (posterior samples) from a stream of its own: NBDI's extra weights drew more
     # numbers than SPiRL's, and SPiRL's run should not depend on that (the ladder's rung 2, tested)
     torch.manual_seed(derive_seed(cfg.seed, "skills-training-noise"))
@@ -308,15 +341,15 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     bar = progress_bar(total=cfg.epochs * steps_per_epoch, initial=state["epoch"] * steps_per_epoch,
                        desc=f"fitting skills ({cfg.mode})", unit="step", disable=not progress)
     n_tr = len(train_seg[0])
-    freeze_at = cfg.encoder_steps if use_images else None
+    freeze_at = (0 if cfg.view_convs else cfg.encoder_steps) if use_images else None
     while state["epoch"] < cfg.epochs:
         sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "termination": 0.0}
         for i in range(steps_per_epoch):
-            if freeze_at is not None and not model.views_frozen and state["epoch"] * steps_per_epoch + i >= freeze_at:
+            if freeze_at is not None and not model.convs_frozen and state["epoch"] * steps_per_epoch + i >= freeze_at:
                 t_freeze = time.perf_counter()
-                freeze_view_encoders(model, data)
-                run.log(f"step {state['epoch'] * steps_per_epoch + i}: view encoders frozen, training on the cached "
-                        f"features of {len(data.states)} rows ({time.perf_counter() - t_freeze:.1f} s)")
+                freeze_convs(model, data)
+                run.log(f"step {state['epoch'] * steps_per_epoch + i}: convolutions frozen, training on their cached "
+                        f"outputs for {len(data.states)} rows ({time.perf_counter() - t_freeze:.1f} s)")
             pick = rng.integers(0, n_tr, cfg.batch_size)
             b = data.batch(*(a[pick] for a in train_seg), h)
             out = model.losses(b)
