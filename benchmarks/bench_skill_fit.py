@@ -15,7 +15,8 @@ its validation; an epoch's steps/s come from the metrics' elapsed times, so a fr
 pass over the dataset's views (timed apart, from the run's log) stay out of the steady state.
 Whole fits of the results' budget (1,500 steps) and of a long fit (15,000) are then projected from
 the measured parts. The held-out figures of each route at the same steps are in docs/skills.md,
-"Frozen convolutions": the target line compares the default's loop with the loop before issue 53.
+"Fast image fits". The target line compares the default's loop with the loop before issue 53
+(a hard-coded figure, see BEFORE_STEPS_PER_S).
 """
 
 from __future__ import annotations
@@ -36,7 +37,12 @@ from nbdi.runs import read_metrics
 from nbdi.skills.model import SkillModelConfig
 from nbdi.skills.train import SkillFitConfig, fit_skills
 
-TARGET = 6.0  # issue 53: whole-fit steps/s against the loop with the convolutions trained throughout
+TARGET = 6.0  # issue 53: whole-fit steps/s against the loop before the issue
+# The loop before issue 53 (commit e2498bc: uint8 views stacked with their padding, fresh pages for
+# every large tensor), measured by this benchmark's joint fit on an AMD EPYC with AVX2, 2 threads.
+# Hard-coded: that loop's code is gone, so it cannot run beside today's; on another CPU the ratio
+# against it is only indicative (rerun the old commit there for a figure of its own).
+BEFORE_STEPS_PER_S = 3.37
 
 
 def make_data(root: Path, episodes: int) -> tuple[Path, Path]:
@@ -103,10 +109,15 @@ def main() -> None:
         print(f"  a fit of {total} steps: {t_joint:.0f} s; warm-up {args.warmup} then frozen {t_warm:.0f} s "
               f"({ratio[total]['warmup']:.1f}x); novelty convs {t_nov:.0f} s ({ratio[total]['novelty']:.1f}x)")
     cfg = SkillFitConfig()
-    default = 1.0 if cfg.encoder_steps is None and not cfg.view_convs else ratio[15_000]["novelty"]
-    print(f"target skill-fit-images measured {default:.1f} required {TARGET:.1f} "
-          f"{'ok' if default >= TARGET else 'short'} (the default fit of 15,000 steps against the joint loop; "
-          f"opt-in: novelty convs {ratio[15_000]['novelty']:.1f}, warm-up {ratio[15_000]['warmup']:.1f})")
+    t_before = 15_000 / BEFORE_STEPS_PER_S
+    t_default = 15_000 / r_joint if cfg.encoder_steps is None and not cfg.view_convs else 15_000 / r_joint / ratio[
+        15_000]["novelty"]
+    default = t_before / t_default
+    print(f"  against the loop before issue 53 ({BEFORE_STEPS_PER_S} steps/s, hard-coded: see the source): the default "
+          f"{default:.2f}x, novelty convs {default * ratio[15_000]['novelty']:.1f}x, warm-up "
+          f"{default * ratio[15_000]['warmup']:.1f}x")
+    print(f"target skill-fit-images measured {default:.2f} required {TARGET:.1f} "
+          f"{'ok' if default >= TARGET else 'short'} (the default fit of 15,000 steps against the loop before)")
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import time
 
 import torch
 
+from nbdi.memory import reuse_large_allocations
 from nbdi.precision import bf16_lstm_runs, cpu_has_native_bf16
 from nbdi.skills.model import SkillModel, SkillModelConfig
 
@@ -56,6 +57,7 @@ def time_steps(model, b, seconds=4.0) -> float:
 
 
 def main() -> None:
+    reuse_large_allocations()  # as every training command does (nbdi/memory.py)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; reference (hard-coded, see the "
           f"docstring): {REFERENCE_MS:.0f} ms/step = {128 / REFERENCE_MS * 1000:.0f} samples/s")

@@ -10,6 +10,8 @@ import importlib
 import os
 import sys
 
+from .memory import reuse_large_allocations
+
 COMMAND_MODULES = [
     "nbdi.data.cli",  # nbdi data inspect | convert | sample | synthetic
     "nbdi.collect.cli",  # nbdi collect maze | kitchen
@@ -78,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         torch.set_num_threads(args.threads)
+    reuse_large_allocations()  # training steps reuse their large tensors' pages (nbdi/memory.py)
     from . import interrupts
 
     interrupts.install()

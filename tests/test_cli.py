@@ -239,3 +239,29 @@ def test_readme_commands_name_real_commands_and_flags():
             except SystemExit as exc:  # --help exits 0
                 if exc.code:
                     raise AssertionError(f"README: `{line}` does not parse") from exc
+
+
+def test_freed_large_allocations_stay_in_the_heap():
+    """After ``reuse_large_allocations``, a freed 200 MB block stays in the process's heap (glibc's
+    free bytes grow by it) instead of going back to the system, so the next step reuses its pages."""
+    import ctypes
+
+    import torch
+
+    from nbdi.memory import _libc, reuse_large_allocations
+
+    libc = _libc()
+    if libc is None or not hasattr(libc, "mallinfo2"):
+        pytest.skip("not glibc >= 2.33")
+
+    class MallInfo2(ctypes.Structure):
+        _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                         "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+    libc.mallinfo2.restype = MallInfo2
+    assert reuse_large_allocations()
+    before, mapped = libc.mallinfo2().fordblks, libc.mallinfo2().hblkhd
+    x = torch.empty(50_000_000)  # 200 MB, above glibc's default mmap threshold (at most 32 MB)
+    assert libc.mallinfo2().hblkhd - mapped < 200_000_000  # not an mmapped block
+    del x
+    assert libc.mallinfo2().fordblks - before >= 190_000_000  # freed into the heap and kept

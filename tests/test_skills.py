@@ -744,3 +744,43 @@ def test_view_convs_from_the_novelty_module(tmp_path):
                                  icm=ICMConfig(obs="state")), tmp_path / "icm_state", progress=False)
     with pytest.raises(ValueError, match="reads no views"):
         fit_skills(dataclasses.replace(cfg, view_convs=str(tmp_path / "icm_state")), tmp_path / "o2", progress=False)
+
+
+def test_views_made_in_the_batch_equal_the_uint8_path():
+    """``SkillData.batch`` hands the conv stacks their float inputs, made frame by frame
+    (``frames_to_nchw``): bit for bit the views ``image_to_nchw`` makes from the stacked uint8 views,
+    and the same losses and gradients, at the maze's sizes (32x32 views, 2 frames, batch 128, H 30)."""
+    from nbdi.data.preprocess import Normaliser
+    from nbdi.images import frames_to_nchw, image_to_nchw
+    from nbdi.skills.data import SkillData
+
+    rng = np.random.default_rng(0)
+    eps = [{"observations": rng.standard_normal((t, 4)).astype(np.float32),
+            "actions": rng.uniform(-1, 1, (t, 2)).astype(np.float32),
+            "images": rng.integers(0, 256, (t, 32, 32, 3), dtype=np.uint8)} for t in rng.integers(20, 60, 40)]
+    ds = TrajectoryDataset.from_episodes(eps)
+    data = SkillData(ds, normaliser=Normaliser(np.zeros(4, np.float32), np.ones(4, np.float32)), use_images=True)
+    rows = rng.integers(0, ds.num_transitions, 500)
+    assert torch.equal(frames_to_nchw(data.frames(rows)), image_to_nchw(torch.from_numpy(data.stacked(rows))))
+    start = rng.choice(np.flatnonzero(data.step == 0), 128)  # every row counts: windows from episode starts
+    length = rng.integers(1, 21, 128)
+    b = data.batch(start, length, length < 20, 30)
+    assert "image" not in b and b["views"].shape == (int(b["mask"].sum()), 6, 32, 32)
+    mask = b["mask"].numpy()
+    idx = np.where(mask, start[:, None] + np.arange(30)[None], start[:, None])
+    uint8 = {k: v for k, v in b.items() if k not in ("views", "first_views")}
+    uint8["image"] = torch.from_numpy(data.stacked(idx))
+    torch.manual_seed(0)
+    model = SkillModel(SkillModelConfig(termination_head="shared", precision="fp32"), 4, 2, termination=True,
+                       image_shape=(32, 32, 6))
+    results = []
+    for batch in (b, uint8):
+        model.zero_grad(set_to_none=True)
+        out = model.losses(batch, sample=False)
+        out["loss"].backward()
+        results.append((out, {n: p.grad.clone() for n, p in model.named_parameters()}))
+    (x, gx), (y, gy) = results
+    for k in ("loss", "rec", "kl", "prior", "termination"):
+        assert torch.equal(x[k], y[k]), k
+    for n in gx:
+        assert torch.equal(gx[n], gy[n]), n

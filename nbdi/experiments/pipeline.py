@@ -163,7 +163,7 @@ def _label_stage(out: Path, data: Path, spec: Method, cfg: PipelineConfig) -> St
 
 
 # `skills: {view_convs: novelty}`: each skill fit takes the pipeline's novelty module's convolutions,
-# frozen (docs/skills.md, "Frozen convolutions")
+# frozen (docs/skills.md, "Fast image fits")
 NOVELTY_CONVS = "novelty"
 
 

@@ -23,6 +23,7 @@ from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
 from ..defaults import dataset_family
+from ..memory import reuse_large_allocations
 from .data import TransitionData, discrete_action_count
 from .icm import ICM, ICMConfig, StateNovelty
 from .labels import MEASURES
@@ -194,6 +195,7 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
     from ..runs import Run
     from ..seeding import seed_everything
 
+    reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     ds = load_dataset(cfg.data)

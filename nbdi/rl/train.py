@@ -30,6 +30,7 @@ import torch
 from ..config import require_ranges
 from ..defaults import SKILL_LENGTH_TABLE, env_family
 from ..io import atomic_path
+from ..memory import reuse_large_allocations
 from ..methods import METHODS, Method, get_method
 from ..precision import resolve_precision
 from ..seeding import derive_seed
@@ -471,6 +472,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     from ..seeding import seed_everything
     from ..tensorboard import ScalarWriter
 
+    reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     seed_everything(cfg.seed, deterministic_torch=False)

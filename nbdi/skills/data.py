@@ -19,6 +19,7 @@ import torch
 
 from ..data import DatasetError, TrajectoryDataset
 from ..data.preprocess import Normaliser
+from ..images import frames_to_nchw
 
 
 def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.ndarray, h: int,
@@ -120,11 +121,15 @@ class SkillData:
         self.dec_conv = np.ascontiguousarray(dec_conv, dtype=np.float32)
         self.prior_conv = self.dec_conv if prior_conv is dec_conv else np.ascontiguousarray(prior_conv, np.float32)
 
+    def frames(self, idx: np.ndarray) -> list[np.ndarray]:
+        """The ``frame_stack`` frames of rows ``idx`` (any shape), oldest first (an episode's first
+        rows repeat their first frame)."""
+        step = self.step[idx]
+        return [self.images[idx - np.minimum(j, step)] for j in range(self.frame_stack - 1, -1, -1)]
+
     def stacked(self, idx: np.ndarray) -> np.ndarray:
         """Views of rows ``idx`` (any shape) with ``frame_stack`` frames of history on channels."""
-        step = self.step[idx]
-        parts = [self.images[idx - np.minimum(j, step)] for j in range(self.frame_stack - 1, -1, -1)]
-        return np.concatenate(parts, axis=-1)
+        return np.concatenate(self.frames(idx), axis=-1)
 
     def batch(self, start: np.ndarray, length: np.ndarray, ended: np.ndarray, h: int) -> dict[str, torch.Tensor]:
         steps = np.arange(h)
@@ -142,8 +147,7 @@ class SkillData:
         if self.dec_conv is not None:  # the valid steps' rows only, in the order of out["state"][mask]
             out["dec_conv"] = torch.from_numpy(self.dec_conv[idx[mask]])
             out["prior_conv"] = torch.from_numpy(self.prior_conv[start])
-        elif self.use_images:
-            img = self.stacked(idx)
-            img[~mask] = 0
-            out["image"] = torch.from_numpy(img)
+        elif self.use_images:  # the conv stacks' float inputs, of the valid steps only (see SkillModel.losses)
+            out["views"] = frames_to_nchw(self.frames(idx[mask]))
+            out["first_views"] = frames_to_nchw(self.frames(start))
         return out

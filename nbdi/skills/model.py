@@ -202,11 +202,18 @@ class SkillModel(nn.Module):
         """Posterior, decoder on the valid steps, prior: the part that autocast may run in bf16.
         A batch with cached conv outputs (``dec_conv (n_valid, n)`` for the valid steps, in the order
         of ``state[mask]``, and ``prior_conv (B, n)`` for the first steps) reads them instead of
-        convolving its images: the same numbers while the convs are frozen."""
-        cached = "dec_conv" in batch
-        if image is not None or cached:  # encode the valid steps only
-            valid_feats = (self.dec_obs.from_conv(state[mask], batch["dec_conv"]) if cached
-                           else self.dec_obs(state[mask], image[mask]))
+        convolving its images: the same numbers while the convs are frozen. A batch with the convs'
+        float inputs already made (``views (n_valid, C, H, W)``, ``first_views (B, C, H, W)``, as
+        :func:`nbdi.images.frames_to_nchw` makes them from the frames) convolves those: the same
+        numbers as its uint8 ``image`` (``SkillData.batch`` builds them, a third of the copying)."""
+        cached, prepared = "dec_conv" in batch, "views" in batch
+        if image is not None or cached or prepared:  # encode the valid steps only
+            if cached:
+                valid_feats = self.dec_obs.from_conv(state[mask], batch["dec_conv"])
+            elif prepared:
+                valid_feats = self.dec_obs.from_conv(state[mask], self.dec_obs.conv(batch["views"]))
+            else:
+                valid_feats = self.dec_obs(state[mask], image[mask])
             feats = valid_feats.new_zeros(*mask.shape, valid_feats.shape[-1])
             feats[mask] = valid_feats
         else:
@@ -220,6 +227,9 @@ class SkillModel(nn.Module):
         out_flat = self._decode_flat(torch.cat([flat_z.to(flat_feats.dtype), flat_feats], dim=-1))
         if cached:
             mu_p, ls_p = gaussian_head(self.prior(self.prior_obs.from_conv(state[:, 0], batch["prior_conv"])))
+        elif prepared:
+            first = self.prior_obs.from_conv(state[:, 0], self.prior_obs.conv(batch["first_views"]))
+            mu_p, ls_p = gaussian_head(self.prior(first))
         else:
             mu_p, ls_p = self.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
         return mu_q, ls_q, out_flat, mu_p, ls_p

@@ -26,6 +26,7 @@ from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH, dataset_family
+from ..memory import reuse_large_allocations
 from ..novelty.train import NoveltyModel
 from ..precision import bf16_lstm_runs, resolve_precision
 from ..seeding import derive_seed
@@ -57,7 +58,7 @@ class SkillFitConfig:
     val_segments: int = 2048
     seed: int = 0
     threads: int = 0
-    # image data (docs/skills.md, "Frozen convolutions"): the view encoders' conv stacks train with the
+    # image data (docs/skills.md, "Fast image fits"): the view encoders' conv stacks train with the
     # rest for this many steps, then freeze; their output is computed once per row and the rest of the
     # fit (the projections to image_features included) trains on it, ~5x faster per step. Unset
     # (default): the convolutions train throughout
@@ -229,6 +230,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     from ..seeding import seed_everything
     from .calibration import forget_calibration
 
+    reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
     if cfg.mode not in MODES:
         raise ValueError(f"mode must be nbdi or spirl, got '{cfg.mode}'")
     if cfg.threads:
