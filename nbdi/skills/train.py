@@ -60,8 +60,8 @@ class SkillFitConfig:
     threads: int = 0
     # image data (docs/skills.md, "Fast image fits"): the view encoders' conv stacks train with the
     # rest for this many steps, then freeze; their output is computed once per row and the rest of the
-    # fit (the projections to image_features included) trains on it, ~5x faster per step. Unset
-    # (default): the convolutions train throughout
+    # fit (the projections to image_features included) trains on it, ~3.5x faster per step, at a cost in
+    # the decoder's held-out action MSE. Unset (default): the convolutions train throughout
     encoder_steps: Optional[int] = None
     # image data: a `nbdi novelty fit` run on the same views whose ICM conv stack (the same layers)
     # becomes both view encoders' convolutions, frozen from the first step (encoder_steps unset or 0)
