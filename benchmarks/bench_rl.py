@@ -92,57 +92,6 @@ def sb3(obs_dim: int, act_dim: int):
     return lambda k: model.train(gradient_steps=k, batch_size=256)
 
 
-def matmul_floor_ms(obs_dim: int, act_dim: int, hidden: int = 256, batch: int = 256, reps: int = 200) -> float:
-    """The matrix products alone of one SAC update of these shapes, in ms (fp32, this process's
-    threads): a floor for any implementation, ours or stable-baselines3's.
-
-    Actor ``obs -> 256 -> 256 -> 2 act`` and critics ``obs + act -> 256 -> 256 -> 1``; per layer a
-    forward product, and in backward passes a weight-gradient and (below the first layer, or
-    when the input's gradient is needed) an input-gradient product. Critic step: actor forward
-    on s', two target critics forward, two critics forward and backward. Actor step: actor
-    forward, two critics forward and input-gradient backward (weights frozen), actor backward.
-    """
-    actor = [obs_dim, hidden, hidden, 2 * act_dim]
-    critic = [obs_dim + act_dim, hidden, hidden, 1]
-
-    def layers(dims):
-        return list(zip(dims[:-1], dims[1:]))
-
-    shapes = []  # (m, k, n): an (m x k) @ (k x n) product
-
-    def forward(dims):
-        shapes.extend((batch, i, o) for i, o in layers(dims))
-
-    def backward(dims, weights: bool, input_grad: bool):
-        for j, (i, o) in enumerate(layers(dims)):
-            if weights:
-                shapes.append((i, batch, o))
-            if j > 0 or input_grad:
-                shapes.append((batch, o, i))
-
-    forward(actor)                         # critic step: a' ~ pi(s')
-    for _ in range(2):
-        forward(critic)                    # target critics
-        forward(critic)                    # critics
-        backward(critic, True, False)
-    forward(actor)                         # actor step
-    for _ in range(2):
-        forward(critic)
-        backward(critic, False, True)      # gradient reaches the action only
-    backward(actor, True, False)
-    mats = [(torch.randn(m, k), torch.randn(k, n)) for m, k, n in shapes]
-    for a, b in mats:
-        torch.mm(a, b)
-    times = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(reps // 5):
-            for a, b in mats:
-                torch.mm(a, b)
-        times.append((time.perf_counter() - t0) / (reps // 5))
-    return 1e3 * float(np.median(times))
-
-
 PRODUCTS = {"aten::mm": torch.mm, "aten::addmm": torch.addmm, "aten::bmm": torch.bmm, "aten::baddbmm": torch.baddbmm}
 
 
@@ -331,10 +280,6 @@ def main() -> None:
         for v, r in rates.items():
             ratio = f"  {r / base:.2f}x stable-baselines3" if base and v != "stable-baselines3" else ""
             print(f"    {v:44s} {r:7.0f} updates/s{ratio}")
-        floor = matmul_floor_ms(o, a)
-        bound = f" = {1e3 / floor / base:.2f}x stable-baselines3" if base else ""
-        print(f"    {'fp32 matrix products of the shapes, modelled':44s} {floor:7.2f} ms per update: at most "
-              f"{1e3 / floor:.0f} updates/s{bound} (fp32)")
         traced, n_products = traced_floor_ms(o, a, "analytic")
         bound = f" = {1e3 / traced / base:.2f}x stable-baselines3" if base else ""
         print(f"    {'the analytic update, its own products traced':44s} {traced:7.2f} ms per update ({n_products} "

@@ -167,6 +167,12 @@ def _label_stage(out: Path, data: Path, spec: Method, cfg: PipelineConfig) -> St
 NOVELTY_CONVS = "novelty"
 
 
+def _skills_config(cfg: PipelineConfig, sp: Method) -> dict:
+    """The config of method ``sp``'s skill stage: ``skills``, its mode's section, its fixed length."""
+    extra = {"max_skill_length": sp.skill_length} if sp.skill_length else {}
+    return _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra)
+
+
 def plan(cfg: PipelineConfig) -> list[Stage]:
     out = Path(cfg.out)
     stages: list[Stage] = []
@@ -182,8 +188,8 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
     if unknown:
         raise ValueError(f"pipeline: rl_methods names unknown method(s) {unknown}; known: {', '.join(METHODS)}")
     specs = [get_method(m) for m in dict.fromkeys(cfg.methods)]
-    convs_from_novelty = any(_deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}")).get("view_convs")
-                             == NOVELTY_CONVS for sp in specs if sp.uses_skills)
+    convs_from_novelty = any(_skills_config(cfg, sp).get("view_convs") == NOVELTY_CONVS
+                             for sp in specs if sp.uses_skills)
     needs_novelty = convs_from_novelty or any(sp.uses_labels or sp.uses_novelty_at_run_time for sp in specs)
     if cfg.data:
         data = Path(cfg.data)
@@ -227,8 +233,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
             label = _label_stage(out, data, sp, cfg)
             argv += ["--labels", str(label.outputs[0])]
             deps = [label.name]
-        extra = {"max_skill_length": sp.skill_length} if sp.skill_length else {}
-        stage_cfg = _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra)
+        stage_cfg = _skills_config(cfg, sp)
         if stage_cfg.get("view_convs") == NOVELTY_CONVS:  # the convolutions of this pipeline's ICM
             stage_cfg["view_convs"] = str(out / "novelty")
             deps = [*deps, "novelty"]

@@ -26,6 +26,7 @@ from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH, dataset_family
+from ..images import frames_to_nchw
 from ..memory import reuse_large_allocations
 from ..novelty.train import NoveltyModel
 from ..precision import bf16_lstm_runs, resolve_precision
@@ -190,10 +191,10 @@ def freeze_convs(model: SkillModel, data: SkillData, chunk: int = 2048) -> None:
     n = len(data.states)
     dec, prior = [], []
     for lo in range(0, n, chunk):
-        image = torch.from_numpy(data.stacked(np.arange(lo, min(n, lo + chunk))))
-        dec.append(model.dec_obs.conv_features(image).numpy())
+        views = frames_to_nchw(data.frames(np.arange(lo, min(n, lo + chunk))))  # as SkillData.batch makes them
+        dec.append(model.dec_obs.conv(views).numpy())
         if not same:
-            prior.append(model.prior_obs.conv_features(image).numpy())
+            prior.append(model.prior_obs.conv(views).numpy())
     dec = np.concatenate(dec)
     data.set_conv_features(dec, dec if same else np.concatenate(prior))
 
