@@ -6,6 +6,8 @@ intervals over seeds. The runs reuse their folders (``--resume``), so a rerun on
   python benchmarks/sac_learning.py pendulum                  # flat SAC on Pendulum-v1, 15k steps
   python benchmarks/sac_learning.py kitchen --skills RUN      # skill SAC on nbdi/KitchenMKBL-v0
   python benchmarks/sac_learning.py pendulum-skills --skills RUN   # skill SAC on Pendulum-v1
+  python benchmarks/sac_learning.py maze20-nbdi --skills RUN --compare sac.critic_obs=views,state
+  python benchmarks/sac_learning.py maze20-sac --compare sac.critic_obs=views,state
 
 Pendulum skills: demonstrations from a trained flat policy, then a SPiRL skill model on them:
 
@@ -15,7 +17,10 @@ Pendulum skills: demonstrations from a trained flat policy, then a SPiRL skill m
       --set preset=none --out runs/sac_learning/pendulum_skills
 
 Variants: ``--variants reference,analytic:fp32,compiled:auto`` (``update:precision``; the
-default compares the analytic float32 update with the compiled update at ``precision=auto``).
+default compares the analytic float32 update with the compiled update at ``precision=auto``), or
+``--compare KEY=V1,V2,...``: the values of one ``--set`` key, on the default update. Every variant
+runs the same seeds; the differences to the first variant are paired by seed. On the maze the
+evaluations' success rates (the policy's mean and its samples) are reported beside the return.
 """
 
 from __future__ import annotations
@@ -38,6 +43,14 @@ TASKS = {
     "pendulum-skills": ["--env", "Pendulum-v1", "--method", "spirl", "--steps", "20000", "--envs", "4",
                         "--set", "learning_starts=1000", "--set", "log_interval=1000", "--set", "eval_interval=2500",
                         "--set", "eval_episodes=5", "--set", "checkpoint_interval=20000"],
+    # NBDI's maze skills on the 20x20 evaluation maze (the data's mazes are 20x20), 8 environments
+    "maze20-nbdi": ["--env", "nbdi/Maze20-v0", "--method", "nbdi", "--steps", "40000", "--envs", "8",
+                    "--set", "learning_starts=2000", "--set", "log_interval=2000", "--set", "eval_interval=5000",
+                    "--set", "eval_episodes=16", "--set", "checkpoint_interval=40000"],
+    "maze20-sac": ["--env", "nbdi/Maze20-v0", "--method", "sac", "--steps", "40000", "--envs", "8",
+                   "--set", "learning_starts=2000", "--set", "log_interval=2000", "--set", "eval_interval=5000",
+                   "--set", "eval_episodes=16", "--set", "checkpoint_interval=40000",
+                   "--set", "updates_per_choice=0.125"],
     "kitchen": ["--env", "nbdi/KitchenMKBL-v0", "--method", "spirl", "--steps", "40000", "--envs", "8",
                 "--set", "learning_starts=2000", "--set", "log_interval=2000", "--set", "eval_interval=8000",
                 "--set", "eval_episodes=8", "--set", "checkpoint_interval=40000"],
@@ -49,13 +62,21 @@ def _column(rows: list[dict], key: str) -> np.ndarray:
     return np.array([float(r[key]) for r in rows if r.get(key) not in (None, "", "nan")])
 
 
+EVALUATIONS = ("eval_return", "eval_success", "eval_sample_success")
+
+
 def summarise(run: Path) -> dict[str, float]:
     rows = read_metrics(run)
     steps = _column(rows, "env_steps")
-    evals = [(float(r["env_steps"]), float(r["eval_return"])) for r in rows if r.get("eval_return") not in (None, "")]
     last = steps.max()
-    out = {"final eval return": evals[-1][1],
-           "eval return, second half": float(np.mean([v for s, v in evals if s > last / 2]))}
+    out = {}
+    for key in EVALUATIONS:
+        evals = [(float(r["env_steps"]), float(r[key])) for r in rows if r.get(key) not in (None, "", "nan")]
+        if key != "eval_return" and not evals:
+            continue
+        name = key.replace("eval_", "eval ").replace("_", " ")
+        out[f"final {name}"] = evals[-1][1]
+        out[f"{name}, second half"] = float(np.mean([v for s, v in evals if s > last / 2]))
     for key in DIAGNOSTICS:
         values = _column(rows, key)
         out[key] = float(values.mean()) if len(values) else math.nan
@@ -100,6 +121,7 @@ def main() -> None:
     ap.add_argument("--policy", help="demos: a flat SAC run on Pendulum-v1")
     ap.add_argument("--skills", help="skill run folder (kitchen)")
     ap.add_argument("--variants", default="analytic:fp32,compiled:auto")
+    ap.add_argument("--compare", help="KEY=V1,V2,...: compare these values of one --set key instead")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--out", default="runs/sac_learning")
     args = ap.parse_args()
@@ -108,13 +130,20 @@ def main() -> None:
         return
     seeds = [int(s) for s in args.seeds.split(",")]
     table: dict[str, list[dict]] = {}
-    for variant in args.variants.split(","):
-        update, _, precision = variant.partition(":")
-        precision = precision or "fp32"
+    if args.compare:
+        key, _, values = args.compare.partition("=")
+        variants = {f"{key}={v}": ["--set", f"{key}={v}"] for v in values.split(",")}
+    else:
+        variants = {}
+        for variant in args.variants.split(","):
+            update, _, precision = variant.partition(":")
+            variants[f"{update}_{precision or 'fp32'}"] = ["--set", f"sac.update={update}", "--set",
+                                                           f"sac.precision={precision or 'fp32'}"]
+    for variant, sets in variants.items():
         for seed in seeds:
-            run = Path(args.out) / args.task / f"{update}_{precision}" / f"seed{seed}"
+            run = Path(args.out) / args.task / variant.replace("/", "_") / f"seed{seed}"
             argv = [sys.executable, "-m", "nbdi", "rl", *TASKS[args.task], "--out", str(run), "--seed", str(seed),
-                    "--set", f"sac.update={update}", "--set", f"sac.precision={precision}"]
+                    *sets]
             if args.skills:
                 argv += ["--skills", args.skills]
             if (run / "config.yaml").exists():
@@ -133,6 +162,14 @@ def main() -> None:
             half = t975(len(values) - 1) * values.std(ddof=1) / math.sqrt(len(values)) if len(values) > 1 else math.nan
             cells.append(f"{values.mean():.4g} [{values.mean() - half:.4g}, {values.mean() + half:.4g}]")
         print(f"| {variant} | " + " | ".join(cells) + " |")
+    first = next(iter(table))
+    for variant, runs in list(table.items())[1:]:
+        cells = []
+        for key in keys:
+            d = np.array([r[key] - f[key] for r, f in zip(runs, table[first])])
+            half = t975(len(d) - 1) * d.std(ddof=1) / math.sqrt(len(d)) if len(d) > 1 else math.nan
+            cells.append(f"{d.mean():+.4g} [{d.mean() - half:+.4g}, {d.mean() + half:+.4g}]")
+        print(f"| {variant} - {first} (paired) | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -48,6 +48,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "Use 1 when two nbdi commands share the machine: at small batches two "
                              "commands each on all cores slow each other down many times over. A "
                              "config's own 'threads' value (rl, skills, novelty) takes precedence.")
+    parser.add_argument("--trust-checkpoint", action="store_true",
+                        help="load checkpoints (.pt) in full, pickled objects included. By default they load as "
+                             "data only (tensors, numbers, strings, lists, dicts), and one that holds more is "
+                             "refused: unpickling a file from elsewhere can run any code it carries. Applies to "
+                             "this command and the stages a pipeline starts (NBDI_TRUST_CHECKPOINTS=1).")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMAND_MODULES:
         importlib.import_module(module).add_commands(sub)
@@ -76,6 +81,10 @@ def main(argv: list[str] | None = None) -> int:
         # a group without a subcommand prints that group's help
         (getattr(args, "group_parser", None) or parser).print_help()
         return 0 if args.command is None else 2
+    if args.trust_checkpoint:
+        from .checkpoints import TRUST_ENV  # here, not at the top: it imports torch
+
+        os.environ[TRUST_ENV] = "1"  # inherited by the stages a pipeline starts
     if args.threads:
         import torch
 

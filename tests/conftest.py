@@ -67,4 +67,6 @@ def tiny_pipeline(out, methods=("nbdi", "spirl", "sac"), seeds=(0,)):
             "eval_interval": 1200,
             "eval_episodes": 2, "checkpoint_interval": 1200, "env_kwargs": {"max_episode_steps": 150,
                                                                              "max_goal_distance": 4}},
-        rl_sac={"updates_per_choice": 0.25}, methods=list(methods), seeds=list(seeds), parallel=2)
+        # flat SAC on the maze reads the state alone: the analytic update (no compile in a test)
+        rl_sac={"updates_per_choice": 0.25, "sac": {"update": "analytic"}}, methods=list(methods),
+        seeds=list(seeds), parallel=2)

@@ -147,6 +147,46 @@ def test_update_uses_that_target():
     assert sac.update(b)["critic_loss"] == pytest.approx(float(expect), rel=1e-5)
 
 
+def test_critic_reads_the_state_on_the_maze_and_the_views_on_stacking():
+    """``sac.critic_obs``: on the maze family (auto) the critic, and flat SAC's own policy, read the
+    state alone, as SPiRL's maze agents: flat SAC then reads no views at all (its update is the
+    vector one, and views in a batch change nothing), while a skill policy keeps its prior's conv
+    encoder; on stacking, whose state lacks the blocks, and with ``views``, the critic reads them."""
+    from nbdi.rl.sac_updates import resolve_update
+    from nbdi.skills.model import SkillModel, SkillModelConfig
+
+    shape = (16, 16, 6)
+    torch.manual_seed(0)
+    flat = SAC(SACConfig(), 4, 2, shape, family="maze")
+    assert flat.critic.obs.conv is None and flat.actor.obs.conv is None and not flat.reads_views
+    assert resolve_update(flat) in ("analytic", "compiled")
+    b = random_batch(256, 4, 2, False, shape)
+    plain = {k: v for k, v in b.items() if k not in ("image", "next_image")}
+    results = []
+    for batch in (b, plain):
+        torch.manual_seed(0)
+        sac = SAC(SACConfig(update="reference"), 4, 2, shape, family="maze")
+        torch.manual_seed(1)
+        results.append(sac.update(batch))
+    assert results[0] == results[1]
+    model = SkillModel(SkillModelConfig(conv_channels=[4, 8]), 4, 2, image_shape=shape)
+    skill = SAC(SACConfig(), 4, 10, shape, skill_model=model, family="maze")
+    assert skill.critic.obs.conv is None and skill.actor.obs.conv is not None and skill.reads_views
+    assert resolve_update(skill) == "reference"
+    for sac in (SAC(SACConfig(), 4, 2, shape, family="stacking"),
+                SAC(SACConfig(critic_obs="views"), 4, 2, shape, family="maze"),
+                SAC(SACConfig(critic_obs="views"), 4, 10, shape, skill_model=model, family="maze")):
+        assert sac.critic.obs.conv is not None and sac.actor.obs.conv is not None
+    assert SAC(SACConfig(critic_obs="state"), 4, 2, shape, family="stacking").critic.obs.conv is None
+    with pytest.raises(ValueError, match="critic_obs"):
+        SACConfig(critic_obs="image")
+    # `nbdi rl`'s default by env id: the family's on this project's environments, the views elsewhere
+    from nbdi.defaults import sac_reads_views
+
+    assert [sac_reads_views(e) for e in ("nbdi/Maze40-v0", "nbdi/MazeRandom-v0", "nbdi/StackingSparse-v0",
+                                         "MyPointMaze-v0")] == [False, False, True, True]
+
+
 def test_divergences_against_monte_carlo():
     torch.manual_seed(0)
     mu_q, ls_q = torch.randn(5), torch.randn(5) * 0.3
@@ -320,6 +360,26 @@ def test_resume_without_config_continues_the_run_as_recorded(tmp_path):
     assert [int(r["env_steps"]) for r in rows] == [200, 400, 600]
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     assert (cfg["env"], cfg["steps"], cfg["envs"], cfg["sac"]["batch_size"]) == ("Pendulum-v1", 600, 1, 32)
+
+
+def test_flat_maze_agent_stores_no_views_and_resume_names_its_critic(tmp_path, capsys):
+    """Flat SAC on the maze reads the state alone: its replay keeps no views, its config records
+    ``critic_obs: state``; resuming it with a critic on the views is refused with the flag to use."""
+    from nbdi.cli import main
+
+    run = tmp_path / "run"
+    args = ["rl", "--env", "nbdi/Maze20-v0", "--method", "sac", "--out", str(run), "--steps", "96", "--envs", "2",
+            "--set", "learning_starts=48", "--set", "log_interval=48", "--set", "eval_interval=96",
+            "--set", "eval_episodes=1", "--set", "keep_replay=true", "--set", "sac.batch_size=16", *SMALL_SAC]
+    assert main(args) == 0
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["sac"]["critic_obs"] == "state"
+    with np.load(next((run / "checkpoints").glob("replay_*.npz"))) as z:
+        assert "image" not in z.files and "next_image" not in z.files and len(z["reward"]) == 96
+    capsys.readouterr()
+    assert main(["rl", "--out", str(run), "--resume", "--steps", "144", "--set", "sac.critic_obs=views",
+                 "--set", "sac.update=reference"]) == 2
+    assert "--set sac.critic_obs=state" in capsys.readouterr().err
 
 
 def test_bad_method_and_skills(tmp_path, capsys):
@@ -695,7 +755,7 @@ def test_onnx_rollout_policy_follows_the_live_weights(skills):
     torch.manual_seed(0)
     shape = (16, 16, 6)
     model = SkillModel(SkillModelConfig(conv_channels=[4, 8]), 4, 2, image_shape=shape) if skills else None
-    sac = SAC(SACConfig(), 4, 10 if skills else 2, shape, skill_model=model)
+    sac = SAC(SACConfig(critic_obs="views"), 4, 10 if skills else 2, shape, skill_model=model)  # a policy on views
     fast, ref = RolloutPolicy(sac, shape, "onnxruntime"), RolloutPolicy(sac, shape, "torch")
     assert fast.policy is not None and ref.policy is None
     rng = np.random.default_rng(0)

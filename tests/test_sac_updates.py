@@ -52,6 +52,8 @@ def build(case: str, **cfg) -> tuple[SAC, dict]:
     obs_dim, act_dim = (60, 10) if skills else (3, 1)
     model = skill_model_as_recorded(obs_dim, image_shape) if skills else None
     torch.manual_seed(1)
+    if image_shape is not None:
+        cfg.setdefault("critic_obs", "views")  # recorded with critics that read the views
     sac = SAC(SACConfig(**cfg), obs_dim, act_dim, image_shape, skill_model=model)
     # the log-std clamp active on part of the batch: log-std biases next to its bounds
     with torch.no_grad():

@@ -28,8 +28,7 @@ def sample_behaviour(run: str | Path, episodes: int = 100, envs: int = 10, seed:
 
 
 def _sample_behaviour(run: Path, episodes: int, envs: int, seed: int) -> dict:
-    import torch
-
+    from ..checkpoints import load_checkpoint
     from ..config import load_config
     from ..envs.maze_view import xy_to_uv
     from ..rl.collector import EnvBatch, SMDPCollector
@@ -41,7 +40,7 @@ def _sample_behaviour(run: Path, episodes: int, envs: int, seed: int) -> dict:
         raise ValueError(f"{run}: no final policy (checkpoints/policy.pt); finish the run with `nbdi rl --resume`")
     cfg.envs, cfg.eval_episodes, cfg.steps = envs, 1, envs
     learner = Learner(cfg)
-    learner.sac.actor.load_state_dict(torch.load(policy, map_location="cpu", weights_only=False)["actor"])
+    learner.sac.actor.load_state_dict(load_checkpoint(policy)["actor"])
     batch = EnvBatch(make_env_fn(cfg), envs, seed)
     base = batch.envs[0].unwrapped
     if not hasattr(base, "layout"):

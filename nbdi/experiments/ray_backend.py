@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
 
+from ..checkpoints import TRUST_ENV, trusted
 from ..io import write_json_atomic
 from .progress import LiveLines, stage_line
 from .stages import Stage, _command, _record_path, out_args, stage_log, stage_record
@@ -72,6 +73,8 @@ def connect(opts: RayOptions) -> tuple[Any, bool]:
     if ray.is_initialized():
         return ray, False
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+    if trusted():  # nbdi --trust-checkpoint reaches the stages on every node
+        kwargs["runtime_env"] = {"env_vars": {TRUST_ENV: "1"}}
     if opts.address:
         ray.init(address=opts.address, **kwargs)
     else:

@@ -19,6 +19,7 @@ from typing import Optional
 import numpy as np
 import torch
 
+from ..checkpoints import load_checkpoint
 from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
@@ -97,8 +98,7 @@ class NoveltyModel:
     def load(cls, run: str | Path) -> "NoveltyModel":
         from ..runs import best_checkpoint
 
-        ckpt = torch.load(best_checkpoint(run, "novelty model", "nbdi novelty fit"), map_location="cpu",
-                          weights_only=False)
+        ckpt = load_checkpoint(best_checkpoint(run, "novelty model", "nbdi novelty fit"))
         icm_cfg = ICMConfig(**ckpt["icm_cfg"])
         dims = ckpt["dims"]
         icm = ICM(icm_cfg, dims["state_dim"], dims["action_dim"], discrete_actions=dims["discrete_actions"],
@@ -233,7 +233,7 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
              "stopped_early": False}
     best_icm = {k: v.clone() for k, v in icm.state_dict().items()}
     if resume and last_path.exists():
-        ck = torch.load(last_path, map_location="cpu", weights_only=False)
+        ck = load_checkpoint(last_path)
         icm.load_state_dict(ck["icm"])
         opt.load_state_dict(ck["opt"])
         best_icm = ck["best_icm"]

@@ -137,6 +137,8 @@ class RolloutPolicy:
 
     def __init__(self, sac: SAC, image_shape: Optional[tuple[int, int, int]] = None, backend: str = "auto"):
         self.sac = sac
+        if not sac.reads_views:
+            image_shape = None  # the policy and the prior read the state alone (sac.critic_obs)
         self.uses_images = image_shape is not None
         self.policy = self.prior = None
         if _onnx(backend, "the policy"):

@@ -2,8 +2,9 @@
 
 The twin critics are one *ensemble* MLP: each layer holds both critics' weights as a
 ``(2, in, out)`` tensor and runs them in one batched matrix product, so that the two Q
-functions (and their targets) cost one pass instead of two. They share one image encoder,
-trained by the critic loss (as in DrQ); the actor has its own.
+functions (and their targets) cost one pass instead of two. Where the critic reads the views
+(``sac.critic_obs``), both critics share one image encoder, trained by the critic loss (as in
+DrQ); the actor has its own.
 """
 
 from __future__ import annotations

@@ -39,6 +39,7 @@ from typing import Optional
 import numpy as np
 import torch
 
+from ..checkpoints import load_checkpoint
 from ..config import require_ranges
 from ..methods import OFFLINE_ALGOS
 from ..nets import ObsEncoder, mlp
@@ -259,8 +260,7 @@ def load_offline_policy(run: str | Path) -> tuple[GaussianActor, dict]:
     """The policy of an ``nbdi offline fit`` run and its meta (algo, observation shapes)."""
     from ..runs import best_checkpoint
 
-    ck = torch.load(best_checkpoint(run, "offline policy", "nbdi offline fit"), map_location="cpu",
-                    weights_only=False)
+    ck = load_checkpoint(best_checkpoint(run, "offline policy", "nbdi offline fit"))
     meta = ck["meta"]
     image_shape = tuple(meta["image_shape"]) if meta["image_shape"] else None
     actor = GaussianActor(meta["state_dim"], meta["action_dim"], image_shape, meta["hidden"], meta["layers"])

@@ -46,6 +46,7 @@ if TYPE_CHECKING:
     from ..skills.model import SkillModel
 
 UPDATES = ("auto", "reference", "analytic", "compiled")
+CRITIC_OBS = ("auto", "state", "views")
 
 
 @dataclass
@@ -70,6 +71,13 @@ class SACConfig:
     # bc-sac / iql-sac: D is clipped at this many nats in the critic's targets, the actor's loss and
     # omega's (SPiRL's flat-prior agent clips its divergence at 100 too); null: no clip
     prior_max_divergence: Optional[float] = 100.0
+    # image environments: what the critic (and flat SAC's own policy) read: views (the state and a
+    # conv encoder of the stacked views, trained by the critic's loss) | state (the state vector
+    # alone, as SPiRL's maze critics) | auto (the env family's, nbdi.defaults.FAMILIES: the state on
+    # the maze, the views on stacking; `nbdi rl` on an environment not of this project: the views,
+    # nbdi.defaults.sac_reads_views). A skill policy, or one started from an offline policy, reads
+    # what its prior reads
+    critic_obs: str = "auto"
     # which implementation computes the update (nbdi.rl.sac_updates): reference (autograd, this
     # module) | analytic (hand-derived backward passes, vector observations) | compiled (the
     # analytic update as one torch.compile'd graph; needs a C++ compiler) | auto (the fastest
@@ -98,6 +106,7 @@ class SACConfig:
         require(self.target_divergence is None or math.isfinite(self.target_divergence), "target_divergence",
                 "a finite number (or null for the default)", self.target_divergence)
         require(self.update in UPDATES, "update", f"one of {', '.join(UPDATES)}", self.update)
+        require(self.critic_obs in CRITIC_OBS, "critic_obs", f"one of {', '.join(CRITIC_OBS)}", self.critic_obs)
         require(self.precision in PRECISIONS, "precision", f"one of {', '.join(PRECISIONS)}", self.precision)
 
     @classmethod
@@ -122,6 +131,15 @@ def squashed_log_prob(mu: torch.Tensor, logstd: torch.Tensor, pre_tanh: torch.Te
     logp = (-0.5 * ((pre_tanh - mu) / std) ** 2 - logstd - 0.5 * math.log(2 * math.pi)).sum(-1)
     # log(1 - tanh(x)^2) = 2 (log 2 - x - softplus(-2x))
     return logp - (2 * (math.log(2) - pre_tanh - F.softplus(-2 * pre_tanh))).sum(-1)
+
+
+def critic_reads_views(cfg: SACConfig, family: str) -> bool:
+    """Whether the critic (and flat SAC's own policy) read the views, ``critic_obs`` resolved."""
+    if cfg.critic_obs == "auto":
+        if family not in FAMILIES:
+            raise ValueError(f"unknown env family '{family}' (choose from {', '.join(FAMILIES)})")
+        return FAMILIES[family].sac_views
+    return cfg.critic_obs == "views"
 
 
 def default_target_divergence(kl_to_prior: bool, action_dim: int, family: str) -> float:
@@ -153,6 +171,8 @@ class SAC:
         self.skills = skill_model is not None
         self.kl_to_prior = self.skills or prior_policy is not None  # D is a KL (else the entropy term)
         self.action_dim = action_dim
+        # the critic's and flat SAC's own policy's views (None: they read the state alone)
+        own_views = image_shape if critic_reads_views(cfg, family) else None
         if self.skills:
             self.actor = GaussianActor.from_skill_prior(skill_model)
             self.prior = copy.deepcopy(skill_model).eval()
@@ -162,9 +182,9 @@ class SAC:
             self.actor = copy.deepcopy(prior_policy)
             self.prior = PolicyPrior(prior_policy, cfg.prior_min_std)
         else:
-            self.actor = GaussianActor(state_dim, action_dim, image_shape, cfg.actor_hidden, cfg.actor_layers)
+            self.actor = GaussianActor(state_dim, action_dim, own_views, cfg.actor_hidden, cfg.actor_layers)
             self.prior = None
-        self.critic = TwinCritic(state_dim, action_dim, image_shape, cfg.critic_hidden, cfg.critic_layers)
+        self.critic = TwinCritic(state_dim, action_dim, own_views, cfg.critic_hidden, cfg.critic_layers)
         self.critic_target = copy.deepcopy(self.critic)
         for p in self.critic_target.parameters():
             p.requires_grad_(False)
@@ -176,6 +196,13 @@ class SAC:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=True)
         self.omega_opt = torch.optim.Adam([self.log_omega], lr=cfg.lr, fused=True)
         self.updates = 0
+
+    @property
+    def reads_views(self) -> bool:
+        """Whether any of its networks (policy, critic, prior) reads the views: where none does,
+        the views need neither be stored nor passed."""
+        encoders = [self.actor.obs, self.critic.obs] + ([self.prior.prior_obs] if self.prior is not None else [])
+        return any(enc.conv is not None for enc in encoders)
 
     # ------------------------------------------------------------------ policy
     def prior_dist(self, state: torch.Tensor, image: Optional[torch.Tensor] = None) -> tuple[torch.Tensor,

@@ -27,8 +27,9 @@ from typing import TYPE_CHECKING, Any, Callable, Optional
 import numpy as np
 import torch
 
+from ..checkpoints import load_checkpoint
 from ..config import require_ranges
-from ..defaults import SKILL_LENGTH_TABLE, env_family
+from ..defaults import SKILL_LENGTH_TABLE, env_family, sac_reads_views
 from ..io import atomic_path
 from ..memory import reuse_large_allocations
 from ..methods import METHODS, Method, get_method
@@ -263,6 +264,10 @@ class Learner:
         self.scored = "score" in probe_info
         state0, view0 = split_obs(probe, cfg.env)
         action_dim = self.envs.action_low.shape[0]
+        if cfg.sac.critic_obs == "auto":  # the env's default (nbdi.defaults.sac_reads_views)
+            cfg = dataclasses.replace(cfg, sac=dataclasses.replace(
+                cfg.sac, critic_obs="views" if sac_reads_views(cfg.env) else "state"))
+            self.cfg = cfg
         self.skills = None
         if not spec.uses_skills:
             image_shape = view0.shape if view0 is not None else None
@@ -289,6 +294,8 @@ class Learner:
                 self.executor = _without_termination(self.executor)
             self.preprocess = self.skills.normaliser
             choice_dim, prior_dim = self.skills.latent_dim, self.skills.latent_dim
+        if not self.sac.reads_views:
+            image_shape = None  # views neither stored nor passed to the networks (the executor still reads them)
         self.uses_images = image_shape is not None
         self.update_name = resolve_update(self.sac)  # the implementation sac.update names
         self.update = make_update(self.sac)
@@ -401,7 +408,15 @@ class Learner:
                 old.unlink(missing_ok=True)
 
     def load(self, ckpt_dir: Path) -> None:
-        ck = torch.load(ckpt_dir / "last.pt", map_location="cpu", weights_only=False)
+        ck = load_checkpoint(ckpt_dir / "last.pt")
+        saved_views = any(k.startswith("obs.conv") for k in ck["sac"]["critic"])
+        if saved_views != (self.sac.critic.obs.conv is not None):
+            from ..runs import RunFolderError
+
+            was, now = ("views", "state") if saved_views else ("state", "views")
+            raise RunFolderError(f"{ckpt_dir.parent}: the checkpoint's critic reads the {was}, this config's the "
+                                 f"{now}; resume with --set sac.critic_obs={was} (runs before sac.critic_obs "
+                                 f"existed read the views)")
         self.sac.load_state_dict(ck["sac"])
         self.env_steps, self.choices = int(ck["env_steps"]), int(ck["choices"])
         if ck["replay"] is not None:
@@ -487,9 +502,11 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     # the config as it ran: the implementation and precision "auto" resolved to on this machine
     # (bf16 only where the CPU computes it natively; the reference update is float32)
     precision = "fp32" if learner.update_name == "reference" else resolve_precision(cfg.sac.precision)
+    critic_obs = "views" if learner.sac.critic.obs.conv is not None else "state"
     saved = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
                                                              target_divergence=learner.sac.delta,
-                                                             update=learner.update_name, precision=precision))
+                                                             update=learner.update_name, precision=precision,
+                                                             critic_obs=critic_obs))
     run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
     ckpt_dir = run.path / "checkpoints"
     if resume and (ckpt_dir / "last.pt").exists():

@@ -22,6 +22,7 @@ from typing import Optional
 import numpy as np
 import torch
 
+from ..checkpoints import load_checkpoint
 from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser
@@ -141,8 +142,7 @@ class LoadedSkills:
         from ..runs import best_checkpoint
         from .calibration import fold_action_gain, read_action_gain
 
-        ck = torch.load(best_checkpoint(run, "skill model", "nbdi skills fit"), map_location="cpu",
-                        weights_only=False)
+        ck = load_checkpoint(best_checkpoint(run, "skill model", "nbdi skills fit"))
         meta = ck["meta"]
         model = SkillModel(SkillModelConfig.from_saved(ck["model_cfg"]), meta["state_dim"], meta["action_dim"],
                            termination=meta["termination"],
@@ -283,7 +283,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     last_path, best_path = run.path / "checkpoints" / "last.pt", run.path / "checkpoints" / "best.pt"
     state = {"epoch": 0, "best_val": math.inf}
     if resume and last_path.exists():
-        ck = torch.load(last_path, map_location="cpu", weights_only=False)
+        ck = load_checkpoint(last_path)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["opt"])
         state = ck["state"]
