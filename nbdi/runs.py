@@ -26,10 +26,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping, Optional
 
-try:
-    import fcntl
-except ImportError:  # Windows: no advisory locks, folders are not guarded
-    fcntl = None  # type: ignore[assignment]
+from filelock import FileLock, Timeout
 
 from .config import dump_config
 from .io import write_text_atomic
@@ -40,14 +37,15 @@ class RunFolderError(ValueError):
 
 
 LOCK_FILE = ".lock"
-# the folders this process holds, resolved path -> [open lock file, holders]: a process may open
-# its own folder twice (a resumed fit reopening its run); only other processes are refused
+# the folders this process holds, resolved path -> [FileLock, holders]: a process may open its
+# own folder twice (a resumed fit reopening its run); only other processes are refused
 _HELD: dict[Path, list] = {}
 
 
 class FolderLock:
-    """An exclusive OS lock (``flock``) on ``folder/name``, held until :meth:`release` or the
-    end of the process. The file records the holder's pid and command, which the refusal quotes."""
+    """An exclusive OS lock (``filelock``: ``flock`` on Unix) on ``folder/name``, held until
+    :meth:`release` or the end of the process. The file records the holder's pid and command,
+    which the refusal quotes (a refused attempt leaves the record as it was)."""
 
     def __init__(self, folder: str | os.PathLike, name: str = LOCK_FILE, what: str = "run folder"):
         self.key = (Path(folder) / name).resolve()
@@ -56,22 +54,20 @@ class FolderLock:
             _HELD[self.key][1] += 1
             return
         self.key.parent.mkdir(parents=True, exist_ok=True)
-        f = open(self.key, "a+")
-        if fcntl is not None:
+        lock = FileLock(self.key)
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
             try:
-                fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                f.seek(0)
-                holder = f.read().strip() or "another process"
-                f.close()
-                raise RunFolderError(
-                    f"{Path(folder)}: this {what} is in use by {holder}; two writers would mix their "
-                    "results: wait for it to finish, or stop it first (a stopped run resumes)") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"pid {os.getpid()} (`{' '.join(sys.argv[1:])}`, since {time.strftime('%Y-%m-%d %H:%M:%S')})\n")
-        f.flush()
-        _HELD[self.key] = [f, 1]
+                holder = self.key.read_text().strip()
+            except OSError:
+                holder = ""
+            raise RunFolderError(
+                f"{Path(folder)}: this {what} is in use by {holder or 'another process'}; two writers would mix "
+                "their results: wait for it to finish, or stop it first (a stopped run resumes)") from None
+        with open(self.key, "w") as f:
+            f.write(f"pid {os.getpid()} (`{' '.join(sys.argv[1:])}`, since {time.strftime('%Y-%m-%d %H:%M:%S')})\n")
+        _HELD[self.key] = [lock, 1]
 
     def release(self) -> None:
         if self.released:
@@ -83,7 +79,7 @@ class FolderLock:
         held[1] -= 1
         if held[1] == 0:
             del _HELD[self.key]
-            held[0].close()  # closing the file frees the lock; the file stays, harmless
+            held[0].release()  # the file stays, harmless
 
 
 # what a run folder holds, which --overwrite replaces

@@ -186,7 +186,7 @@ def test_our_environments_print_no_third_party_notice():
 
 def test_readme_python_examples_run(tmp_path):
     """Every ```python block of the README runs as written (from a scratch folder, as a user's
-    working directory), so the README cannot drift from the API."""
+    working directory), twice in a row, so the README cannot drift from the API."""
     import re
     from pathlib import Path
 
@@ -194,8 +194,9 @@ def test_readme_python_examples_run(tmp_path):
     blocks = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
     assert blocks
     for code in blocks:
-        r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
-        assert r.returncode == 0, f"README example failed:\n{code}\n{r.stderr[-1500:]}"
+        for attempt in ("first", "second"):
+            r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
+            assert r.returncode == 0, f"README example failed on its {attempt} run:\n{code}\n{r.stderr[-1500:]}"
 
 
 def _readme_commands() -> list[str]:

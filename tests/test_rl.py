@@ -498,6 +498,11 @@ def test_table_cell_is_the_student_t_interval():
 
     assert ci_cell([0.1, 0.2, 0.3, float("nan")]) == "0.20 +- 0.25"
     assert ci_cell([0.5]) == "0.50" and ci_cell([float("nan")]) == "-"
+    # the quantile at every degree of freedom, not a table's next entry (11 read 12's 2.179 before)
+    from nbdi.experiments.report import t975
+
+    assert [round(t975(d), 3) for d in (1, 2, 4, 11, 25, 200)] == [12.706, 4.303, 2.776, 2.201, 2.060, 1.972]
+    assert np.isnan(t975(0))
     assert ci_cell([2.0, 4.0], ".1f") == "3.0 +- 12.7"
 
 

@@ -30,19 +30,13 @@ from ..runs import metric_float, read_metrics
 
 METHOD_ORDER = list(METHODS)  # the registry's order (nbdi.methods): sac, ..., spirl, nbdi, its variants
 METHOD_NAMES = {name: m.label for name, m in METHODS.items()}
-# two-sided 95 % Student t quantiles, by degrees of freedom
-T975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262,
-        10: 2.228, 12: 2.179, 15: 2.131, 20: 2.086, 30: 2.042}
-
-
 def t975(dof: int) -> float:
-    if dof <= 0:
-        return math.nan
-    keys = sorted(T975)
-    for k in keys:
-        if dof <= k:
-            return T975[k]
-    return 1.96
+    """The two-sided 95 % Student t quantile at ``dof`` degrees of freedom (NaN below 1)."""
+    # here, not at the top: scipy.special takes ~0.7 s to import, and every `nbdi` command imports
+    # this module to build its parser
+    from scipy.special import stdtrit
+
+    return float(stdtrit(dof, 0.975)) if dof >= 1 else math.nan
 
 
 def ci_cell(values: list[float], fmt: str = ".2f") -> str:
