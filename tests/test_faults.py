@@ -59,6 +59,20 @@ def nan_observations(d: Path) -> Path:
     return _patch(d / "nan.h5", edit)
 
 
+def zero_width_observations(d: Path) -> Path:
+    return _patch(d / "width0.h5", lambda f: _replace(f, "steps/observations",
+                                                      np.zeros((f["steps/actions"].shape[0], 0), np.float32)))
+
+
+def zero_width_actions_d4rl(d: Path) -> Path:
+    p = d / "act0.hdf5"
+    with h5py.File(p, "w") as f:
+        f["observations"] = np.zeros((10, 3), np.float32)
+        f["actions"] = np.zeros((10, 0), np.float32)
+        f["terminals"] = np.zeros(10, bool)
+    return p
+
+
 def empty_episode(d: Path) -> Path:
     def edit(f):
         lengths = f["episodes/lengths"][...]
@@ -117,6 +131,8 @@ CASES = {  # name: (builder, a fragment the one-line message must contain)
     "mismatched lengths": (mismatched_lengths, "mismatched lengths"),
     "NaN observations": (nan_observations, "key 'observations'"),
     "empty episode": (empty_episode, "empty: 0 steps"),
+    "zero-width observations (native)": (zero_width_observations, "key 'observations': per-step shape (0,)"),
+    "zero-width actions (D4RL)": (zero_width_actions_d4rl, "key 'actions': per-step shape (0,)"),
     "inconsistent native index": (inconsistent_index, "does not follow the previous episode"),
     "group vs dataset (native steps)": (steps_is_a_dataset, "expected a group of per-step arrays"),
     "group vs dataset (SPiRL traj0)": (spirl_traj_is_a_dataset, "expected a group of per-step arrays"),

@@ -85,6 +85,12 @@ class NativeWriter:
             if "/" in k:
                 raise DatasetError("key names may not contain '/'", path=self.path, key=k)
         if self._keys is None:
+            for k, a in arrays.items():
+                if a.ndim == 0 or any(d == 0 for d in a.shape[1:]):
+                    raise DatasetError(f"per-step shape {tuple(a.shape[1:])} has a zero-sized dimension: expected "
+                                       f"every dimension >= 1 (an empty array holds no data)" if a.ndim else
+                                       "expected an array with one row per step, found a scalar",
+                                       path=self.path, key=k)
             self._keys = list(arrays)
             for k, a in arrays.items():
                 compression = _compression_for(k, a.dtype, a.shape[1:], self.compression)

@@ -65,6 +65,7 @@ def validate(
                 key=k,
             )
     _check_dtypes(ds)
+    _check_nonempty(ds)
     if expected_shapes:
         for k, shape in expected_shapes.items():
             found = ds.step_shape(k)
@@ -130,6 +131,22 @@ def _check_dtypes(ds: TrajectoryDataset) -> None:
                     path=src,
                     key=k,
                 )
+
+
+# the keys a stage reads: each per-step array of them must hold something at every step
+_KNOWN_KEYS = (*REQUIRED_KEYS, "images", "rewards", "terminals", "truncations")
+
+
+def _check_nonempty(ds: TrajectoryDataset) -> None:
+    """No known key's per-step shape (nor a final observation's) has a zero-sized dimension: an
+    observation of width 0 would train on nothing, and report it as data."""
+    arrays = [(k, ds.fields[k]) for k in _KNOWN_KEYS if k in ds.fields]
+    arrays += [(f"final/{k}", arr) for k, arr in ds.final.items()]
+    for key, arr in arrays:
+        step = tuple(int(d) for d in arr.shape[1:])
+        if any(d == 0 for d in step):
+            raise DatasetError(f"per-step shape {step} has a zero-sized dimension: expected every dimension "
+                               f">= 1 (an empty array holds no data)", path=ds.source, key=key)
 
 
 def _check_finite(ds: TrajectoryDataset, key: str, arr) -> None:

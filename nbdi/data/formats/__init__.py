@@ -148,7 +148,10 @@ def convert(src_path: str | os.PathLike, dst_path: str | os.PathLike, format: st
                                             total=src.num_episodes, disable=not progress):
             if state is not None:
                 ep, final = _map_state(state, ep, final, str(p))
-            w.append(ep, meta, final)
+            try:
+                w.append(ep, meta, final)
+            except DatasetError as exc:  # a problem of the source's episode: named by the source's path
+                raise DatasetError(exc.problem, path=p, key=exc.key, episode=exc.episode) from None
     return read_native(dst_path, lazy=True)
 
 
