@@ -6,7 +6,7 @@ PYTHON ?= python3
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.nbdi-installed
 
-.PHONY: install demo test lint bench clean figures novelty-figures
+.PHONY: install demo test fuzz lint bench clean figures novelty-figures
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,10 @@ demo: $(STAMP)
 test: $(TEST_STAMP)
 	mkdir -p runs
 	MPLBACKEND=Agg $(PY) -m pytest --durations=15 --junitxml=runs/test-report.xml
+
+# the property-based bad-input suite at depth (tests/test_fuzz_inputs.py; the suite runs 40 + 8 examples)
+fuzz: $(TEST_STAMP)
+	NBDI_FUZZ_EXAMPLES=2000 MPLBACKEND=Agg $(PY) -m pytest tests/test_fuzz_inputs.py --hypothesis-show-statistics
 
 # ruff: pycodestyle, pyflakes, import order, bugbear (config in pyproject.toml)
 lint: $(STAMP)

@@ -143,15 +143,18 @@ def convert(src_path: str | os.PathLike, dst_path: str | os.PathLike, format: st
             raise DatasetError(f"{exc.problem} (after conversion; {dst_path} was left as it was)", path=p,
                                key=exc.key, episode=exc.episode) from None
 
-    with NativeWriter(dst_path, attrs=attrs, compression=compression, validate=check) as w:
-        for ep, meta, final in progress_bar(src.episodes, desc="converting", unit="ep",
-                                            total=src.num_episodes, disable=not progress):
-            if state is not None:
-                ep, final = _map_state(state, ep, final, str(p))
-            try:
+    try:
+        with NativeWriter(dst_path, attrs=attrs, compression=compression, validate=check) as w:
+            for ep, meta, final in progress_bar(src.episodes, desc="converting", unit="ep",
+                                                total=src.num_episodes, disable=not progress):
+                if state is not None:
+                    ep, final = _map_state(state, ep, final, str(p))
                 w.append(ep, meta, final)
-            except DatasetError as exc:  # a problem of the source's episode: named by the source's path
-                raise DatasetError(exc.problem, path=p, key=exc.key, episode=exc.episode) from None
+    except DatasetError as exc:
+        if exc.path is not None and Path(exc.path) != Path(dst_path):
+            raise
+        # the writer's refusal of what the source holds (a zero-width key, no episodes): the source's problem
+        raise DatasetError(exc.problem, path=p, key=exc.key, episode=exc.episode) from None
     return read_native(dst_path, lazy=True)
 
 
