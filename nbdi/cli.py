@@ -11,6 +11,7 @@ import os
 import sys
 
 from .memory import reuse_large_allocations
+from .progress import close_all
 
 COMMAND_MODULES = [
     "nbdi.data.cli",  # nbdi data inspect | convert | sample | synthetic
@@ -102,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         # programming error raises something else and keeps its traceback. NBDI_DEBUG=1 shows all.
         if os.environ.get("NBDI_DEBUG"):
             raise
+        close_all()  # the line of its own, not the end of a progress bar's
         print(f"nbdi: error: {exc}", file=sys.stderr)
         return 2
     except StageFailed as exc:

@@ -12,3 +12,10 @@ def progress_bar(iterable: Optional[Iterable] = None, *, desc: str = "", total: 
                  disable: bool = False, **kwargs: Any) -> tqdm:
     return tqdm(iterable, desc=desc, total=total, unit=unit, disable=disable,
                 file=sys.stderr, dynamic_ncols=True, leave=False, mininterval=1.0, **kwargs)
+
+
+def close_all() -> None:
+    """Close every bar still open (an error leaves its command's bars mid-line): what is printed
+    next starts on a line of its own."""
+    for bar in list(getattr(tqdm, "_instances", ())):
+        bar.close()

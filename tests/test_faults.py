@@ -73,6 +73,13 @@ def zero_width_actions_d4rl(d: Path) -> Path:
     return p
 
 
+def negative_discrete_actions(d: Path) -> Path:
+    def edit(f):
+        n = f["steps/actions"].shape[0]
+        _replace(f, "steps/actions", np.arange(n, dtype=np.int64) % 3 - 1)
+    return _patch(d / "negact.h5", edit)
+
+
 def empty_episode(d: Path) -> Path:
     def edit(f):
         lengths = f["episodes/lengths"][...]
@@ -131,6 +138,7 @@ CASES = {  # name: (builder, a fragment the one-line message must contain)
     "mismatched lengths": (mismatched_lengths, "mismatched lengths"),
     "NaN observations": (nan_observations, "key 'observations'"),
     "empty episode": (empty_episode, "empty: 0 steps"),
+    "negative discrete actions": (negative_discrete_actions, "discrete indices 0, 1, ...: found -1"),
     "zero-width observations (native)": (zero_width_observations, "key 'observations': per-step shape (0,)"),
     "zero-width actions (D4RL)": (zero_width_actions_d4rl, "key 'actions': per-step shape (0,)"),
     "inconsistent native index": (inconsistent_index, "does not follow the previous episode"),

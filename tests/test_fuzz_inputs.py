@@ -99,23 +99,26 @@ def cases(draw) -> Case:
         p.append("observations not floating point")
     if c.act_dtype == "bool" and c.missing != "actions":
         p.append("boolean actions")
+    if c.act_dtype.startswith("int") and c.act_width > 1 and c.missing != "actions":
+        p.append("integer actions of more than one index per step")
     if c.bad_value and c.missing != "observations" and c.obs_dtype in FLOATS and steps and c.obs_width:
         p.append(f"{c.bad_value} in the observations")
     return c
 
 
-def _array(rng, n: int, width: int, dtype: str) -> np.ndarray:
+def _array(rng, n: int, width: int, dtype: str, low: int = -2) -> np.ndarray:
     if dtype == "bool":
         return rng.random((n, width)) < 0.5
     if dtype.startswith("int"):
-        return rng.integers(-2, 3, (n, width)).astype(dtype)
+        return rng.integers(low, 3, (n, width)).astype(dtype)
     return rng.uniform(-1, 1, (n, width)).astype(dtype)
 
 
 def write(case: Case, folder: Path) -> Path:
     rng = np.random.default_rng(0)
     n = sum(case.lengths)
-    obs, act = _array(rng, n, case.obs_width, case.obs_dtype), _array(rng, n, case.act_width, case.act_dtype)
+    # integer actions are discrete indices (0, 1, 2: a negative one is its own case, tests/test_faults.py)
+    obs, act = _array(rng, n, case.obs_width, case.obs_dtype), _array(rng, n, case.act_width, case.act_dtype, 0)
     if case.bad_value and n and case.obs_width and case.obs_dtype in FLOATS:
         obs[n // 2, 0] = np.nan if case.bad_value == "nan" else np.inf
     arrays = {"observations": obs, "actions": act}

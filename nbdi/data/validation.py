@@ -106,6 +106,20 @@ def _check_dtypes(ds: TrajectoryDataset) -> None:
             path=src,
             key="actions",
         )
+    if np.issubdtype(adt, np.integer):  # discrete: one index per step, 0 .. n - 1
+        step = tuple(f["actions"].shape[1:])
+        if step not in ((), (1,)):
+            raise DatasetError(
+                f"integer actions are discrete indices: expected one per step (shape (N,) or (N, 1)), "
+                f"found per-step shape {step} (continuous actions must be floating point)",
+                path=src,
+                key="actions",
+            )
+        low = int(np.min(f["actions"][...])) if f["actions"].shape[0] else 0
+        if low < 0:
+            raise DatasetError(
+                f"integer actions are discrete indices 0, 1, ...: found {low}", path=src, key="actions"
+            )
     if "images" in f:
         img = f["images"]
         if img.dtype != np.uint8 or img.ndim != 4:
