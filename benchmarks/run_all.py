@@ -20,7 +20,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SCRIPTS = ["bench_sampling.py", "bench_maze.py", "bench_novelty.py", "bench_skills.py", "bench_skill_fit.py",
-           "bench_rl.py"]
+           "bench_rl.py", "bench_image_agents.py"]
 SUITE_REPORT = HERE.parent / "runs" / "test-report.xml"
 SUITE_TARGET_S = 600.0  # issue 53: the suite within 10 minutes on a clean clone of a 2-core machine
 

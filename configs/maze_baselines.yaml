@@ -15,6 +15,11 @@
 # percentile is the nbdi runs (read at 100k for the sweep).
 # (An AVX-512 machine of the same 2 cores runs faster: novelty module ~7 min, NoTermDistr ~27 min
 # per 100k, a flat agent ~48 min per 300k, two agents side by side.)
+# The times above ran every agent's critic on the views; since sac.critic_obs (auto: the state
+# alone on the maze, as SPiRL's) flat agents run ~4.9x and skill agents ~1.4-1.6x as many env
+# steps per second (docs/rl.md, "Image agents"), so the agents' share of these hours shrinks by
+# about that much (not rerun end to end). The committed records ran the views: add
+# --set rl.sac.critic_obs=views to reproduce them.
 out: runs/maze_baselines
 collect:
   episodes: 200

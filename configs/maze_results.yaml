@@ -2,6 +2,11 @@
 #   nbdi pipeline configs/maze_results.yaml        (about 70 minutes on 2 cores)
 # A small budget that fits a 2-core CPU: 200 demonstration episodes (SPiRL used many more),
 # 100k env steps per agent (the paper trains for millions), 3 seeds.
+# The times above ran every agent's critic on the views; since sac.critic_obs (auto: the state
+# alone on the maze, as SPiRL's) flat agents run ~4.9x and skill agents ~1.4-1.6x as many env
+# steps per second (docs/rl.md, "Image agents"), so the agents' share of these hours shrinks by
+# about that much (not rerun end to end). The committed records ran the views: add
+# --set rl.sac.critic_obs=views to reproduce them.
 out: runs/maze_results
 collect:
   episodes: 200
