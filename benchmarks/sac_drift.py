@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from nbdi.checkpoints import load_checkpoint
 from nbdi.config import load_config
 from nbdi.defaults import env_family
 from nbdi.rl.replay import ReplayBuffer
@@ -39,7 +40,7 @@ PERTURBATION = 1e-6
 
 def load_run(run: Path) -> tuple[RLConfig, dict, ReplayBuffer]:
     cfg = load_config(RLConfig, run / "config.yaml")
-    ck = torch.load(run / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
+    ck = load_checkpoint(run / "checkpoints" / "last.pt")
     if ck.get("replay") is None:
         sys.exit(f"{run}: its last checkpoint kept no replay buffer (rerun it with --set keep_replay=true, "
                  "or use a run stopped before its end)")

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nbdi.checkpoints import load_checkpoint
 from nbdi.experiments.report import t975
 from nbdi.runs import read_metrics
 
@@ -91,7 +92,7 @@ def write_demos(policy_run: str, out: str, episodes: int = 100, seed: int = 0) -
     from nbdi.data.native import NativeWriter
     from nbdi.rl.networks import GaussianActor
 
-    ck = torch.load(Path(policy_run) / "checkpoints" / "policy.pt", weights_only=False)
+    ck = load_checkpoint(Path(policy_run) / "checkpoints" / "policy.pt")
     sac_cfg = ck["config"]["sac"]
     actor = GaussianActor(3, 1, None, sac_cfg["actor_hidden"], sac_cfg["actor_layers"])
     actor.load_state_dict(ck["actor"])

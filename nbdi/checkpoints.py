@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import re
 from pathlib import Path
 
 import torch
@@ -24,20 +25,31 @@ class UntrustedCheckpoint(ValueError):
     """A checkpoint that holds more than data (bad input: the command exits 2 with one line)."""
 
 
+class UnreadableCheckpoint(ValueError):
+    """A checkpoint that is not one: corrupt, truncated, or not a torch file (exit 2, one line)."""
+
+
 def trusted() -> bool:
     """Whether this process loads checkpoints in full (``nbdi --trust-checkpoint``)."""
     return os.environ.get(TRUST_ENV) == "1"
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:
-    """The checkpoint at ``path``, on the CPU, loaded as data (see the module); an
-    :class:`UntrustedCheckpoint` naming the file and what it holds when it needs more."""
+    """The checkpoint at ``path``, on the CPU, loaded as data (see the module). An
+    :class:`UntrustedCheckpoint` naming the file and the object it would have to build when it
+    needs more; an :class:`UnreadableCheckpoint` when it is no checkpoint at all."""
     try:
         return torch.load(path, map_location="cpu", weights_only=not trusted())
-    except pickle.UnpicklingError as exc:
-        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-        what = next((ln for ln in lines if ln.startswith("Unsupported")), lines[-1] if lines else "")
-        raise UntrustedCheckpoint(
-            f"{Path(path)}: not loaded: the checkpoint holds more than weights and data ({what}), and "
-            f"unpickling it could run code from it; if you trust where it came from, rerun with "
-            f"`nbdi --trust-checkpoint ...` (loads it in full, with whatever code it carries)") from None
+    except (pickle.UnpicklingError, EOFError, RuntimeError) as exc:
+        text = str(exc)
+        refused = re.search(r"GLOBAL (\S+)", text)
+        if refused and not trusted():
+            raise UntrustedCheckpoint(
+                f"{Path(path)}: not loaded: the checkpoint holds more than weights and data (it would build "
+                f"{refused.group(1)}), and unpickling it could run code from it; if you trust where it came "
+                f"from, rerun with `nbdi --trust-checkpoint ...` (loads it in full, with whatever code it "
+                f"carries)") from None
+        if isinstance(exc, RuntimeError) and "PytorchStreamReader" not in text:
+            raise  # not the file's fault
+        raise UnreadableCheckpoint(f"{Path(path)}: not a readable checkpoint (corrupt, truncated, or not written by "
+                                   f"torch.save)") from None

@@ -110,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         # a pipeline stage failed: its name, exit code and log's tail, without the driver's traceback
         if os.environ.get("NBDI_DEBUG"):
             raise
+        close_all()
         print(f"nbdi: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
@@ -118,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         if os.environ.get("NBDI_DEBUG"):
             raise
         where = exc.filename2 if exc.filename2 is not None else exc.filename
+        close_all()
         print(f"nbdi: error: {where}: {exc.strerror or exc}" if where else f"nbdi: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

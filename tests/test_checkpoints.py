@@ -90,9 +90,25 @@ def test_a_planted_payload_is_refused_and_never_runs(runs, tmp_path, kind, capsy
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and str(ckpt) in err[0] and "--trust-checkpoint" in err[0], err
+        assert "io.open" in err[0], err  # what it would have built (open pickles as io.open)
         assert "Traceback" not in err[0]
     assert not marker.exists()
     assert ckpt.read_bytes() == before
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated"])
+def test_a_damaged_checkpoint_is_unreadable_not_untrusted(runs, tmp_path, damage, monkeypatch):
+    """Bytes that are no checkpoint are one line saying so, without advice to trust the file."""
+    from nbdi.checkpoints import UnreadableCheckpoint
+
+    good = (runs / "nov" / "checkpoints" / "best.pt").read_bytes()
+    path = tmp_path / "best.pt"
+    path.write_bytes(b"not a checkpoint at all" if damage == "garbage" else good[: len(good) // 2])
+    for trust in ("0", "1"):
+        monkeypatch.setenv(TRUST_ENV, trust)
+        with pytest.raises(UnreadableCheckpoint, match="not a readable checkpoint") as info:
+            load_checkpoint(path)
+        assert "--trust-checkpoint" not in str(info.value)
 
 
 def test_trust_checkpoint_loads_in_full(runs, tmp_path, monkeypatch):

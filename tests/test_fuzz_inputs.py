@@ -42,7 +42,8 @@ class Case:
     act_width: int
     act_dtype: str
     missing: str = ""  # "", observations, actions
-    extra: bool = False  # one more per-step key
+    extra: int = -1  # the width of one more per-step key (-1: none)
+    negative_actions: bool = False  # integer actions with an index below 0
     bad_value: str = ""  # "", nan, inf (in the observations)
     boundaries: str = "episodes"  # d4rl: episodes | none | every; native: episodes | rows | starts
     problems: list[str] = field(default_factory=list)
@@ -52,7 +53,8 @@ class Case:
         return not self.problems
 
 
-ASPECTS = ("lengths", "obs_width", "obs_dtype", "act_width", "act_dtype", "missing", "bad_value", "boundaries")
+ASPECTS = ("lengths", "obs_width", "obs_dtype", "act_width", "act_dtype", "missing", "bad_value", "boundaries",
+           "extra", "negative_actions")
 
 
 @st.composite
@@ -73,7 +75,8 @@ def cases(draw) -> Case:
              act_width=pick("act_width", st.integers(1, 2), st.integers(0, 2)),
              act_dtype=pick("act_dtype", st.sampled_from(FLOATS), st.sampled_from(DTYPES)),
              missing=pick("missing", st.just(""), st.sampled_from(["observations", "actions"])),
-             extra=draw(st.booleans()),
+             extra=pick("extra", st.sampled_from([-1, 2]), st.integers(0, 2)),
+             negative_actions=pick("negative_actions", st.just(False), st.booleans()),
              bad_value=pick("bad_value", st.just(""), st.sampled_from(["nan", "inf"])),
              boundaries=pick("boundaries", st.just("episodes"),
                              st.sampled_from(["none", "every"] if fmt == "d4rl" else ["rows", "starts"])))
@@ -101,6 +104,10 @@ def cases(draw) -> Case:
         p.append("boolean actions")
     if c.act_dtype.startswith("int") and c.act_width > 1 and c.missing != "actions":
         p.append("integer actions of more than one index per step")
+    if c.act_dtype.startswith("int") and c.negative_actions and c.act_width and steps and c.missing != "actions":
+        p.append("a negative discrete action")
+    if c.extra == 0:
+        p.append("a zero-width extra key")
     if c.bad_value and c.missing != "observations" and c.obs_dtype in FLOATS and steps and c.obs_width:
         p.append(f"{c.bad_value} in the observations")
     return c
@@ -117,13 +124,15 @@ def _array(rng, n: int, width: int, dtype: str, low: int = -2) -> np.ndarray:
 def write(case: Case, folder: Path) -> Path:
     rng = np.random.default_rng(0)
     n = sum(case.lengths)
-    # integer actions are discrete indices (0, 1, 2: a negative one is its own case, tests/test_faults.py)
+    # integer actions are discrete indices 0, 1, 2 (one below 0 where the case asks for it)
     obs, act = _array(rng, n, case.obs_width, case.obs_dtype), _array(rng, n, case.act_width, case.act_dtype, 0)
+    if case.negative_actions and act.dtype.kind == "i" and act.size:
+        act[0, 0] = -1
     if case.bad_value and n and case.obs_width and case.obs_dtype in FLOATS:
         obs[n // 2, 0] = np.nan if case.bad_value == "nan" else np.inf
     arrays = {"observations": obs, "actions": act}
-    if case.extra:
-        arrays["extra"] = rng.standard_normal((n, 2)).astype(np.float32)
+    if case.extra >= 0:
+        arrays["extra"] = rng.standard_normal((n, case.extra)).astype(np.float32)
     arrays.pop(case.missing, None)
     if case.fmt == "d4rl":
         path = folder / "data.hdf5"

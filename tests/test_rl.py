@@ -364,7 +364,8 @@ def test_resume_without_config_continues_the_run_as_recorded(tmp_path):
 
 def test_flat_maze_agent_stores_no_views_and_resume_names_its_critic(tmp_path, capsys):
     """Flat SAC on the maze reads the state alone: its replay keeps no views, its config records
-    ``critic_obs: state``; resuming it with a critic on the views is refused with the flag to use."""
+    ``critic_obs: state``; resuming it with a critic on the views is refused with the flag to use,
+    before its recorded config is touched."""
     from nbdi.cli import main
 
     run = tmp_path / "run"
@@ -377,9 +378,11 @@ def test_flat_maze_agent_stores_no_views_and_resume_names_its_critic(tmp_path, c
     with np.load(next((run / "checkpoints").glob("replay_*.npz"))) as z:
         assert "image" not in z.files and "next_image" not in z.files and len(z["reward"]) == 96
     capsys.readouterr()
+    recorded = (run / "config.yaml").read_bytes()
     assert main(["rl", "--out", str(run), "--resume", "--steps", "144", "--set", "sac.critic_obs=views",
                  "--set", "sac.update=reference"]) == 2
     assert "--set sac.critic_obs=state" in capsys.readouterr().err
+    assert (run / "config.yaml").read_bytes() == recorded  # refused before anything was written
 
 
 def test_bad_method_and_skills(tmp_path, capsys):

@@ -28,7 +28,7 @@ from ..interrupts import raise_if_interrupted
 from ..io import atomic_path
 from .dataset import TrajectoryDataset
 from .errors import DatasetError
-from .validation import validate
+from .validation import check_step_shape, validate
 
 FORMAT_NAME = "trajectories"
 FORMAT_VERSION = 1
@@ -86,11 +86,9 @@ class NativeWriter:
                 raise DatasetError("key names may not contain '/'", path=self.path, key=k)
         if self._keys is None:
             for k, a in arrays.items():
-                if a.ndim == 0 or any(d == 0 for d in a.shape[1:]):
-                    raise DatasetError(f"per-step shape {tuple(a.shape[1:])} has a zero-sized dimension: expected "
-                                       f"every dimension >= 1 (an empty array holds no data)" if a.ndim else
-                                       "expected an array with one row per step, found a scalar",
-                                       path=self.path, key=k)
+                if a.ndim == 0:
+                    raise DatasetError("expected an array with one row per step, found a scalar", path=self.path, key=k)
+                check_step_shape(a.shape[1:], path=self.path, key=k)
             self._keys = list(arrays)
             for k, a in arrays.items():
                 compression = _compression_for(k, a.dtype, a.shape[1:], self.compression)

@@ -147,20 +147,19 @@ def _check_dtypes(ds: TrajectoryDataset) -> None:
                 )
 
 
-# the keys a stage reads: each per-step array of them must hold something at every step
-_KNOWN_KEYS = (*REQUIRED_KEYS, "images", "rewards", "terminals", "truncations")
+def check_step_shape(step: tuple, *, path, key: str) -> None:
+    """A per-step shape with a zero-sized dimension holds no data: refused (the native writer's
+    check of every key it writes, and :func:`validate`'s of every key it reads)."""
+    if any(int(d) == 0 for d in step):
+        raise DatasetError(f"per-step shape {tuple(int(d) for d in step)} has a zero-sized dimension: expected "
+                           f"every dimension >= 1 (an empty array holds no data)", path=path, key=key)
 
 
 def _check_nonempty(ds: TrajectoryDataset) -> None:
-    """No known key's per-step shape (nor a final observation's) has a zero-sized dimension: an
-    observation of width 0 would train on nothing, and report it as data."""
-    arrays = [(k, ds.fields[k]) for k in _KNOWN_KEYS if k in ds.fields]
-    arrays += [(f"final/{k}", arr) for k, arr in ds.final.items()]
-    for key, arr in arrays:
-        step = tuple(int(d) for d in arr.shape[1:])
-        if any(d == 0 for d in step):
-            raise DatasetError(f"per-step shape {step} has a zero-sized dimension: expected every dimension "
-                               f">= 1 (an empty array holds no data)", path=ds.source, key=key)
+    """No per-step array (nor a final observation) has a zero-sized dimension: an observation of
+    width 0 would train on nothing, and report it as data."""
+    for key, arr in [*ds.fields.items(), *((f"final/{k}", a) for k, a in ds.final.items())]:
+        check_step_shape(arr.shape[1:], path=ds.source, key=key)
 
 
 def _check_finite(ds: TrajectoryDataset, key: str, arr) -> None:

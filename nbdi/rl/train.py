@@ -407,7 +407,9 @@ class Learner:
             if old.name != replay_name:
                 old.unlink(missing_ok=True)
 
-    def load(self, ckpt_dir: Path) -> None:
+    def read_checkpoint(self, ckpt_dir: Path) -> dict:
+        """``ckpt_dir/last.pt``, checked against this learner before anything is written: a critic
+        that read the views resumes only with a config whose critic reads them (and the reverse)."""
         ck = load_checkpoint(ckpt_dir / "last.pt")
         saved_views = any(k.startswith("obs.conv") for k in ck["sac"]["critic"])
         if saved_views != (self.sac.critic.obs.conv is not None):
@@ -417,6 +419,11 @@ class Learner:
             raise RunFolderError(f"{ckpt_dir.parent}: the checkpoint's critic reads the {was}, this config's the "
                                  f"{now}; resume with --set sac.critic_obs={was} (runs before sac.critic_obs "
                                  f"existed read the views)")
+        return ck
+
+    def load(self, ckpt_dir: Path, ck: Optional[dict] = None) -> None:
+        """Continue from ``ckpt_dir`` (its checkpoint ``ck`` when already read)."""
+        ck = ck if ck is not None else self.read_checkpoint(ckpt_dir)
         self.sac.load_state_dict(ck["sac"])
         self.env_steps, self.choices = int(ck["env_steps"]), int(ck["choices"])
         if ck["replay"] is not None:
@@ -502,15 +509,17 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     # the config as it ran: the implementation and precision "auto" resolved to on this machine
     # (bf16 only where the CPU computes it natively; the reference update is float32)
     precision = "fp32" if learner.update_name == "reference" else resolve_precision(cfg.sac.precision)
-    critic_obs = "views" if learner.sac.critic.obs.conv is not None else "state"
+    critic_obs = learner.cfg.sac.critic_obs  # resolved by the Learner
     saved = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
                                                              target_divergence=learner.sac.delta,
                                                              update=learner.update_name, precision=precision,
                                                              critic_obs=critic_obs))
+    ckpt_dir = Path(run_dir) / "checkpoints"
+    # read (and checked) before Run records this config: a refused resume leaves the folder as it was
+    ck = learner.read_checkpoint(ckpt_dir) if resume and (ckpt_dir / "last.pt").exists() else None
     run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
-    ckpt_dir = run.path / "checkpoints"
-    if resume and (ckpt_dir / "last.pt").exists():
-        learner.load(ckpt_dir)
+    if ck is not None:
+        learner.load(ckpt_dir, ck)
         _truncate_metrics(run, learner.env_steps)
         run.log(f"resumed at {learner.env_steps} env steps")
     elif resume:
