@@ -4,6 +4,7 @@ expected and found."""
 
 from __future__ import annotations
 
+import os
 from typing import Mapping
 
 import numpy as np
@@ -147,7 +148,7 @@ def _check_dtypes(ds: TrajectoryDataset) -> None:
                 )
 
 
-def check_step_shape(step: tuple, *, path, key: str) -> None:
+def check_step_shape(step: tuple, *, path: str | os.PathLike | None, key: str) -> None:
     """A per-step shape with a zero-sized dimension holds no data: refused (the native writer's
     check of every key it writes, and :func:`validate`'s of every key it reads)."""
     if any(int(d) == 0 for d in step):
