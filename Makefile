@@ -26,10 +26,13 @@ $(TEST_STAMP): $(STAMP)
 demo: $(STAMP)
 	MPLBACKEND=Agg $(VENV)/bin/nbdi demo --out runs/demo
 
-# the JUnit report keeps the suite's wall time for `make bench`'s target line
+# the JUnit report keeps the suite's wall time for `make bench`'s target line. Two pytest-xdist
+# workers, one test file each at a time (a file's module fixtures, e.g. the local Ray instance, are
+# built once) and one torch thread each (tests/conftest.py): the subprocess-heavy tests leave a
+# core idle while they start up, so two workers fill it (measured: 514 s against 630 s serially)
 test: $(TEST_STAMP)
 	mkdir -p runs
-	MPLBACKEND=Agg $(PY) -m pytest --durations=15 --junitxml=runs/test-report.xml
+	MPLBACKEND=Agg $(PY) -m pytest -n 2 --dist loadfile --durations=15 --junitxml=runs/test-report.xml
 
 # the property-based bad-input suite at depth (tests/test_fuzz_inputs.py; the suite runs 40 + 8 examples)
 fuzz: $(TEST_STAMP)
@@ -49,9 +52,9 @@ clean:
 
 # regenerate docs/figures/*.png (grid study and mazes; about a minute)
 figures: $(STAMP)
-	MPLBACKEND=Agg sh docs/figures/make_grid_figures.sh
-	MPLBACKEND=Agg sh docs/figures/make_maze_figures.sh
+	MPLBACKEND=Agg $(VENV)/bin/nbdi study grid
+	MPLBACKEND=Agg $(VENV)/bin/nbdi study maze-figures
 
 # regenerate docs/figures/novelty_*.png (two ICM fits; about 20 minutes)
 novelty-figures: $(STAMP)
-	MPLBACKEND=Agg sh docs/figures/make_novelty_figures.sh
+	MPLBACKEND=Agg $(VENV)/bin/nbdi study novelty-figures

@@ -6,7 +6,7 @@
 # NBDI and SPiRL skills and the nbdi / spirl / sac agents of docs/results/kitchen.md are reused.
 #   nbdi pipeline configs/kitchen_baselines.yaml --dry-run
 #   nbdi pipeline configs/kitchen_baselines.yaml    (resumable; ~13 more agents x 3 seeds, ~25 min each)
-#   sh docs/results/make_slice.sh kitchen nbdi-p90 nbdi-p99   (some methods only, their runs recorded)
+#   nbdi study baselines --only kitchen --set 'methods=[nbdi-p90,nbdi-p99]'   (some methods only, recorded)
 out: runs/kitchen_results
 collector: kitchen
 collect:

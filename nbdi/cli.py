@@ -22,6 +22,7 @@ COMMAND_MODULES = [
     "nbdi.experiments.pipeline",  # nbdi pipeline
     "nbdi.experiments.sweep",  # nbdi sweep
     "nbdi.experiments.report",  # nbdi report
+    "nbdi.experiments.studies",  # nbdi study
     "nbdi.analysis.agent_pictures",  # nbdi behaviour
     "nbdi.analysis.kitchen_pictures",  # nbdi kitchen filmstrip | timeline
     "nbdi.analysis.maze_pictures",  # nbdi maze render | info

@@ -70,3 +70,12 @@ def tiny_pipeline(out, methods=("nbdi", "spirl", "sac"), seeds=(0,)):
         # flat SAC on the maze reads the state alone: the analytic update (no compile in a test)
         rl_sac={"updates_per_choice": 0.25, "sac": {"update": "analytic"}}, methods=list(methods),
         seeds=list(seeds), parallel=2)
+
+
+def pytest_configure(config):
+    # under pytest-xdist each worker is one of two processes sharing the cores: one torch thread
+    # each, or their thread pools would oversubscribe them (CLAUDE.md: "two torch-heavy processes")
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch  # (local: only the xdist workers pay for it at configure time)
+
+        torch.set_num_threads(1)

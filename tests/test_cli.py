@@ -261,8 +261,11 @@ def test_freed_large_allocations_stay_in_the_heap():
 
     libc.mallinfo2.restype = MallInfo2
     assert reuse_large_allocations()
-    before, mapped = libc.mallinfo2().fordblks, libc.mallinfo2().hblkhd
+    mapped = libc.mallinfo2().hblkhd
     x = torch.empty(50_000_000)  # 200 MB, above glibc's default mmap threshold (at most 32 MB)
     assert libc.mallinfo2().hblkhd - mapped < 200_000_000  # not an mmapped block
+    heap = libc.mallinfo2().arena
     del x
-    assert libc.mallinfo2().fordblks - before >= 190_000_000  # freed into the heap and kept
+    # freed into the heap and kept there (not trimmed back to the system), free for the next step
+    # (measured as absolutes: the block may have reused free space an earlier test left in the heap)
+    assert libc.mallinfo2().arena >= heap - 10_000_000 and libc.mallinfo2().fordblks >= 190_000_000

@@ -1,25 +1,18 @@
-"""docs/results/baselines.py's record: the runs of a page keep the upstream fits they were made on, and
+"""The baselines pages' record (nbdi.experiments.studies.baselines.page): the runs of a page keep the
+upstream fits they were made on, and
 a rerun of an upstream stage (another machine type) neither rewrites the recorded runs' tables nor
 hides which runs were made on the new fit."""
-
-import importlib.util
-import sys
 
 import pytest
 
 from nbdi.config import to_dict
 from nbdi.experiments.pipeline import PipelineConfig
-
-from conftest import REPO
+from nbdi.experiments.studies.baselines import page
 
 
 @pytest.fixture(scope="module")
 def baselines():
-    spec = importlib.util.spec_from_file_location("results_baselines", REPO / "docs" / "results" / "baselines.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["results_baselines"] = module
-    spec.loader.exec_module(module)
-    return module
+    return page
 
 
 def _run(method, seed, steps=100000):

@@ -38,7 +38,7 @@ from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
 from ..methods import METHODS, Method, get_method
 from ..runs import FolderLock
-from .stages import Stage, StageFailed, _command, _record_path, reused_stages, stage_log, stage_record
+from .stages import Stage, StageFailed, _command, _record_path, reused_stages, select_stages, stage_log, stage_record
 
 COLLECTORS = ("maze", "kitchen", "stacking")
 PIPELINE_LOCK = ".pipeline.lock"  # OUT/.pipeline.lock: held while a pipeline runs there
@@ -359,20 +359,30 @@ def _schedule(out: Path, parallel: int, pending: list, running: dict, done: set,
 
 
 def run_pipeline(cfg: PipelineConfig, *, dry_run: bool = False, echo: Callable[[str], None] = print,
-                 backend: str = "local", ray_options: Any = None) -> dict:
+                 backend: str = "local", ray_options: Any = None, only: list[str] = (),
+                 skip: list[str] = ()) -> dict:
     """Plan the stages of ``cfg``, run those not reused (``backend``: ``local`` subprocesses, or
     ``ray`` tasks with ``ray_options``, a :class:`nbdi.experiments.ray_backend.RayOptions`) and
-    write the report over the rl runs."""
+    write the report over the rl runs. ``only`` / ``skip``: stage names or patterns, to run part
+    of the plan (:func:`nbdi.experiments.stages.select_stages`)."""
     out = Path(cfg.out)
     stages = plan(cfg)
+    left_out: dict[str, str] = {}
+    if only or skip:
+        stages, left_out = select_stages(stages, reused_stages(out, stages), only, skip)
+        for name, why in left_out.items():
+            echo(f"leave  {name}: {why}")
     if dry_run:
-        return execute(stages, out, parallel=cfg.parallel, dry_run=True, echo=echo, backend=backend)
+        res = execute(stages, out, parallel=cfg.parallel, dry_run=True, echo=echo, backend=backend)
+        return {**res, **({"left_out": sorted(left_out)} if left_out else {})}
     # one pipeline per folder: a second one would start the same stages again beside the first
     # (each `--overwrite`s what the other is writing) and finish with a record of neither
     lock = FolderLock(out, PIPELINE_LOCK, "pipeline's folder")
     try:
         write_text_atomic(out / "pipeline.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
         summary = execute(stages, out, parallel=cfg.parallel, echo=echo, backend=backend, ray_options=ray_options)
+        if left_out:
+            summary["left_out"] = sorted(left_out)
         if cfg.report:
             from .report import write_report
 
@@ -442,6 +452,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     add_plan_arguments(p, "pipeline YAML")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config value, e.g. --set parallel=1 (repeatable)")
+    p.add_argument("--only", action="append", default=[], metavar="STAGE",
+                   help="run only this stage (a name from --dry-run, or a pattern such as 'rl_*'), with the "
+                        "upstream stages it reads that are not done yet (repeatable)")
+    p.add_argument("--skip", action="append", default=[], metavar="STAGE",
+                   help="leave this stage (name or pattern) out, and every stage that reads it while it is not "
+                        "done (repeatable)")
     add_backend_arguments(p)
     p.set_defaults(func=cmd_pipeline)
 
@@ -495,6 +511,6 @@ def cmd_pipeline(args: argparse.Namespace) -> int:
     overrides = list(args.overrides) + ([f"out={args.out}"] if args.out else [])
     cfg = load_config(PipelineConfig, args.config, overrides)
     summary = run_pipeline(cfg, dry_run=args.dry_run, echo=lambda m: print(m, file=sys.stderr),
-                           backend=args.backend, ray_options=backend_options(args))
+                           backend=args.backend, ray_options=backend_options(args), only=args.only, skip=args.skip)
     print(json_line(summary))
     return 1 if summary.get("failed") else 0

@@ -10,6 +10,7 @@ reused when its record matches its command and config and its outputs exist.
 
 from __future__ import annotations
 
+import fnmatch
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -134,3 +135,50 @@ def reused_stages(out: Path, stages: list[Stage]) -> set[str]:
         if is_done(out, st) and all(d in done for d in st.deps):
             done.add(st.name)
     return done
+
+
+def select_stages(stages: list[Stage], done: set[str], only: list[str] = (), skip: list[str] = ()
+                  ) -> tuple[list[Stage], dict[str, str]]:
+    """Part of a plan: ``only`` (stage names or shell-style patterns such as ``rl_*``) keeps the
+    matching stages and the upstream stages they read that are not reused; ``skip`` leaves the
+    matching stages out, and with them every stage that reads one of them not reused (it could not
+    run). Reused stages stay in the list (they run nothing and their outputs feed the rest).
+    Returns the stages kept, plan order, and ``{name: why}`` for those left out. A pattern that
+    matches no stage is an error naming the plan's stages."""
+    names = [st.name for st in stages]
+    by_name = {st.name: st for st in stages}
+
+    def matching(patterns: list[str], flag: str) -> set[str]:
+        found: set[str] = set()
+        for pat in patterns:
+            hit = {n for n in names if fnmatch.fnmatchcase(n, pat)}
+            if not hit:
+                raise ValueError(f"{flag} {pat}: no stage of this plan matches; its stages: {', '.join(names)}")
+            found |= hit
+        return found
+
+    left_out: dict[str, str] = {}
+    keep = set(names)
+    if only:
+        wanted = matching(list(only), "--only")
+        need, todo = set(), list(wanted)
+        while todo:  # the chosen stages and the upstream ones they read that must run first
+            n = todo.pop()
+            if n in need:
+                continue
+            need.add(n)
+            todo += [d for d in by_name[n].deps if d not in done]
+        keep = need | done
+        left_out.update({n: "not asked for (--only)" for n in names if n not in keep})
+    if skip:
+        skipped = matching(list(skip), "--skip") - done
+        for st in stages:  # plan order: inputs first, so a skip reaches everything downstream of it
+            if st.name not in keep:
+                continue
+            if st.name in skipped:
+                keep.discard(st.name)
+                left_out[st.name] = "skipped (--skip)"
+            elif any(d not in keep and d not in done for d in st.deps):
+                keep.discard(st.name)
+                left_out[st.name] = "reads a stage left out"
+    return [st for st in stages if st.name in keep], left_out

@@ -1,9 +1,7 @@
 """How far toward the goal each method's agents get on the unseen maze, where the success rates are
 mostly zeros: sampled episodes of each finished rl run's final policy, and of each method's
-starting policy (the zero-shot runs of maze_zero_shot.py), read by `nbdi behaviour`'s sampler.
-
-  python docs/results/maze_progress.py runs/maze_baselines [EPISODES] \
-      > docs/results/baselines_maze40_progress.md
+starting policy (the zero-shot runs of :mod:`.zero_shot`), read by `nbdi behaviour`'s sampler
+(``nbdi study baselines --only maze-readings`` writes docs/results/baselines_maze40_progress.md).
 
 Progress of an episode: the share of the start's path distance to the goal (in maze cells) that
 its closest cell covered, 1 at the goal. Final policies: EPISODES episodes (default 32) per seed,
@@ -18,10 +16,10 @@ from pathlib import Path
 
 import torch
 
-from nbdi.analysis.agent_pictures import sample_behaviour
-from nbdi.experiments.report import ci_cell
-from nbdi.methods import METHODS
-from nbdi.runs import read_metrics
+from ....analysis.agent_pictures import sample_behaviour
+from ....methods import METHODS
+from ....runs import read_metrics
+from ...report import ci_cell
 
 
 def finished_runs(folder: Path) -> dict[str, list[Path]]:
@@ -53,14 +51,13 @@ def behaviour(run: Path, episodes: int) -> dict:
     return out
 
 
-def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/maze_baselines")
-    episodes = int(sys.argv[2]) if len(sys.argv) > 2 else 32
+def main(root: Path, episodes: int = 32) -> None:
+    """Print the page for the baselines pipeline in ``root`` (and its ``ROOT_zero_shot`` runs)."""
     torch.set_num_threads(1)
     trained = finished_runs(root / "rl")
     starting = finished_runs(Path(f"{root}_zero_shot"))
     print("## Progress toward the goal on the unseen maze (sampled choices)\n")
-    print(f"`python docs/results/maze_progress.py {root} {episodes}`. Progress: the share of the start's path "
+    print(f"`nbdi study baselines --only maze-readings`. Progress: the share of the start's path "
           "distance to the goal that the episode's closest cell covered (1 at the goal). Final policies: "
           f"{episodes} episodes per seed, mean +- 95 % CI over seeds; starting policies (before any update, "
           f"the same for every seed): {3 * episodes} episodes.\n")
@@ -82,6 +79,3 @@ def main() -> None:
         print(f"| {METHODS[m].label} | {' | '.join(cells)} | {' | '.join(final)} |")
         sys.stdout.flush()
 
-
-if __name__ == "__main__":
-    main()

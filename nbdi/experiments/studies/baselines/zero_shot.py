@@ -2,13 +2,10 @@
 prior (skill methods: SAC's policy starts as a copy of it), the offline policy (bc-sac, iql-sac)
 or a fresh actor (flat SAC), evaluated as `nbdi rl` evaluates, with the grid's own settings.
 
-  python docs/results/maze_zero_shot.py configs/maze_baselines.yaml [EPISODES] \
-      > docs/results/baselines_maze40_zero_shot.md
-  python docs/results/maze_zero_shot.py configs/kitchen_baselines.yaml 16 \
-      'methods=[nbdi,spirl,spirl-fixed-25,sac,bc-sac,iql-sac]' 'seeds=[0]' \
-      > docs/results/baselines_kitchenmkbl_zero_shot.md
+(``nbdi study baselines --only maze-readings`` and ``--only kitchen-zero-shot`` write
+docs/results/baselines_*_zero_shot.md.)
 
-Values after EPISODES override the config's, as `nbdi pipeline --set` does (here: the methods and
+``overrides`` change the config's values, as `nbdi pipeline --set` does (the kitchen's: the methods and
 seeds).
 
 The cells are the success rate where the environment reports one (the maze), else the return
@@ -30,12 +27,12 @@ from pathlib import Path
 
 import yaml
 
-from nbdi.config import load_config
-from nbdi.experiments.pipeline import PipelineConfig, plan
-from nbdi.experiments.report import ci_cell
-from nbdi.io import write_text_atomic
-from nbdi.methods import METHODS
-from nbdi.runs import metric_float, read_metrics
+from ....config import load_config
+from ....io import write_text_atomic
+from ....methods import METHODS
+from ....runs import metric_float, read_metrics
+from ...pipeline import PipelineConfig, plan
+from ...report import ci_cell
 
 
 def zero_shot_runs(cfg: PipelineConfig, episodes: int, nbdi: str) -> dict[str, list[dict]]:
@@ -66,12 +63,11 @@ def zero_shot_runs(cfg: PipelineConfig, episodes: int, nbdi: str) -> dict[str, l
     return found
 
 
-def main() -> None:
-    config = sys.argv[1] if len(sys.argv) > 1 else "configs/maze_baselines.yaml"
-    episodes = int(sys.argv[2]) if len(sys.argv) > 2 else 32
+def main(config: Path, episodes: int = 32, overrides: list[str] = (), out: str | None = None) -> None:
+    """Print the page for the pipeline ``config`` (``overrides`` as ``--set`` values; ``out``: its
+    folder, if not the config's)."""
     nbdi = str(Path(sys.executable).with_name("nbdi"))
-    overrides = sys.argv[3:]
-    cfg = load_config(PipelineConfig, config, overrides)
+    cfg = load_config(PipelineConfig, config, list(overrides) + ([f"out={out}"] if out else []))
     found = zero_shot_runs(cfg, episodes, nbdi)
     env = cfg.envs[0]
     # the maze reports success, the kitchen only its return (subtasks solved)
@@ -79,7 +75,8 @@ def main() -> None:
     key, cell = ("success", "success rate") if success else ("return", "return")
     print(f"## The starting policies on {env}, before any update\n")
     quoted = "".join(f" '{o}'" for o in overrides)
-    print(f"`python docs/results/maze_zero_shot.py {config} {episodes}{quoted}`: each method's policy at 0 env steps "
+    print(f"`nbdi study baselines` ({Path(config).name}, {episodes} episodes{quoted}): each method's policy at 0 "
+          "env steps "
           f"(skill methods: their skill prior; bc-sac / iql-sac: the offline policy; flat SAC: a fresh actor), "
           f"{episodes} evaluation episodes per seed. Cells: {cell}, mean +- 95 % CI over the seeds "
           f"(Student t), and {'the goals reached' if success else 'the subtasks solved'} of all episodes.\n")
@@ -93,6 +90,3 @@ def main() -> None:
         print(f"| {METHODS[m].label} | {len(runs)} | {ci_cell(mean)} | {ci_cell(sampled)} | "
               f"{round(sum(mean) * episodes)} / {round(sum(sampled) * episodes)} of {n} |")
 
-
-if __name__ == "__main__":
-    main()

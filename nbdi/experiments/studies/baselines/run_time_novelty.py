@@ -1,8 +1,6 @@
 """How often the ICM scores a transition at or above the decision-point threshold at run time on the
 unseen maze: the rule NBDI-NoTermDistr ends its skills with (and SAC+Novelty's bonus is in units of).
-
-  python docs/results/maze_run_time_novelty.py runs/maze_baselines [ENV] [EPISODES] \
-      > docs/results/baselines_maze40_run_time_novelty.md
+(``nbdi study baselines --only maze-readings`` writes docs/results/baselines_maze40_run_time_novelty.md.)
 
 Rows: the demonstrations the threshold was set on (their label stage's share), the scripted expert
 that collected them, run on ENV (default nbdi/Maze40-v0) for EPISODES episodes (default 8), uniform
@@ -15,17 +13,16 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-import nbdi.envs  # noqa: F401  (registers nbdi/Maze40-v0)
-from nbdi.collect.maze import MazeCollectConfig
-from nbdi.collect.maze_expert import MazeExpert
-from nbdi.novelty.train import NoveltyModel
+from .... import envs  # noqa: F401  (registers nbdi/Maze40-v0)
+from ....collect.maze import MazeCollectConfig
+from ....collect.maze_expert import MazeExpert
+from ....novelty.train import NoveltyModel
 
 
 def rollout_scores(model: NoveltyModel, env: gym.Env, episodes: int, expert: bool, max_steps: int) -> np.ndarray:
@@ -68,10 +65,8 @@ def _skill_rows(root: Path) -> list[str]:
     return rows
 
 
-def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/maze_baselines")
-    env_id = sys.argv[2] if len(sys.argv) > 2 else "nbdi/Maze40-v0"
-    episodes = int(sys.argv[3]) if len(sys.argv) > 3 else 8
+def main(root: Path, env_id: str = "nbdi/Maze40-v0", episodes: int = 8) -> None:
+    """Print the page for the baselines pipeline in ``root`` (its novelty module and labels)."""
     torch.set_num_threads(1)
     labels = json.loads((root / "novelty" / "labels.json").read_text())
     threshold = float(labels["threshold"])
@@ -95,6 +90,3 @@ def main() -> None:
         print("|---|---|---|---|---|")
         print("\n".join(skills))
 
-
-if __name__ == "__main__":
-    main()

@@ -1,0 +1,51 @@
+"""The block-stacking experiment of docs/results/stacking.md: 1,000 expert episodes with action
+noise 0.3 (configs/stacking_results.yaml), NBDI vs SPiRL vs flat SAC on nbdi/StackingSparse-v0 at
+100k env steps per agent, 3 seeds; each prior alone in closed loop (sampled and mean z, 64
+episodes) and the decision-point picture. About 7 hours on 2 cores; every stage resumes."""
+
+from __future__ import annotations
+
+import json
+
+from ..study import Part, Study, StudyContext
+
+OUT = "stacking_results"
+ENV = "nbdi/StackingSparse-v0"
+
+
+def results(ctx: StudyContext) -> None:
+    ctx.pipeline("stacking_results.yaml")
+    report = ctx.run_path(OUT, "report")
+    ctx.publish(report / "results.md", "results/stacking_results.md")
+    ctx.publish(report / "skill_lengths.md", "results/stacking_skill_lengths.md")
+    ctx.publish(report / "results.json", "results/stacking_results.json")
+    for curve in sorted(report.glob("curves_*.png")):
+        ctx.publish(curve, f"results/{curve.name}")
+
+
+def probes(ctx: StudyContext) -> dict:
+    """Each prior alone in closed loop, before any RL (`nbdi skills probe`)."""
+    found = {}
+    for method in ("nbdi", "spirl"):
+        for z in ("sample", "mean"):
+            out = ctx.run_path(OUT, f"probe_{method}_{z}")
+            if not (out / "probe.json").exists():
+                ctx.nbdi("skills", "probe", "--skills", ctx.run_path(OUT, f"skills_{method}"), "--env", ENV,
+                         "--episodes", 64, "--z", z, "--out", out)
+            found[f"{method}_{z}"] = json.loads((out / "probe.json").read_text())
+    return {k: {m: v.get(m) for m in ("score", "success", "skill_len_mean") if m in v} for k, v in found.items()}
+
+
+def decisions(ctx: StudyContext) -> dict:
+    out = ctx.run_path(OUT)
+    return ctx.nbdi("stacking", "decisions", "--data", out / "data.h5", "--labels", out / "novelty" / "labels.h5",
+                    "--out", ctx.doc_path("figures", "stacking_decisions_noise.png"), "--json", threads=None)
+
+
+STUDY = Study(
+    name="stacking", question="does NBDI beat SPiRL and flat SAC at stacking blocks from noisy expert data?",
+    budget="about 7 hours on 2 cores",
+    parts=(Part("results", "docs/results/stacking_results.md, skill lengths and curves (100k, 3 seeds)", results),
+           Part("probes", "each prior alone in closed loop (64 episodes, sampled and mean z)", probes),
+           Part("decisions", "docs/figures/stacking_decisions_noise.png: where the labels put decision points",
+                decisions)))
