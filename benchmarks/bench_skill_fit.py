@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +31,14 @@ import torch
 
 from nbdi.collect.maze import MazeCollectConfig, collect_maze
 from nbdi.data import load_dataset
+from nbdi.data.preprocess import Normaliser, split_episodes
 from nbdi.novelty.io import write_labels
 from nbdi.novelty.labels import segment, summarise
 from nbdi.novelty.train import NoveltyFitConfig, fit_novelty
 from nbdi.runs import read_metrics
-from nbdi.skills.model import SkillModelConfig
-from nbdi.skills.train import SkillFitConfig, fit_skills
+from nbdi.skills.data import SkillData
+from nbdi.skills.model import SkillModel, SkillModelConfig
+from nbdi.skills.train import SkillFitConfig, fit_skills, split_segments
 
 TARGET = 6.0  # issue 53: whole-fit steps/s against the loop before the issue
 # The loop before issue 53 (commit e2498bc: uint8 views stacked with their padding, fresh pages for
@@ -70,6 +73,31 @@ def freeze_seconds(run: Path) -> float:
     return 0.0
 
 
+def conv_floor(data: Path, labels: Path, repeats: int = 10) -> tuple[float, int]:
+    """The view encoders' own forward and backward pass on one training batch's views (NBDI, H 30,
+    batch 128: the valid steps' stacks for the decoder side, the first steps' for the prior), in
+    seconds (median), and the frames it convolves: a fit that trains the convolutions cannot step
+    faster than this, whatever the rest of its step costs."""
+    cfg = SkillFitConfig(data=str(data), labels=str(labels), mode="nbdi",
+                         model=SkillModelConfig(termination_head="shared", precision="fp32", alpha=0.01))
+    ds = load_dataset(data)
+    train_eps, _ = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)
+    obs = np.asarray(ds["observations"][...], np.float32).reshape(ds.num_transitions, -1)
+    skill_data = SkillData(ds, normaliser=Normaliser.fit(obs), use_images=True)
+    train, _ = split_segments(cfg, ds, 30, train_eps)
+    h, w, c = ds.step_shape("images")
+    model = SkillModel(cfg.model, obs.shape[1], skill_data.actions.shape[1], image_shape=(h, w, 2 * c))
+    pick = np.random.default_rng(0).integers(0, len(train[0]), cfg.batch_size)
+    batch = skill_data.batch(*(a[pick] for a in train), 30)
+    times = []
+    for _ in range(repeats + 2):
+        t = time.perf_counter()
+        (model.dec_obs.conv(batch["views"]).sum() + model.prior_obs.conv(batch["first_views"]).sum()).backward()
+        times.append(time.perf_counter() - t)
+    ds.close()
+    return float(np.median(times[2:])), int(len(batch["views"]) + len(batch["first_views"]))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=40, help="steps per epoch (3 epochs per fit)")
@@ -90,6 +118,7 @@ def main() -> None:
         rates = {name: epoch_rates(root / name, args.steps) for name in ("joint", "warmup", "novelty")}
         cache_s = {name: freeze_seconds(root / name) for name in ("warmup", "novelty")}
         n_rows = load_dataset(data).num_transitions
+        floor_s, frames = conv_floor(data, labels)
     r_joint = float(np.mean(rates["joint"][1:]))
     r_frozen = {"warmup": rates["warmup"][2], "novelty": float(np.mean(rates["novelty"][1:]))}
     print(f"  {n_rows} rows; steps/s per epoch of {args.steps} steps (the freeze's pass over the views: warm-up "
@@ -116,6 +145,12 @@ def main() -> None:
     print(f"  against the loop before issue 53 ({BEFORE_STEPS_PER_S} steps/s, hard-coded: see the source): the default "
           f"{default:.2f}x, novelty convs {default * ratio[15_000]['novelty']:.1f}x, warm-up "
           f"{default * ratio[15_000]['warmup']:.1f}x")
+    ceiling = 1.0 / floor_s
+    print(f"  floor: the view encoders' convolutions alone, forward and backward on one batch's views "
+          f"({frames} frames), "
+          f"{floor_s * 1000:.0f} ms: a fit that trains them runs at most {ceiling:.1f} steps/s, "
+          f"{ceiling / BEFORE_STEPS_PER_S:.1f}x the loop before (the target's {TARGET:.0f}x needs "
+          f"{TARGET * BEFORE_STEPS_PER_S:.1f} steps/s: reachable only with frozen, cached convolutions)")
     print(f"target skill-fit-images measured {default:.2f} required {TARGET:.1f} "
           f"{'ok' if default >= TARGET else 'short'} (the default fit of 15,000 steps against the loop before)")
 
