@@ -19,7 +19,8 @@ STUDY_MODULES = [
     "nbdi.experiments.studies.novelty_figures",  # the ICM's pictures on SPiRL's sample and maze data
     "nbdi.experiments.studies.maze",  # NBDI vs SPiRL vs SAC on the 40x40 and 30x30 mazes
     "nbdi.experiments.studies.stacking",  # the block-stacking experiment
-    "nbdi.experiments.studies.baselines",  # every baseline and ablation, maze and kitchen
+    "nbdi.experiments.studies.baselines.study",  # every baseline and ablation, maze and kitchen
+    "nbdi.experiments.studies.kitchen.study",  # the kitchen experiment, its calibration and min-length studies
 ]
 
 

@@ -17,14 +17,6 @@ from ..study import Part, Study, StudyContext
 RESULTS = "maze_results"  # runs/maze_results: the pipeline's folder
 
 
-def _publish_report(ctx: StudyContext, report: Path, stem: str, curves_prefix: str = "") -> None:
-    """A report's results table, skill lengths, record and curves under docs/results/."""
-    ctx.publish(report / "results.md", f"results/{stem}_results.md")
-    ctx.publish(report / "skill_lengths.md", f"results/{stem}_skill_lengths.md")
-    ctx.publish(report / "results.json", f"results/{stem}_results.json")
-    for curve in sorted(report.glob("curves_*.png")):
-        ctx.publish(curve, f"results/{curves_prefix}{curve.name}")
-
 
 def results(ctx: StudyContext) -> None:
     ctx.pipeline("maze_results.yaml")
@@ -33,7 +25,7 @@ def results(ctx: StudyContext) -> None:
     rl = ctx.run_path(RESULTS, "rl")
     ctx.nbdi("behaviour", rl / "spirl_maze40_v0_s0", rl / "nbdi_maze40_v0_s0", "--episodes", 100,
              "--out", ctx.run_path(RESULTS, "behaviour"), threads=None)
-    _publish_report(ctx, ctx.run_path(RESULTS, "report"), "maze")
+    ctx.publish_report(ctx.run_path(RESULTS, "report"), "maze")
     ctx.publish(ctx.run_path(RESULTS, "behaviour", "behaviour.png"), "results/maze40_behaviour.png")
 
 
@@ -66,7 +58,7 @@ def longer(ctx: StudyContext, maze: int = 40, name: str = "maze_longer") -> None
     runs = sorted((out / "rl").glob(f"*_maze{maze}_v0_s[012]"))
     ctx.nbdi("report", *runs, "--out", out / "report", threads=None)
     ctx.nbdi("behaviour", *runs, "--episodes", 40, "--envs", 8, "--out", out / "behaviour_sampled", threads=None)
-    _publish_report(ctx, out / "report", name, curves_prefix="longer_")
+    ctx.publish_report(out / "report", name, curves_prefix="longer_")
 
 
 def longer30(ctx: StudyContext) -> None:
@@ -78,7 +70,7 @@ def more_seeds(ctx: StudyContext) -> None:
     runs = sorted((out / "rl").glob("*_maze40_v0_s*"))
     ctx.nbdi("report", *runs, "--out", out / "report5", threads=None)
     ctx.nbdi("behaviour", *runs, "--episodes", 40, "--envs", 8, "--out", out / "behaviour_sampled5", threads=None)
-    _publish_report(ctx, out / "report5", "maze_5seeds", curves_prefix="5seeds_")
+    ctx.publish_report(out / "report5", "maze_5seeds", curves_prefix="5seeds_")
 
 
 def equal_updates(ctx: StudyContext) -> dict:

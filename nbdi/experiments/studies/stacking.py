@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import json
 
-from ..study import Part, Study, StudyContext
+from ...io import write_text_atomic
+from ..study import Part, Study, StudyContext, printed
+from . import stacking_closed_loop
 
 OUT = "stacking_results"
 ENV = "nbdi/StackingSparse-v0"
@@ -15,12 +17,7 @@ ENV = "nbdi/StackingSparse-v0"
 
 def results(ctx: StudyContext) -> None:
     ctx.pipeline("stacking_results.yaml")
-    report = ctx.run_path(OUT, "report")
-    ctx.publish(report / "results.md", "results/stacking_results.md")
-    ctx.publish(report / "skill_lengths.md", "results/stacking_skill_lengths.md")
-    ctx.publish(report / "results.json", "results/stacking_results.json")
-    for curve in sorted(report.glob("curves_*.png")):
-        ctx.publish(curve, f"results/{curve.name}")
+    ctx.publish_report(ctx.run_path(OUT, "report"), "stacking")
 
 
 def probes(ctx: StudyContext) -> dict:
@@ -42,10 +39,20 @@ def decisions(ctx: StudyContext) -> dict:
                     "--out", ctx.doc_path("figures", "stacking_decisions_noise.png"), "--json", threads=None)
 
 
+def closed_loop(ctx: StudyContext) -> None:
+    """Each skill model replaying its held-out demonstrations' own skills, open and closed loop
+    (:mod:`.stacking_closed_loop`; the tables in runs/stacking_results/closed_loop_*.md)."""
+    for method in ("spirl", "nbdi"):
+        table = printed(stacking_closed_loop.main, [str(ctx.run_path(OUT, f"skills_{method}")), "--episodes", "16"])
+        write_text_atomic(ctx.run_path(OUT, f"closed_loop_{method}.md"), table)
+
+
 STUDY = Study(
     name="stacking", question="does NBDI beat SPiRL and flat SAC at stacking blocks from noisy expert data?",
     budget="about 7 hours on 2 cores",
     parts=(Part("results", "docs/results/stacking_results.md, skill lengths and curves (100k, 3 seeds)", results),
            Part("probes", "each prior alone in closed loop (64 episodes, sampled and mean z)", probes),
            Part("decisions", "docs/figures/stacking_decisions_noise.png: where the labels put decision points",
-                decisions)))
+                decisions),
+           Part("closed-loop", "each skill model replaying its held-out demonstrations (docs/stacking.md)",
+                closed_loop)))

@@ -1,5 +1,5 @@
-"""What the closed-loop replay scripts (``kitchen_closed_loop.py``, ``stacking_closed_loop.py``)
-share: the command line (a skill run folder, how many held-out episodes), the skill model, its
+"""What the closed-loop replays (:mod:`.closed_loop`, :mod:`.subtask_replay`, the stacking study's
+``stacking_closed_loop``) share: the command line (a skill run folder, how many held-out episodes), the skill model, its
 dataset and the held-out episodes (those the model did not train on), and the posterior's skill
 for a demonstration's segment."""
 
@@ -14,12 +14,13 @@ import torch
 OPTIONS = {"arm_gain": 1.0}  # the command line's options for the kitchen hooks below
 
 
-def load_held_out(description: str, data: str) -> tuple[str, Any, Any, list[int]]:
+def load_held_out(description: str, data: str, argv: Optional[list[str]] = None
+                  ) -> tuple[str, Any, Any, list[int]]:
     """Parse ``SKILLS [--episodes N]`` and return ``(folder, skills, dataset, held-out episodes)``:
     a :class:`nbdi.skills.train.LoadedSkills` (model in eval mode) and its dataset. ``data`` names
     the data the skills must be fit on, for the help text."""
-    from nbdi.data import load_dataset
-    from nbdi.skills.train import LoadedSkills
+    from ....data import load_dataset
+    from ....skills.train import LoadedSkills
 
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("skills", help=f"a skill run folder fit on {data} data")
@@ -27,7 +28,7 @@ def load_held_out(description: str, data: str) -> tuple[str, Any, Any, list[int]
     if data == "kitchen":
         ap.add_argument("--arm-gain", type=float, default=1.0,
                         help="multiply the decoded arm actions by this before stepping (default 1: as decoded)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     OPTIONS["arm_gain"] = getattr(args, "arm_gain", 1.0)
     torch.set_num_threads(1)
     sk = LoadedSkills.load(args.skills)
@@ -52,12 +53,12 @@ def encode(sk: Any, states: np.ndarray, views: Optional[np.ndarray], actions: np
 
 def kitchen_live_state(sk: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
     """The skill model's state from the kitchen's live 30-d observation: the observation itself,
-    or for a model fit on the 60-d state of ``kitchen_tool_features.py`` the observation with its
+    or for a model fit on the 60-d state of ``tool_features`` the observation with its
     task-space features (forward kinematics on the env's model)."""
     dim = int(sk.meta["state_dim"])
     if dim == 30:
         return lambda obs: np.asarray(obs, np.float32)
-    from kitchen_tool_features import STATE_DIM, ToolFeatures
+    from .tool_features import STATE_DIM, ToolFeatures
 
     if dim != STATE_DIM:
         raise ValueError(f"kitchen skills: expected a 30-d or {STATE_DIM}-d state, the model has {dim}")
@@ -66,10 +67,10 @@ def kitchen_live_state(sk: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
 
 def kitchen_live_action(ds: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
     """The action to step the kitchen with for a decoded one: the decoded action, or for skills fit
-    on the actions of ``kitchen_hold_actions.py`` (the arm's holding term taken out) the decoded
+    on the actions of ``hold_actions`` (the arm's holding term taken out) the decoded
     action plus the live holding term; the arm's part times ``--arm-gain``. Clipped to the action
     range."""
-    from kitchen_hold_actions import MARK, live_hold
+    from .hold_actions import MARK, live_hold
 
     gain = np.ones(9, np.float32)
     gain[:7] = OPTIONS["arm_gain"]
@@ -77,30 +78,3 @@ def kitchen_live_action(ds: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]
         return lambda a: np.clip(a * gain, -1.0, 1.0)
     hold = live_hold(env)
     return lambda a: np.clip(a * gain + hold(), -1.0, 1.0)
-
-
-def derive_kitchen_dataset(description: str, what: str, rewrite: Callable[[Any, dict], None]) -> None:
-    """The command line ``make-data SRC DST`` of the experiments that change a kitchen dataset
-    (``kitchen_tool_features.py``, ``kitchen_hold_actions.py``): DST is a copy of SRC that
-    ``rewrite(h5 file, attrs)`` has changed in place (``attrs``: the dataset's attributes, written
-    back after), written atomically."""
-    import json
-    import shutil
-
-    import h5py
-
-    from nbdi.io import atomic_path
-
-    ap = argparse.ArgumentParser(description=description)
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("make-data", help=f"copy a kitchen dataset with {what}")
-    p.add_argument("src")
-    p.add_argument("dst")
-    args = ap.parse_args()
-    with atomic_path(args.dst, suffix=".h5") as tmp:
-        shutil.copyfile(args.src, tmp)
-        with h5py.File(tmp, "r+") as f:
-            attrs = json.loads(f.attrs["attrs_json"])
-            rewrite(f, attrs)
-            f.attrs["attrs_json"] = json.dumps(attrs)
-    print(f"{args.dst}: {what}")

@@ -2,7 +2,7 @@
 agent did besides its final evaluation (the best and last evaluations, gradient updates, the KL to
 the prior against delta, executed skill lengths, and the training return at the end).
 
-  python docs/results/kitchen_diagnostics.py runs/kitchen_results/rl > docs/results/kitchen_diagnostics.md
+  python -m nbdi.experiments.studies.kitchen.diagnostics runs/kitchen_results/rl > docs/results/kitchen_diagnostics.md
 """
 
 from __future__ import annotations
@@ -18,8 +18,9 @@ def _col(rows: list[dict], key: str) -> np.ndarray:
     return np.array([float(r[key]) if r.get(key) not in (None, "", "nan") else np.nan for r in rows])
 
 
-def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/kitchen_results/rl")
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    root = Path(argv[0] if argv else "runs/kitchen_results/rl")
     print("| run | env steps | updates | eval (mean z): best / last | eval (sampled): best / last "
           "| training return, last 20k steps | KL to the prior, last (delta 5) | executed skill length: "
           "first half / second half |")

@@ -1,6 +1,6 @@
 """How well a kitchen skill model reproduces its own demonstrations, open and closed loop.
 
-The kitchen counterpart of ``stacking_closed_loop.py``. For the held-out episodes of a skill
+The kitchen counterpart of ``stacking_closed_loop``. For the held-out episodes of a skill
 model's data (those it did not train on), every H-step segment is encoded by the model's
 posterior and decoded again:
 
@@ -19,7 +19,7 @@ copying the action echoed in the velocity) has no direct path here; what the rep
 a decoder that cannot follow its own skills (nothing a prior or RL over those skills can fix)
 from a prior that picks bad ones. Run from the repository root:
 
-  python docs/results/kitchen_closed_loop.py runs/kitchen_results/skills_spirl [--episodes 16]
+  python -m nbdi.experiments.studies.kitchen.closed_loop runs/kitchen_results/skills_spirl [--episodes 16]
 """
 
 from __future__ import annotations
@@ -28,13 +28,12 @@ import numpy as np
 import torch
 
 
-def main() -> None:
-    from replay_setup import encode, kitchen_live_action, kitchen_live_state, load_held_out
+def main(argv: list[str] | None = None) -> None:
+    from ....envs.kitchen import KitchenTaskEnv
+    from ....rl.executor import SkillExecutor
+    from .replay import encode, kitchen_live_action, kitchen_live_state, load_held_out
 
-    from nbdi.envs.kitchen import KitchenTaskEnv
-    from nbdi.rl.executor import SkillExecutor
-
-    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen")
+    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen", argv)
     model, horizon = sk.model, sk.horizon
     decoder = SkillExecutor(model)
     sq_err, sq_dev, decoded, recorded = [], [], [], []

@@ -18,7 +18,7 @@ segment is encoded by the model's posterior and decoded again:
 A decoder that cannot follow its own demonstrations' skills cannot be rescued by its prior or
 by RL over those skills. Run from the repository root:
 
-  python docs/results/stacking_closed_loop.py runs/stacking_results/skills_spirl [--episodes 16]
+  python -m nbdi.experiments.studies.stacking_closed_loop runs/stacking_results/skills_spirl [--episodes 16]
 """
 
 from __future__ import annotations
@@ -32,13 +32,12 @@ def stacked_views(frames: np.ndarray) -> np.ndarray:
     return np.concatenate([np.concatenate([frames[:1], frames[:-1]]), frames], axis=-1)
 
 
-def main() -> None:
-    from replay_setup import encode, load_held_out
+def main(argv: list[str] | None = None) -> None:
+    from ...envs.stacking import StackingEnv
+    from ...rl.executor import SkillExecutor
+    from .kitchen.replay import encode, load_held_out
 
-    from nbdi.envs.stacking import StackingEnv
-    from nbdi.rl.executor import SkillExecutor
-
-    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "stacking")
+    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "stacking", argv)
     model, horizon = sk.model, sk.horizon
     decoder = SkillExecutor(model)
     env = StackingEnv(n_blocks=int(ds.episode(held_out[0])["blocks"].shape[1]), max_episode_steps=10_000)

@@ -1,9 +1,9 @@
-"""The table of docs/results/make_kitchen_calibration.sh: per skill model, the calibrated gains of
+"""The table of nbdi study kitchen --only calibration: per skill model, the calibrated gains of
 the arm joints and the fingers, the held-out action MSE before and after, and the prior alone in
 closed loop on nbdi/KitchenMKBL-v0 with the raw and the calibrated decoder (64 episodes each,
 95 % bootstrap intervals).
 
-  python docs/results/kitchen_calibration.py runs/calib > docs/results/kitchen_calibration.md
+  python -m nbdi.experiments.studies.kitchen.calibration runs/calib > docs/results/kitchen_calibration.md
 """
 
 from __future__ import annotations
@@ -15,8 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from kitchen_ladder import bootstrap_interval  # noqa: E402
+from .ladder import bootstrap_interval
 
 MODELS = (("spirl10", "SPiRL H 10, 10 epochs"), ("spirl30", "SPiRL H 10, 30 epochs"),
           ("nbdi10", "NBDI H 30, 10 epochs"))
@@ -29,8 +28,9 @@ def probe_cell(folder: Path) -> str:
     return f"{x.mean():.3f} [{lo:.3f}, {hi:.3f}], {(x >= 1).mean():.1%}"
 
 
-def main() -> None:
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/calib")
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    out = Path(argv[0] if argv else "runs/calib")
     print("| skills | gain, arm joints 1-7 | gain, fingers | held-out action MSE: raw / calibrated "
           "| prior alone, raw decoder: subtasks [95 %], episodes >= 1 | calibrated decoder |")
     print("|---|---|---|---|---|---|")

@@ -4,7 +4,7 @@ one), the critic (its largest mean Q over the run and its last loss), gradient u
 share of executed skills of 1-5 steps. Mean +- standard deviation over the group's runs, or with
 ``--ci`` first the 95 % Student t interval as the results tables write it.
 
-  python docs/results/kitchen_minlen.py "NBDI=runs/kitchen_results/rl/nbdi_*" \\
+  python -m nbdi.experiments.studies.kitchen.minlen "NBDI=runs/kitchen_results/rl/nbdi_*" \\
       "NBDI, min_skill_length 5=runs/kitchen_minlen/nbdi_m5_s*" "SPiRL=runs/kitchen_results/rl/spirl_*"
 """
 
@@ -19,8 +19,8 @@ import yaml
 
 
 def run_figures(run: Path) -> dict[str, float]:
-    from nbdi.experiments.report import fresh_evaluations
-    from nbdi.runs import metric_float, read_metrics
+    from ....experiments.report import fresh_evaluations
+    from ....runs import metric_float, read_metrics
 
     rows = read_metrics(run)
     cfg = yaml.safe_load((run / "config.yaml").read_text())
@@ -40,10 +40,11 @@ def run_figures(run: Path) -> dict[str, float]:
             "env steps": steps[-1]}
 
 
-def main() -> None:
-    from nbdi.experiments.report import ci_cell
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    from ....experiments.report import ci_cell
 
-    args = sys.argv[1:]
+    args = argv
     ci = bool(args) and args[0] == "--ci"
     groups = []
     for arg in args[ci:]:

@@ -1,6 +1,6 @@
 """Where a kitchen skill model loses its own demonstrations: each subtask replayed on its own.
 
-``kitchen_closed_loop.py`` runs a demonstration's posterior skills from the reset to the end, so
+``closed_loop`` runs a demonstration's posterior skills from the reset to the end, so
 one early slip (the expert's random start-up motions, a missed handle) fails every later subtask.
 This script starts each subtask on the demonstration's own path instead: the kitchen is reset from
 the episode's recorded seed and the recorded executed actions are replayed up to a start step, then
@@ -14,10 +14,10 @@ demonstration) act from the live state until the subtask counts or twice its dem
 
 Printed: per subtask name, how often the skills complete it from the demonstration's start, with
 the mean number of steps they took against the demonstration's; and for the failed attempts, how
-close the tool came to the subtask's handle (forward kinematics, ``kitchen_tool_features.py``).
+close the tool came to the subtask's handle (forward kinematics, ``tool_features``).
 Run from the repository root:
 
-  python docs/results/kitchen_subtask_replay.py runs/kitchen_results/skills_spirl [--episodes 16]
+  python -m nbdi.experiments.studies.kitchen.subtask_replay runs/kitchen_results/skills_spirl [--episodes 16]
 """
 
 from __future__ import annotations
@@ -28,14 +28,13 @@ import numpy as np
 import torch
 
 
-def main() -> None:
-    from kitchen_tool_features import HANDLES, TASK_HANDLE, ToolFeatures, kitchen_model
-    from replay_setup import encode, kitchen_live_action, kitchen_live_state, load_held_out
+def main(argv: list[str] | None = None) -> None:
+    from ....envs.kitchen import KitchenTaskEnv
+    from ....rl.executor import SkillExecutor
+    from .replay import encode, kitchen_live_action, kitchen_live_state, load_held_out
+    from .tool_features import HANDLES, TASK_HANDLE, ToolFeatures, kitchen_model
 
-    from nbdi.envs.kitchen import KitchenTaskEnv
-    from nbdi.rl.executor import SkillExecutor
-
-    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen")
+    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen", argv)
     horizon = sk.horizon
     decoder = SkillExecutor(sk.model)
     # name -> (done, steps, demo steps, closest approach to the handle: skills, demonstration,

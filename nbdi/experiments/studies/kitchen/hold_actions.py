@@ -5,7 +5,7 @@ FrankaKitchen-v1's arm is a position servo re-based on the observed joint positi
 per step, so every action the expert sends carries a posture-dependent holding term (the gravity
 and Coriolis torque over the servo gain, ``qfrc_bias / kp``, in action units), and any error a
 decoder makes in that term is integrated step after step. The near misses of
-``kitchen_subtask_replay.py`` leave the tool about 2 cm below the demonstration's.
+``subtask_replay`` leave the tool about 2 cm below the demonstration's.
 
 This experiment moves the holding term out of what the skills must produce: the dataset's arm
 actions become ``a - hold(s)`` (``make-data``; ``hold`` from MuJoCo's ``qfrc_bias`` at the recorded
@@ -13,7 +13,8 @@ positions and velocities of the 59-d observation), and at run time the replay sc
 live ``hold`` back (from the simulator's own ``qfrc_bias``) to the decoded action before
 stepping. The policy then commands motion; holding still is action 0.
 
-  python docs/results/kitchen_hold_actions.py make-data runs/kitchen_results/data.h5 runs/kitchen_hold/data.h5
+  python -m nbdi.experiments.studies.kitchen.hold_actions make-data runs/kitchen_results/data.h5 \
+      runs/kitchen_hold/data.h5
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 ARM = slice(0, 7)
-MARK = "arm actions less the holding term qfrc_bias / kp (docs/results/kitchen_hold_actions.py)"
+MARK = "arm actions less the holding term qfrc_bias / kp (nbdi.experiments.studies.kitchen.hold_actions)"
 
 
 def servo_gain(model: Any) -> np.ndarray:
@@ -34,7 +35,7 @@ def hold_from_observations(model: Any, obs59: np.ndarray) -> np.ndarray:
     """(n, 7) holding actions at recorded 59-d observations (robot qpos 9, qvel 9, objects 21, 20)."""
     import mujoco
 
-    from nbdi.collect.kitchen_expert import ACTION_SCALE, DT
+    from ....collect.kitchen_expert import ACTION_SCALE, DT
 
     data = mujoco.MjData(model)
     kp = servo_gain(model)
@@ -49,7 +50,7 @@ def hold_from_observations(model: Any, obs59: np.ndarray) -> np.ndarray:
 
 def live_hold(env: Any) -> Callable[[], np.ndarray]:
     """The holding action of the kitchen's current state (the simulator's own ``qfrc_bias``)."""
-    from nbdi.collect.kitchen_expert import ACTION_SCALE, DT
+    from ....collect.kitchen_expert import ACTION_SCALE, DT
 
     model, data = env.sim
     kp = servo_gain(model)
@@ -64,7 +65,7 @@ def live_hold(env: Any) -> Callable[[], np.ndarray]:
 
 def rewrite(f: Any, attrs: dict) -> None:
     """The dataset's arm actions less the holding term (``make-data``)."""
-    from nbdi.envs.kitchen import KitchenTaskEnv
+    from ....envs.kitchen import KitchenTaskEnv
 
     actions = f["steps/actions"][...]
     hold = hold_from_observations(KitchenTaskEnv().sim[0], f["steps/observations59"][...])
@@ -74,7 +75,13 @@ def rewrite(f: Any, attrs: dict) -> None:
     print(f"holding term per arm joint: mean {np.round(hold.mean(0), 3)}, std {np.round(hold.std(0), 3)}")
 
 
-if __name__ == "__main__":
-    from replay_setup import derive_kitchen_dataset
 
-    derive_kitchen_dataset(__doc__.split("\n\n")[0], "the arm's holding term taken out of its actions", rewrite)
+def main(argv: list[str] | None = None) -> None:
+    """``make-data SRC DST``: a copy of the kitchen dataset SRC with the arm's holding term taken out of its actions."""
+    from .derive import derive_kitchen_dataset  # (local: only the command line needs it)
+
+    derive_kitchen_dataset(__doc__.split("\n\n")[0], "the arm's holding term taken out of its actions", rewrite, argv)
+
+
+if __name__ == "__main__":
+    main()

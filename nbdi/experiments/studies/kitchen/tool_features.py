@@ -7,10 +7,11 @@ experiment appends 30 task-space features computed from the same 30 numbers by M
 kinematics (nothing the state does not determine): the tool point (3), its approach and
 finger-opening axes (6), and the vector from the tool to each of the seven handles (21), giving a
 60-d state. ``make-data`` writes a copy of a kitchen dataset with that state; fit skills on it with
-``nbdi skills fit`` as usual; the replay scripts (``kitchen_closed_loop.py``,
-``kitchen_subtask_replay.py``) recognise a 60-d model and feed it the same features live.
+``nbdi skills fit`` as usual; the replay scripts (``closed_loop``,
+``subtask_replay``) recognise a 60-d model and feed it the same features live.
 
-  python docs/results/kitchen_tool_features.py make-data runs/kitchen_results/data.h5 runs/kitchen_tool/data.h5
+  python -m nbdi.experiments.studies.kitchen.tool_features make-data runs/kitchen_results/data.h5 \
+      runs/kitchen_tool/data.h5
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ class ToolFeatures:
 
 
 def kitchen_model() -> Any:
-    from nbdi.envs.kitchen import KitchenTaskEnv
+    from ....envs.kitchen import KitchenTaskEnv
 
     env = KitchenTaskEnv()
     model = env.sim[0]
@@ -71,10 +72,16 @@ def rewrite(f: Any, attrs: dict) -> None:
         del f[key]
         f[key] = feats.state(s30)
     attrs["state"] = ("60-d: the paper's 30-d kitchen state + the tool point, its approach and opening axes and "
-                      "the vectors from the tool to the 7 handles (docs/results/kitchen_tool_features.py)")
+                      "the vectors from the tool to the 7 handles (nbdi.experiments.studies.kitchen.tool_features)")
+
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``make-data SRC DST``: a copy of the kitchen dataset SRC with the 60-d state."""
+    from .derive import derive_kitchen_dataset  # (local: only the command line needs it)
+
+    derive_kitchen_dataset(__doc__.split("\n\n")[0], "the 60-d state", rewrite, argv)
 
 
 if __name__ == "__main__":
-    from replay_setup import derive_kitchen_dataset
-
-    derive_kitchen_dataset(__doc__.split("\n\n")[0], "the 60-d state", rewrite)
+    main()

@@ -11,7 +11,8 @@ A head that fires at the labelled steps with posterior z but not with prior z re
 what the posterior wrote into z, not from the state: in closed loop, where z comes from the prior
 or a policy initialised to it, such a head rarely fires and the skills run H steps.
 
-  python docs/results/termination_z_source.py runs/maze_baselines/skills_nbdi_p90 runs/maze_baselines/skills_nbdi
+  python -m nbdi.experiments.studies.termination_z_source runs/maze_baselines/skills_nbdi_p90 \
+      runs/maze_baselines/skills_nbdi
 
 Prints one markdown table (a row per skill run and z source).
 """
@@ -24,10 +25,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from nbdi.config import load_config
-from nbdi.data import load_dataset
-from nbdi.skills.data import SkillData
-from nbdi.skills.train import LoadedSkills, SkillFitConfig, precision_recall_f1, split_segments
+from ...config import load_config
+from ...data import load_dataset
+from ...skills.data import SkillData
+from ...skills.train import LoadedSkills, SkillFitConfig, precision_recall_f1, split_segments
 
 
 @torch.no_grad()
@@ -67,11 +68,11 @@ def z_sources(run: Path, seed: int = 0) -> dict[str, dict[str, float]]:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="NBDI-mode skill run folders (`nbdi skills fit`)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the prior samples")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     print("| skills | z | held-out precision / recall / F1 | head fires (p > 0.5) | labelled steps | "
           "mean p at labelled steps | mean p elsewhere |")

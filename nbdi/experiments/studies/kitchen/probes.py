@@ -1,7 +1,7 @@
 """The kitchen experiment's skill priors alone in closed loop (before any RL), from the probes that
-docs/results/make_kitchen_results.sh runs: a markdown table for docs/results/kitchen.md.
+nbdi study kitchen --only results runs: a markdown table for docs/results/kitchen.md.
 
-  python docs/results/kitchen_probes.py runs/kitchen_results > docs/results/kitchen_probes.md
+  python -m nbdi.experiments.studies.kitchen.probes runs/kitchen_results > docs/results/kitchen_probes.md
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from kitchen_ladder import bootstrap_interval, demonstrations_score  # noqa: E402
+from .ladder import bootstrap_interval, demonstrations_score
 
 
-def main() -> None:
-    out = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/kitchen_results")
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    out = Path(argv[0] if argv else "runs/kitchen_results")
     print("| prior | z | episodes | subtasks per episode, mean [95 %] | episodes with >= 1 subtask "
           "| closed-loop termination rate | mean skill length |")
     print("|---|---|---|---|---|---|---|")

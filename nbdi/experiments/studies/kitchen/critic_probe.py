@@ -7,11 +7,11 @@ D(s')) with z' from the policy, and y - Q (the push of one backup); then the cha
 skills (transitions linked by s' = next s), and how often the skill model's termination head fires
 on the first step of a skill drawn from the prior at the states where one-step skills began.
 
-  python docs/results/kitchen_critic_probe.py RUN SKILLS REPLAY
+  python -m nbdi.experiments.studies.kitchen.critic_probe RUN SKILLS REPLAY
 
 e.g. the NBDI seed-0 agent at 500k on the transitions of its first 50k steps:
 
-  python docs/results/kitchen_critic_probe.py runs/kitchen_500k/rl/nbdi_kitchenmkbl_v0_s0 \\
+  python -m nbdi.experiments.studies.kitchen.critic_probe runs/kitchen_500k/rl/nbdi_kitchenmkbl_v0_s0 \\
       runs/kitchen_500k/skills_nbdi runs/kitchen_ab/nbdi_compiled_fp32_s0/checkpoints/replay_50000.npz
 """
 
@@ -44,21 +44,22 @@ def one_step_chains(state: np.ndarray, next_state: np.ndarray, k: np.ndarray) ->
     return np.asarray(runs, int)
 
 
-def main() -> None:
-    from nbdi.nets import gaussian_kl
-    from nbdi.rl.executor import SkillExecutor
-    from nbdi.rl.networks import GaussianActor, TwinCritic
-    from nbdi.skills.train import LoadedSkills
+def main(argv: list[str] | None = None) -> None:
+    from ....checkpoints import load_checkpoint
+    from ....nets import gaussian_kl
+    from ....rl.executor import SkillExecutor
+    from ....rl.networks import GaussianActor, TwinCritic
+    from ....skills.train import LoadedSkills
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="an `nbdi rl` run folder (its checkpoints/last.pt)")
     ap.add_argument("skills", help="the skill run folder the agent used")
     ap.add_argument("replay", help="a replay_*.npz of skill transitions")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
     sk = LoadedSkills.load(args.skills)
-    ck = torch.load(f"{args.run}/checkpoints/last.pt", map_location="cpu", weights_only=False)
+    ck = load_checkpoint(f"{args.run}/checkpoints/last.pt")
     sac = ck["sac"]
     data = np.load(args.replay)
     b = {key: torch.from_numpy(data[key]) for key in data.files if key != "capacity"}

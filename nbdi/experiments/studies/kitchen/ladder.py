@@ -3,7 +3,7 @@ on the same dataset and probed in closed loop (the prior alone picks the skills)
 nbdi/KitchenMKBL-v0. Prints the table of docs/skills.md. Every step is an `nbdi` command, run
 one at a time; finished steps are reused, so a rerun only prints.
 
-  python docs/results/kitchen_ladder.py [--out runs/kitchen_ladder] [--episodes 200] [--seeds 0,1]
+  python -m nbdi.experiments.studies.kitchen.ladder [--out runs/kitchen_ladder] [--episodes 200] [--seeds 0,1]
 
 Rungs (SPiRL's model and NBDI's differ in the termination input and head, and in the segments):
   1. spirl H10                      fixed 10-step windows, no termination head
@@ -56,7 +56,7 @@ def demonstrations_score(data: Path, steps: int = 280) -> tuple[float, float]:
     behaviour exactly would score about this in closed loop."""
     import h5py
 
-    from nbdi.envs.kitchen import ALL_TASKS, DOWNSTREAM_TASKS
+    from ....envs.kitchen import ALL_TASKS, DOWNSTREAM_TASKS
 
     order = [list(ALL_TASKS).index(t) for t in DOWNSTREAM_TASKS]
     with h5py.File(data, "r") as f:
@@ -96,7 +96,7 @@ def held_out(out: Path, rung: str, seeds: str) -> tuple[float, ...]:
         return tuple(float(v) for v in np.nanmean(np.asarray(figures), 0))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="runs/kitchen_ladder")
     ap.add_argument("--episodes", type=int, default=200, help="demonstrations (nbdi collect kitchen)")
@@ -110,7 +110,7 @@ def main() -> None:
                     help="a `nbdi collect kitchen --set` for the demonstrations (repeatable)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a `nbdi skills fit --set` for every NBDI rung (repeatable)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     out = Path(args.out)
     data, novelty = out / "kitchen.h5", out / "novelty"
     if args.reuse:
