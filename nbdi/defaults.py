@@ -46,30 +46,3 @@ FAMILIES = {
     "stacking": Family(alpha=1e-4, target_divergence=1.0),
 }
 
-
-def env_family(env_id: str) -> str:
-    """The family of a Gymnasium id: ``kitchen`` or ``stacking`` when the id names it, else
-    ``maze`` (the paper's default values)."""
-    name = env_id.lower()
-    for family in ("kitchen", "stacking"):
-        if family in name:
-            return family
-    return "maze"
-
-
-def sac_reads_views(env_id: str) -> bool:
-    """Whether SAC's critic (and flat SAC's own policy) read the views by default on ``env_id``:
-    the family's choice (``FAMILIES``) on this project's environments (``nbdi/...``); the views on
-    any other, whose state need not determine its reward."""
-    return FAMILIES[env_family(env_id)].sac_views if env_id.startswith("nbdi/") else True
-
-
-def dataset_family(attrs: dict, has_images: bool) -> str:
-    """The family of a dataset, for the presets of the stages that learn from it: that of the
-    environment it was collected on (``attrs["env"]``, written by ``nbdi collect``) when that names
-    a family, else ``maze`` for data with views and ``kitchen`` for state-only data."""
-    env = str(attrs.get("env") or "").lower()
-    for family in ("kitchen", "stacking", "maze"):
-        if family in env:
-            return family
-    return "maze" if has_images else "kitchen"

@@ -181,7 +181,7 @@ def test_critic_reads_the_state_on_the_maze_and_the_views_on_stacking():
     with pytest.raises(ValueError, match="critic_obs"):
         SACConfig(critic_obs="image")
     # `nbdi rl`'s default by env id: the family's on this project's environments, the views elsewhere
-    from nbdi.defaults import sac_reads_views
+    from nbdi.envs import sac_reads_views
 
     assert [sac_reads_views(e) for e in ("nbdi/Maze40-v0", "nbdi/MazeRandom-v0", "nbdi/StackingSparse-v0",
                                          "MyPointMaze-v0")] == [False, False, True, True]

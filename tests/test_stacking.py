@@ -218,12 +218,18 @@ def test_pictures_render_the_expert(tmp_path, capsys):
 
 
 def test_dataset_family_picks_the_presets():
-    from nbdi.defaults import dataset_family
+    from nbdi.envs import dataset_family, env_family
 
-    assert dataset_family({"env": "nbdi/StackingData-v0"}, True) == "stacking"
-    assert dataset_family({"env": "nbdi/KitchenMKBL-v0"}, False) == "kitchen"
-    assert dataset_family({"env": "nbdi/MazeRandom-v0"}, True) == "maze"
-    assert dataset_family({}, True) == "maze" and dataset_family({}, False) == "kitchen"  # users' files
+    assert dataset_family({"env": "nbdi/StackingData-v0"}, True) == ("stacking", "registered for nbdi/StackingData-v0")
+    assert dataset_family({"env": "nbdi/KitchenMKBL-v0"}, False)[0] == "kitchen"
+    assert dataset_family({"env": "nbdi/MazeRandom-v0"}, True)[0] == "maze"
+    assert dataset_family({"env": "FrankaKitchen-v1"}, True)[0] == "kitchen"  # Minari's D4RL kitchen data
+    # users' files: by their spaces (SPiRL's image and state presets), never by the id's spelling
+    assert dataset_family({}, True) == ("maze", "from the data's spaces (views; no registered env)")
+    assert dataset_family({"env": "MyStackingKitchen-v0"}, False) == (
+        "kitchen", "from the data's spaces (state only; no registered env)")
+    assert dataset_family({"env": "MyStackingKitchen-v0"}, True)[0] == "maze"
+    assert env_family("nbdi/StackingSparse-v0") == "stacking" and env_family("MyKitchen-v0") == "maze"
 
 
 class _ScoredCountdown(gym.Env):

@@ -23,7 +23,7 @@ from ..checkpoints import load_checkpoint
 from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
-from ..defaults import dataset_family
+from ..envs import dataset_family
 from ..memory import reuse_large_allocations
 from .data import TransitionData, discrete_action_count
 from .icm import ICM, ICMConfig, StateNovelty
@@ -64,7 +64,7 @@ def resolve_icm_config(cfg: NoveltyFitConfig, ds: TrajectoryDataset) -> ICMConfi
     icm = dataclasses.replace(cfg.icm)
     preset = cfg.preset
     if preset == "auto":
-        preset = dataset_family(ds.attrs, "images" in ds)
+        preset, _ = dataset_family(ds.attrs, "images" in ds)
     if preset not in ("none", *PRESETS):
         raise ValueError(f"unknown preset '{cfg.preset}' (auto, none, {', '.join(PRESETS)})")
     if preset != "none":

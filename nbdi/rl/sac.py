@@ -75,7 +75,7 @@ class SACConfig:
     # conv encoder of the stacked views, trained by the critic's loss) | state (the state vector
     # alone, as SPiRL's maze critics) | auto (the env family's, nbdi.defaults.FAMILIES: the state on
     # the maze, the views on stacking; `nbdi rl` on an environment not of this project: the views,
-    # nbdi.defaults.sac_reads_views). A skill policy, or one started from an offline policy, reads
+    # nbdi.envs.sac_reads_views). A skill policy, or one started from an offline policy, reads
     # what its prior reads
     critic_obs: str = "auto"
     # which implementation computes the update (nbdi.rl.sac_updates): reference (autograd, this

@@ -29,7 +29,8 @@ import torch
 
 from ..checkpoints import load_checkpoint
 from ..config import require_ranges
-from ..defaults import SKILL_LENGTH_TABLE, env_family, sac_reads_views
+from ..defaults import SKILL_LENGTH_TABLE
+from ..envs import env_family, sac_reads_views
 from ..io import atomic_path
 from ..memory import reuse_large_allocations
 from ..methods import METHODS, Method, get_method
@@ -264,7 +265,7 @@ class Learner:
         self.scored = "score" in probe_info
         state0, view0 = split_obs(probe, cfg.env)
         action_dim = self.envs.action_low.shape[0]
-        if cfg.sac.critic_obs == "auto":  # the env's default (nbdi.defaults.sac_reads_views)
+        if cfg.sac.critic_obs == "auto":  # the env's default (nbdi.envs.sac_reads_views)
             cfg = dataclasses.replace(cfg, sac=dataclasses.replace(
                 cfg.sac, critic_obs="views" if sac_reads_views(cfg.env) else "state"))
             self.cfg = cfg

@@ -26,7 +26,8 @@ from ..checkpoints import load_checkpoint
 from ..config import require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser
-from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH, dataset_family
+from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
+from ..envs import dataset_family
 from ..images import frames_to_nchw
 from ..memory import reuse_large_allocations
 from ..novelty.train import NoveltyModel
@@ -239,7 +240,9 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     h = horizon(cfg)
     ds = load_dataset(cfg.data)
     model_cfg = dataclasses.replace(cfg.model)
-    preset = cfg.preset if cfg.preset != "auto" else dataset_family(ds.attrs, "images" in ds)
+    preset, preset_how = cfg.preset, "set"
+    if preset == "auto":
+        preset, preset_how = dataset_family(ds.attrs, "images" in ds)
     if preset not in ("none", *FAMILIES):
         raise ValueError(f"unknown preset '{cfg.preset}'")
     if model_cfg.alpha is None:  # a value the user set is kept, whatever the preset
@@ -280,6 +283,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     steps_per_epoch = cfg.steps_per_epoch or max(1, len(train_seg[0]) // cfg.batch_size)
     saved = dataclasses.replace(cfg, model=model_cfg, obs=obs_kind, max_skill_length=h)
     run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
+    run.log(f"preset {preset} ({preset_how}): alpha {model_cfg.alpha:g}")
     last_path, best_path = run.path / "checkpoints" / "last.pt", run.path / "checkpoints" / "best.pt"
     state = {"epoch": 0, "best_val": math.inf}
     if resume and last_path.exists():
