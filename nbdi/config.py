@@ -22,7 +22,9 @@ C = TypeVar("C")
 
 
 class ConfigError(ValueError):
-    """A config file or override that does not fit the config's fields or types."""
+    """A config file or override that does not fit the config's fields, types or ranges (every
+    config's range checks raise it, through :func:`require`, :func:`require_choice` and
+    :func:`require_ranges`; it is a ``ValueError``, so a command reports it as bad input, exit 2)."""
 
 
 def require(ok: bool, key: str, expected: str, found: Any) -> None:
@@ -30,6 +32,12 @@ def require(ok: bool, key: str, expected: str, found: Any) -> None:
     key, what was expected and what was found."""
     if not ok:
         raise ConfigError(f"{key}: expected {expected}, found {found!r}")
+
+
+def require_choice(value: Any, key: str, choices: Iterable[Any]) -> None:
+    """A config value that must be one of ``choices``: ``ConfigError`` naming them."""
+    choices = list(choices)
+    require(value in choices, key, "one of " + ", ".join(map(str, choices)), value)
 
 
 def positive(value: Any) -> bool:

@@ -13,6 +13,8 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
+from .config import require_choice
+
 PRECISIONS = ("auto", "fp32", "bf16")
 
 
@@ -31,8 +33,7 @@ def cpu_has_native_bf16() -> bool:
 
 def resolve_precision(precision: str) -> str:
     """``"auto"`` -> ``"bf16"`` on CPUs with native bf16, else ``"fp32"``; others pass through."""
-    if precision not in PRECISIONS:
-        raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    require_choice(precision, "precision", PRECISIONS)
     if precision == "auto":
         return "bf16" if cpu_has_native_bf16() else "fp32"
     return precision

@@ -253,7 +253,7 @@ def test_evaluation_policy_mean_or_sample():
     assert a == b
     a, b = returns("sample")
     assert a != b
-    with pytest.raises(ValueError, match="eval_policy must be mean, sample or both"):
+    with pytest.raises(ValueError, match="eval_policy: expected one of mean, sample, both"):
         Learner(RLConfig(env="Pendulum-v1", method="sac", steps=2, envs=1, eval_policy="best"))
 
 

@@ -154,7 +154,7 @@ def test_precision_names():
     from nbdi.precision import resolve_precision
 
     assert resolve_precision("fp32") == "fp32" and resolve_precision("auto") in ("fp32", "bf16")
-    with pytest.raises(ValueError, match="precision: expected one of auto, fp32, bf16, got 'fp16'"):
+    with pytest.raises(ValueError, match="precision: expected one of auto, fp32, bf16, found 'fp16'"):
         resolve_precision("fp16")
 
 
@@ -500,7 +500,7 @@ def test_termination_heads_and_old_checkpoints():
     del old["termination_head"], old["termination_hidden"], old["termination_layers"]
     assert SkillModelConfig.from_saved(old).termination_head == "shared"
     assert SkillModelConfig.from_saved({**old, "termination_detached": True}).termination_head == "detached"
-    with pytest.raises(ValueError, match="termination_head must be one of separate, shared, detached"):
+    with pytest.raises(ValueError, match="model.termination_head: expected one of separate, shared, detached"):
         SkillModelConfig(termination_head="both")
 
 
@@ -613,7 +613,7 @@ def test_kept_checkpoint_and_its_held_out_figures(primitives, tmp_path):
         last = torch.load(tmp_path / rule / "checkpoints" / "last.pt", weights_only=False)["model"]
         same = all(torch.equal(best[k], last[k]) for k in best)
         assert same == (want == len(rows)), rule
-    with pytest.raises(ValueError, match="checkpoint must be one of last, loss, got 'best'"):
+    with pytest.raises(ValueError, match="checkpoint: expected one of last, loss, found .best."):
         SkillFitConfig(checkpoint="best")
 
 
@@ -735,7 +735,7 @@ def test_view_convs_from_the_novelty_module(tmp_path):
         for k, v in enc.conv.state_dict().items():
             assert torch.equal(v, icm_conv[k]), k
     assert "step 0: convolutions frozen" in (tmp_path / "skills" / "log.txt").read_text()
-    with pytest.raises(ValueError, match="encoder_steps must be unset or 0"):
+    with pytest.raises(ValueError, match=r"encoder_steps: expected unset or 0 with view_convs .*, found 5"):
         dataclasses.replace(cfg, encoder_steps=5)
     with pytest.raises(ValueError, match="differs from this model's"):
         fit_skills(dataclasses.replace(cfg, model=dataclasses.replace(VIEWS_MODEL, conv_channels=[8, 8])),

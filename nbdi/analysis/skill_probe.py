@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..config import require_choice
+
 Z_MODES = ("sample", "mean")
 TERMINATION_MODES = ("threshold", "sample", "never")
 
@@ -66,10 +68,8 @@ def probe_skills(cfg: ProbeConfig, out: str | Path | None = None, *, progress: b
     from ..seeding import derive_seed
     from ..skills.train import LoadedSkills
 
-    if cfg.z not in Z_MODES:
-        raise ValueError(f"z must be one of {', '.join(Z_MODES)}, got '{cfg.z}'")
-    if cfg.termination not in TERMINATION_MODES:
-        raise ValueError(f"termination must be one of {', '.join(TERMINATION_MODES)}, got '{cfg.termination}'")
+    require_choice(cfg.z, "z", Z_MODES)
+    require_choice(cfg.termination, "termination", TERMINATION_MODES)
     if cfg.episodes < 1 or cfg.envs < 1:
         raise ValueError(f"episodes and envs must be >= 1, got {cfg.episodes} and {cfg.envs}")
     if not cfg.skills:

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional
 
 from ..checkpoints import TRUST_ENV, trusted
+from ..config import positive, require, require_ranges
 from ..io import write_json_atomic
 from .progress import LiveLines, stage_line
 from .stages import Stage, _command, _record_path, out_args, stage_log, stage_record
@@ -52,10 +53,8 @@ class RayOptions:
     num_cpus: Optional[int] = None  # a local instance's CPUs (None: all of this machine's)
 
     def __post_init__(self) -> None:
-        if not self.cpus_per_stage > 0:
-            raise ValueError(f"--cpus-per-stage must be positive, got {self.cpus_per_stage}")
-        if self.retries < 0:
-            raise ValueError(f"retries must be >= 0, got {self.retries}")
+        require(positive(self.cpus_per_stage), "--cpus-per-stage", "a positive number", self.cpus_per_stage)
+        require_ranges(self, at_least_zero=("retries",))
 
 
 def import_ray() -> Any:

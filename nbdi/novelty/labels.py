@@ -22,6 +22,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..config import require, require_choice, require_ranges
 from ..defaults import DECISION_PERCENTILE, MAX_SKILL_LENGTH
 
 SEGMENTATIONS = ("threshold", "cumsum")
@@ -41,12 +42,10 @@ class LabelConfig:
     segmentation: str = "threshold"  # threshold | cumsum (see the module's docstring)
 
     def __post_init__(self) -> None:
-        if self.segmentation not in SEGMENTATIONS:
-            raise ValueError(f"segmentation must be one of {', '.join(SEGMENTATIONS)}, got '{self.segmentation}'")
-        if self.max_skill_length < 1:
-            raise ValueError(f"max_skill_length (H) must be >= 1, got {self.max_skill_length}")
-        if self.threshold is None and not 0.0 <= self.percentile <= 100.0:
-            raise ValueError(f"percentile must be in [0, 100], got {self.percentile}")
+        require_choice(self.segmentation, "segmentation", SEGMENTATIONS)
+        require_ranges(self, at_least_one=("max_skill_length",))
+        require(self.threshold is not None or 0.0 <= self.percentile <= 100.0, "percentile", "a number in [0, 100]",
+                self.percentile)
 
 
 @dataclass

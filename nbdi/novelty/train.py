@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from ..checkpoints import load_checkpoint
-from ..config import require_ranges
+from ..config import require_choice, require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
 from ..envs import dataset_family
@@ -72,10 +72,9 @@ def resolve_icm_config(cfg: NoveltyFitConfig, ds: TrajectoryDataset) -> ICMConfi
         for k, v in PRESETS[preset].items():
             if getattr(icm, k) == getattr(defaults, k):  # an explicit user value wins
                 setattr(icm, k, v)
+    require_choice(icm.obs, "icm.obs", ("state", "image", "both", "auto"))
     if icm.obs == "auto":
         icm.obs = "both" if "images" in ds else "state"
-    if icm.obs not in ("state", "image", "both"):
-        raise ValueError(f"obs must be state, image, both or auto, got '{icm.obs}'")
     return icm
 
 

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from ..checkpoints import load_checkpoint
-from ..config import require_ranges
+from ..config import require, require_choice, require_ranges
 from ..methods import OFFLINE_ALGOS
 from ..nets import ObsEncoder, mlp
 from .networks import GaussianActor, TwinCritic
@@ -77,14 +77,10 @@ class OfflineFitConfig:
         require_ranges(self, at_least_one=("steps", "batch_size", "hidden", "layers", "frame_stack", "eval_every"),
                        at_least_zero=("threads",), positive_finite=("lr", "inverse_temperature", "max_weight"),
                        fraction=("val_fraction",))
-        if self.algo not in ALGOS:
-            raise ValueError(f"algo must be one of {', '.join(ALGOS)}, got '{self.algo}'")
-        if self.reward not in REWARDS:
-            raise ValueError(f"reward must be one of {', '.join(REWARDS)}, got '{self.reward}'")
-        if not 0.0 < self.expectile < 1.0:
-            raise ValueError(f"expectile must be in (0, 1), got {self.expectile}")
-        if self.obs not in ("state", "both", "auto"):
-            raise ValueError(f"obs must be state, both or auto, got '{self.obs}'")
+        require_choice(self.algo, "algo", ALGOS)
+        require_choice(self.reward, "reward", REWARDS)
+        require(0.0 < self.expectile < 1.0, "expectile", "a number in (0, 1)", self.expectile)
+        require_choice(self.obs, "obs", ("state", "both", "auto"))
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from ..checkpoints import load_checkpoint
-from ..config import require_ranges
+from ..config import positive, require, require_choice, require_ranges
 from ..defaults import SKILL_LENGTH_TABLE
 from ..envs import env_family, sac_reads_views
 from ..io import atomic_path
@@ -111,12 +111,10 @@ class RLConfig:
                        at_least_zero=("learning_starts", "eval_interval", "checkpoint_interval", "threads",
                                       "env_workers"),
                        positive_finite=("updates_per_choice",))
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got '{self.method}'")
-        if not (math.isfinite(self.intrinsic_scale) and self.intrinsic_scale >= 0):
-            raise ValueError(f"intrinsic_scale must be a finite number >= 0, got {self.intrinsic_scale}")
-        if not (self.intrinsic_cap > 0):
-            raise ValueError(f"intrinsic_cap must be > 0, got {self.intrinsic_cap}")
+        require_choice(self.method, "method", METHODS)
+        require(math.isfinite(self.intrinsic_scale) and self.intrinsic_scale >= 0, "intrinsic_scale",
+                "a finite number >= 0", self.intrinsic_scale)
+        require(positive(self.intrinsic_cap), "intrinsic_cap", "a positive finite number", self.intrinsic_cap)
 
 
 def flat_executor(u: np.ndarray, state: np.ndarray, view: Optional[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -252,8 +250,7 @@ class Learner:
     def __init__(self, cfg: RLConfig):
 
         spec = get_method(cfg.method)
-        if cfg.eval_policy not in ("mean", "sample", "both"):
-            raise ValueError(f"eval_policy must be mean, sample or both, got '{cfg.eval_policy}'")
+        require_choice(cfg.eval_policy, "eval_policy", ("mean", "sample", "both"))
         check_backend(cfg.executor)  # before the environments are built
         self.cfg = cfg
         make = make_env_fn(cfg)

@@ -26,6 +26,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from ..config import require_choice
 from ..defaults import FAMILIES
 from ..nets import ObsEncoder, gaussian_head, gaussian_kl, mlp
 from ..precision import resolve_precision
@@ -64,9 +65,7 @@ class SkillModelConfig:
     precision: str = "auto"
 
     def __post_init__(self) -> None:
-        if self.termination_head not in TERMINATION_HEADS:
-            raise ValueError(f"model.termination_head must be one of {', '.join(TERMINATION_HEADS)}, "
-                             f"got '{self.termination_head}'")
+        require_choice(self.termination_head, "model.termination_head", TERMINATION_HEADS)
 
     @classmethod
     def from_saved(cls, saved: dict) -> "SkillModelConfig":

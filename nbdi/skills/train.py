@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from ..checkpoints import load_checkpoint
-from ..config import require_ranges
+from ..config import require, require_choice, require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
@@ -83,11 +83,9 @@ class SkillFitConfig:
         require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
                                            "batch_size", "val_segments"),
                        at_least_zero=("threads", "encoder_steps"), positive_finite=("lr",), fraction=("val_fraction",))
-        if self.view_convs and self.encoder_steps:
-            raise ValueError(f"view_convs freezes the convolutions from the first step: encoder_steps must be unset "
-                             f"or 0, got {self.encoder_steps}")
-        if self.checkpoint not in CHECKPOINT_RULES:
-            raise ValueError(f"checkpoint must be one of {', '.join(CHECKPOINT_RULES)}, got '{self.checkpoint}'")
+        require(not (self.view_convs and self.encoder_steps), "encoder_steps",
+                "unset or 0 with view_convs (it freezes the convolutions from the first step)", self.encoder_steps)
+        require_choice(self.checkpoint, "checkpoint", CHECKPOINT_RULES)
 
 
 def horizon(cfg: SkillFitConfig) -> int:
@@ -233,8 +231,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     from .calibration import forget_calibration
 
     reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
-    if cfg.mode not in MODES:
-        raise ValueError(f"mode must be nbdi or spirl, got '{cfg.mode}'")
+    require_choice(cfg.mode, "mode", MODES)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     h = horizon(cfg)
@@ -252,8 +249,7 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
         raise ValueError("precision=bf16: this CPU's oneDNN cannot run the skill model's LSTM in bfloat16 (it needs "
                          "AVX-512); use precision=fp32 or auto")
     obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
-    if obs_kind not in ("state", "both"):
-        raise ValueError(f"obs must be state, both or auto, got '{cfg.obs}'")
+    require_choice(cfg.obs, "obs", ("state", "both", "auto"))
     use_images = obs_kind == "both"
     rng = seed_everything(cfg.seed)
     train_eps, val_eps = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)
