@@ -17,22 +17,36 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 import torch
 
 from ..checkpoints import load_checkpoint
-from ..config import require, require_choice, require_ranges
+from ..config import from_dict, read_yaml_mapping, require, require_choice, require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
-from ..data.preprocess import Normaliser
+from ..data.preprocess import Normaliser, split_episodes
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
 from ..envs import dataset_family
 from ..images import frames_to_nchw
+from ..io import atomic_path, write_json_atomic
 from ..memory import reuse_large_allocations
+from ..novelty.io import read_labels
 from ..novelty.train import NoveltyModel
+from ..plots import plot_curves
 from ..precision import bf16_lstm_runs, resolve_precision
-from ..seeding import derive_seed
+from ..progress import progress_bar
+from ..runs import Run, best_checkpoint, read_metrics
+from ..seeding import derive_seed, seed_everything
+from .calibration import (
+    CALIBRATION_FILE,
+    action_gain,
+    checkpoint_digest,
+    fold_action_gain,
+    forget_calibration,
+    held_out_actions,
+    read_action_gain,
+)
 from .data import SkillData, cumsum_segments, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 
@@ -99,8 +113,6 @@ def split_segments(cfg: SkillFitConfig, ds: TrajectoryDataset, h: int, train_eps
                    ) -> tuple[Segments, Segments]:
     """The training and held-out segments of a fit: every segment of the training episodes, and
     at most ``cfg.val_segments`` of the held-out ones (a fixed draw from the seed)."""
-    from ..novelty.io import read_labels
-
     if cfg.mode == "nbdi":
         if not cfg.labels:
             raise DatasetError("nbdi mode needs --labels (from `nbdi novelty label`)", path=cfg.data)
@@ -138,8 +150,6 @@ class LoadedSkills:
     def load(cls, run: str | Path, *, calibrated: bool = True) -> "LoadedSkills":
         """The model of ``run/checkpoints/best.pt``; with ``calibrated`` (default) and a
         ``run/calibration.json`` (`nbdi skills calibrate`), its action gain folded into the decoder."""
-        from ..runs import best_checkpoint
-        from .calibration import fold_action_gain, read_action_gain
 
         ck = load_checkpoint(best_checkpoint(run, "skill model", "nbdi skills fit"))
         meta = ck["meta"]
@@ -221,36 +231,205 @@ def precision_recall_f1(pred: np.ndarray, true: np.ndarray) -> tuple[float, floa
     return p, r, f
 
 
-def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
-               progress: bool = True) -> dict:
-    from ..data.preprocess import split_episodes
-    from ..plots import plot_curves
-    from ..progress import progress_bar
-    from ..runs import Run, read_metrics
-    from ..seeding import seed_everything
-    from .calibration import forget_calibration
-
-    reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
-    require_choice(cfg.mode, "mode", MODES)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    h = horizon(cfg)
-    ds = load_dataset(cfg.data)
+def resolve_model_config(cfg: SkillFitConfig, ds: TrajectoryDataset) -> tuple[SkillModelConfig, str]:
+    """The skill model's config as this fit runs it: alpha from the preset (the dataset's family
+    unless set; a value the user set is kept) and the precision resolved for this CPU. Returns it
+    and a line for the run's log saying where the preset came from."""
     model_cfg = dataclasses.replace(cfg.model)
-    preset, preset_how = cfg.preset, "set"
+    preset, how = cfg.preset, "set"
     if preset == "auto":
-        preset, preset_how = dataset_family(ds.attrs, "images" in ds)
-    if preset not in ("none", *FAMILIES):
-        raise ValueError(f"unknown preset '{cfg.preset}'")
-    if model_cfg.alpha is None:  # a value the user set is kept, whatever the preset
+        preset, how = dataset_family(ds.attrs, "images" in ds)
+    require_choice(preset, "preset", ("auto", "none", *FAMILIES))
+    if model_cfg.alpha is None:
         model_cfg.alpha = FAMILIES[preset].alpha if preset != "none" else DEFAULT_ALPHA
     model_cfg.precision = resolve_precision(model_cfg.precision)  # the run folder says which was used
     if model_cfg.precision == "bf16" and not bf16_lstm_runs():
         raise ValueError("precision=bf16: this CPU's oneDNN cannot run the skill model's LSTM in bfloat16 (it needs "
                          "AVX-512); use precision=fp32 or auto")
-    obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
+    return model_cfg, f"preset {preset} ({how}): alpha {model_cfg.alpha:g}"
+
+
+def build_model(cfg: SkillFitConfig, model_cfg: SkillModelConfig, data: SkillData,
+                image_shape: Optional[tuple[int, int, int]]) -> SkillModel:
+    """The model to fit, its view encoders' convolutions taken from a novelty run where
+    ``view_convs`` names one."""
+    model = SkillModel(model_cfg, data.states.shape[1], data.actions.shape[1], termination=cfg.mode == "nbdi",
+                       image_shape=image_shape)
+    if cfg.view_convs:
+        if image_shape is None:
+            raise ValueError("view_convs: this fit reads no views (obs: state)")
+        try:
+            model.load_convs(novelty_convs(cfg.view_convs, image_shape))
+        except RuntimeError as exc:  # other conv sizes: load_state_dict's size mismatch
+            raise ValueError(f"view_convs: the conv stack of {cfg.view_convs} differs from this model's "
+                             f"(conv_channels {list(model_cfg.conv_channels)}, kernel 4): {str(exc).splitlines()[-1]}"
+                             ) from None
+    return model
+
+
+@torch.no_grad()
+def held_out_figures(model: SkillModel, data: SkillData, val_seg: Segments, h: int) -> dict[str, float]:
+    """The held-out losses of ``model`` on the segments ``val_seg`` (posterior means, no sampling):
+    loss terms per segment, action MSE per valid step, the prior's NLL of the posterior mean, the
+    skill loss (less termination) and the termination head's precision / recall / F1."""
+    if len(val_seg[0]) == 0:
+        return {}
+    model.eval()
+    sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "action_mse": 0.0, "prior_nll": 0.0}
+    preds, trues = [], []
+    n_seg, n_steps = 0, 0
+    for lo in range(0, len(val_seg[0]), 512):
+        b = data.batch(*(a[lo:lo + 512] for a in val_seg), h)
+        out = model.losses(b, sample=False)
+        m = b["mask"]
+        nb, nv = len(b["lengths"]), int(m.sum())
+        for k in ("loss", "rec", "kl", "prior"):
+            sums[k] += float(out[k]) * nb
+        sums["action_mse"] += float((((out["pred_action"] - b["action"]) ** 2).mean(-1) * m).sum())
+        mu_q, mu_p, ls_p = out["mu_q"], out["mu_p"], out["logstd_p"]
+        nll = (0.5 * ((mu_q - mu_p) / ls_p.exp()) ** 2 + ls_p + 0.5 * math.log(2 * math.pi)).sum(-1)
+        sums["prior_nll"] += float(nll.sum())
+        if model.termination:
+            preds.append((torch.sigmoid(out["termination_logits"]) > 0.5)[m].numpy())
+            trues.append((b["beta"] > 0.5)[m].numpy())
+        n_seg += nb
+        n_steps += nv
+    model.train()
+    res = {k: sums[k] / n_seg for k in ("loss", "rec", "kl", "prior", "prior_nll")}
+    res["skill_loss"] = res["rec"] + model.cfg.alpha * res["kl"] + res["prior"]  # the loss less termination
+    res["action_mse"] = sums["action_mse"] / max(1, n_steps)
+    if preds:
+        p, r, f = precision_recall_f1(np.concatenate(preds), np.concatenate(trues))
+        res.update(termination_precision=p, termination_recall=r, termination_f1=f)
+    return res
+
+
+@dataclass
+class _Fit:
+    """What a fit's steps share: the model and its optimiser, the data, the run folder, the state
+    that a checkpoint carries (epoch, best held-out score, elapsed time) and the sampling stream."""
+    cfg: SkillFitConfig
+    model: SkillModel
+    opt: torch.optim.Optimizer
+    data: SkillData
+    normaliser: Normaliser
+    train_seg: Segments
+    val_seg: Segments
+    h: int
+    run: Any
+    meta: dict
+    rng: np.random.Generator
+    steps_per_epoch: int
+    state: dict = field(default_factory=lambda: {"epoch": 0, "best_val": math.inf})
+
+    def save(self, path: Path, with_opt: bool) -> None:
+        obj = {"model": self.model.state_dict(), "model_cfg": dataclasses.asdict(self.model.cfg),
+               "normaliser": self.normaliser.state_dict(), "meta": self.meta}
+        if with_opt:
+            obj.update(opt=self.opt.state_dict(), state=self.state, rng=self.rng.bit_generator.state,
+                       torch_rng=torch.get_rng_state())
+        with atomic_path(path, suffix=".pt") as tmp:
+            torch.save(obj, tmp)
+
+    def resume_from(self, path: Path) -> None:
+        ck = load_checkpoint(path)
+        self.model.load_state_dict(ck["model"])
+        self.opt.load_state_dict(ck["opt"])
+        self.state = ck["state"]
+        self.rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        self.run.log(f"resumed after epoch {self.state['epoch']}")
+
+
+def train_epoch(fit: _Fit, freeze_at: Optional[int], bar: Any) -> dict[str, float]:
+    """One epoch of gradient steps on random training segments (freezing the convolutions at step
+    ``freeze_at``); the training losses summed over its steps."""
+    model, data, cfg = fit.model, fit.data, fit.cfg
+    sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "termination": 0.0}
+    n_tr = len(fit.train_seg[0])
+    for i in range(fit.steps_per_epoch):
+        step = fit.state["epoch"] * fit.steps_per_epoch + i
+        if freeze_at is not None and not model.convs_frozen and step >= freeze_at:
+            t_freeze = time.perf_counter()
+            freeze_convs(model, data)
+            fit.run.log(f"step {step}: convolutions frozen, training on their cached outputs for {len(data.states)} "
+                        f"rows ({time.perf_counter() - t_freeze:.1f} s)")
+        pick = fit.rng.integers(0, n_tr, cfg.batch_size)
+        out = model.losses(data.batch(*(a[pick] for a in fit.train_seg), fit.h))
+        fit.opt.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        fit.opt.step()
+        for k in sums:
+            if k in out:
+                sums[k] += out[k].item()
+        bar.update(1)
+    return sums
+
+
+def end_epoch(fit: _Fit, sums: dict[str, float], t0: float) -> dict:
+    """An epoch's metrics row (training means, held-out figures, elapsed time) and its checkpoints:
+    ``last.pt`` always, ``best.pt`` by the ``checkpoint`` rule."""
+    fit.state["epoch"] += 1
+    val = held_out_figures(fit.model, fit.data, fit.val_seg, fit.h)
+    row = {"epoch": fit.state["epoch"], "step": fit.state["epoch"] * fit.steps_per_epoch}
+    row.update({f"train_{k}": v / fit.steps_per_epoch for k, v in sums.items()})
+    for k in ("loss", "skill_loss", "rec", "kl", "prior", "action_mse", "prior_nll", "termination_precision",
+              "termination_recall", "termination_f1"):
+        row[f"val_{k}"] = val.get(k, float("nan"))
+    row["elapsed_s"] = fit.state["elapsed_s"] = time.perf_counter() - t0
+    fit.run.log_metrics(row)
+    # checkpoint "loss": the best held-out loss of the skills (reconstruction and KLs), so that a
+    # separate termination head does not pick the skills' epoch; with the logit on the decoder
+    # (termination_head shared / detached) its loss is part of the skills'
+    separate = fit.model.termination_net is not None
+    score = val.get("skill_loss" if separate else "loss", row["train_loss"])
+    checkpoints = fit.run.path / "checkpoints"
+    if fit.cfg.checkpoint == "last" or score < fit.state["best_val"]:
+        fit.state["best_val"], fit.state["kept_row"] = score, row
+        fit.save(checkpoints / "best.pt", with_opt=False)
+        forget_calibration(fit.run.path)  # a gain fitted on the previous best is not this one's
+    fit.save(checkpoints / "last.pt", with_opt=True)
+    return {"val": f"{score:.3f}", "f1": f"{val.get('termination_f1', float('nan')):.2f}"}
+
+
+def fit_summary(fit: _Fit, t0: float) -> dict:
+    """The loss curves' plot and the summary of the fit: the held-out figures of the epoch that
+    ``best.pt`` keeps (the model RL loads), not the last epoch's."""
+    cfg, rows = fit.cfg, read_metrics(fit.run.path)
+    if rows:
+        ep = [int(r["epoch"]) for r in rows]
+        keys = ["train_loss", "val_loss", "val_action_mse", "val_prior_nll"]
+        keys += ["val_termination_f1"] if cfg.mode == "nbdi" else []
+        plot_curves(fit.run.path / "plots" / "loss.png", ep, {k: [float(r[k]) for r in rows] for k in keys},
+                    xlabel="epoch", title=f"skill model ({cfg.mode})")
+    kept = fit.state.get("kept_row") or (rows[-1] if rows else {})  # (a run checkpointed before kept_row existed)
+    summary = {"mode": cfg.mode, "horizon": fit.h, "epochs": fit.state["epoch"], "steps_per_epoch": fit.steps_per_epoch,
+               "train_segments": int(len(fit.train_seg[0])), "val_segments": int(len(fit.val_seg[0])),
+               "checkpoint": cfg.checkpoint, "kept_epoch": int(kept["epoch"]) if "epoch" in kept else None,
+               "best_val_loss": fit.state["best_val"], "seconds": time.perf_counter() - t0}
+    for k in ("val_action_mse", "val_termination_precision", "val_termination_recall", "val_termination_f1",
+              "val_kl", "val_prior_nll"):
+        if k in kept and math.isfinite(float(kept[k])):  # spirl mode has no termination metrics
+            summary[k] = float(kept[k])
+    return summary
+
+
+def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
+               progress: bool = True) -> dict:
+    """Fit the skill model of ``cfg`` into the run folder ``run_dir`` (SPEC stage 4): segments of the
+    training episodes (NBDI's end at decision points), epochs of random batches, held-out figures
+    and checkpoints after each; ``resume`` continues a stopped fit exactly. Returns the summary."""
+    reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
+    require_choice(cfg.mode, "mode", MODES)
     require_choice(cfg.obs, "obs", ("state", "both", "auto"))
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    h = horizon(cfg)
+    ds = load_dataset(cfg.data)
+    model_cfg, preset_line = resolve_model_config(cfg, ds)
+    obs_kind = cfg.obs if cfg.obs != "auto" else ("both" if "images" in ds else "state")
     use_images = obs_kind == "both"
+    # the data: the training episodes' normaliser, every row in memory, the segments of each split
     rng = seed_everything(cfg.seed)
     train_eps, val_eps = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)
     obs_all = np.asarray(ds["observations"][...], np.float32).reshape(ds.num_transitions, -1)
@@ -261,150 +440,36 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     if use_images:
         hh, ww, cc = ds.step_shape("images")
         image_shape = (hh, ww, cc * cfg.frame_stack)
-    state_dim, action_dim = data.states.shape[1], data.actions.shape[1]
-    model = SkillModel(model_cfg, state_dim, action_dim, termination=cfg.mode == "nbdi", image_shape=image_shape)
-    if cfg.view_convs:
-        if not use_images:
-            raise ValueError("view_convs: this fit reads no views (obs: state)")
-        try:
-            model.load_convs(novelty_convs(cfg.view_convs, image_shape))
-        except RuntimeError as exc:  # other conv sizes: load_state_dict's size mismatch
-            raise ValueError(f"view_convs: the conv stack of {cfg.view_convs} differs from this model's "
-                             f"(conv_channels {list(model_cfg.conv_channels)}, kernel 4): {str(exc).splitlines()[-1]}"
-                             ) from None
+    model = build_model(cfg, model_cfg, data, image_shape)
     # training's noise (posterior samples) from a stream of its own: NBDI's extra weights drew more
     # numbers than SPiRL's, and SPiRL's run should not depend on that (the ladder's rung 2, tested)
     torch.manual_seed(derive_seed(cfg.seed, "skills-training-noise"))
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)  # fused: one kernel for all parameters
-    steps_per_epoch = cfg.steps_per_epoch or max(1, len(train_seg[0]) // cfg.batch_size)
-    saved = dataclasses.replace(cfg, model=model_cfg, obs=obs_kind, max_skill_length=h)
-    run = Run(run_dir, saved, resume=resume, overwrite=overwrite)
-    run.log(f"preset {preset} ({preset_how}): alpha {model_cfg.alpha:g}")
-    last_path, best_path = run.path / "checkpoints" / "last.pt", run.path / "checkpoints" / "best.pt"
-    state = {"epoch": 0, "best_val": math.inf}
-    if resume and last_path.exists():
-        ck = load_checkpoint(last_path)
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["opt"])
-        state = ck["state"]
-        rng.bit_generator.state = ck["rng"]
-        torch.set_rng_state(ck["torch_rng"])
-        run.log(f"resumed after epoch {state['epoch']}")
-    meta = {"state_dim": int(state_dim), "action_dim": int(action_dim), "termination": cfg.mode == "nbdi",
-            "image_shape": list(image_shape) if image_shape else None, "uses_images": use_images,
-            "frame_stack": cfg.frame_stack, "horizon": h, "mode": cfg.mode, "data": str(cfg.data),
-            "labels": str(cfg.labels), "train_episodes": train_eps.tolist(), "val_episodes": val_eps.tolist()}
-
-    def save(path, with_opt: bool):
-        from ..io import atomic_path
-
-        obj = {"model": model.state_dict(), "model_cfg": dataclasses.asdict(model_cfg),
-               "normaliser": normaliser.state_dict(), "meta": meta}
-        if with_opt:
-            obj.update(opt=opt.state_dict(), state=state, rng=rng.bit_generator.state,
-                       torch_rng=torch.get_rng_state())
-        with atomic_path(path, suffix=".pt") as tmp:
-            torch.save(obj, tmp)
-
-    @torch.no_grad()
-    def validate() -> dict[str, float]:
-        if len(val_seg[0]) == 0:
-            return {}
-        model.eval()
-        sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "action_mse": 0.0, "prior_nll": 0.0}
-        preds, trues = [], []
-        n_seg, n_steps = 0, 0
-        for lo in range(0, len(val_seg[0]), 512):
-            b = data.batch(*(a[lo:lo + 512] for a in val_seg), h)
-            out = model.losses(b, sample=False)
-            m = b["mask"]
-            nb, nv = len(b["lengths"]), int(m.sum())
-            for k in ("loss", "rec", "kl", "prior"):
-                sums[k] += float(out[k]) * nb
-            sums["action_mse"] += float((((out["pred_action"] - b["action"]) ** 2).mean(-1) * m).sum())
-            mu_q, mu_p, ls_p = out["mu_q"], out["mu_p"], out["logstd_p"]
-            nll = (0.5 * ((mu_q - mu_p) / ls_p.exp()) ** 2 + ls_p + 0.5 * math.log(2 * math.pi)).sum(-1)
-            sums["prior_nll"] += float(nll.sum())
-            if model.termination:
-                preds.append((torch.sigmoid(out["termination_logits"]) > 0.5)[m].numpy())
-                trues.append((b["beta"] > 0.5)[m].numpy())
-            n_seg += nb
-            n_steps += nv
-        model.train()
-        res = {k: sums[k] / n_seg for k in ("loss", "rec", "kl", "prior", "prior_nll")}
-        res["skill_loss"] = res["rec"] + model.cfg.alpha * res["kl"] + res["prior"]  # the loss less termination
-        res["action_mse"] = sums["action_mse"] / max(1, n_steps)
-        if preds:
-            p, r, f = precision_recall_f1(np.concatenate(preds), np.concatenate(trues))
-            res.update(termination_precision=p, termination_recall=r, termination_f1=f)
-        return res
-
-    t0 = time.perf_counter() - state.get("elapsed_s", 0.0)  # elapsed time carries over a resume
+    run = Run(run_dir, dataclasses.replace(cfg, model=model_cfg, obs=obs_kind, max_skill_length=h), resume=resume,
+              overwrite=overwrite)
+    run.log(preset_line)
+    meta = {"state_dim": int(data.states.shape[1]), "action_dim": int(data.actions.shape[1]),
+            "termination": cfg.mode == "nbdi", "image_shape": list(image_shape) if image_shape else None,
+            "uses_images": use_images, "frame_stack": cfg.frame_stack, "horizon": h, "mode": cfg.mode,
+            "data": str(cfg.data), "labels": str(cfg.labels), "train_episodes": train_eps.tolist(),
+            "val_episodes": val_eps.tolist()}
+    fit = _Fit(cfg, model, opt, data, normaliser, train_seg, val_seg, h, run, meta, rng,
+               steps_per_epoch=cfg.steps_per_epoch or max(1, len(train_seg[0]) // cfg.batch_size))
+    if resume and (run.path / "checkpoints" / "last.pt").exists():
+        fit.resume_from(run.path / "checkpoints" / "last.pt")
+    # the epochs: gradient steps, then the held-out figures and the checkpoints
+    t0 = time.perf_counter() - fit.state.get("elapsed_s", 0.0)  # elapsed time carries over a resume
     model.train()
-    bar = progress_bar(total=cfg.epochs * steps_per_epoch, initial=state["epoch"] * steps_per_epoch,
+    bar = progress_bar(total=cfg.epochs * fit.steps_per_epoch, initial=fit.state["epoch"] * fit.steps_per_epoch,
                        desc=f"fitting skills ({cfg.mode})", unit="step", disable=not progress)
-    n_tr = len(train_seg[0])
     freeze_at = (0 if cfg.view_convs else cfg.encoder_steps) if use_images else None
-    while state["epoch"] < cfg.epochs:
-        sums = {"loss": 0.0, "rec": 0.0, "kl": 0.0, "prior": 0.0, "termination": 0.0}
-        for i in range(steps_per_epoch):
-            if freeze_at is not None and not model.convs_frozen and state["epoch"] * steps_per_epoch + i >= freeze_at:
-                t_freeze = time.perf_counter()
-                freeze_convs(model, data)
-                run.log(f"step {state['epoch'] * steps_per_epoch + i}: convolutions frozen, training on their cached "
-                        f"outputs for {len(data.states)} rows ({time.perf_counter() - t_freeze:.1f} s)")
-            pick = rng.integers(0, n_tr, cfg.batch_size)
-            b = data.batch(*(a[pick] for a in train_seg), h)
-            out = model.losses(b)
-            opt.zero_grad(set_to_none=True)
-            out["loss"].backward()
-            opt.step()
-            for k in sums:
-                if k in out:
-                    sums[k] += out[k].item()
-            bar.update(1)
-        state["epoch"] += 1
-        val = validate()
-        row = {"epoch": state["epoch"], "step": state["epoch"] * steps_per_epoch}
-        row.update({f"train_{k}": v / steps_per_epoch for k, v in sums.items()})
-        for k in ("loss", "skill_loss", "rec", "kl", "prior", "action_mse", "prior_nll", "termination_precision",
-                  "termination_recall", "termination_f1"):
-            row[f"val_{k}"] = val.get(k, float("nan"))
-        row["elapsed_s"] = state["elapsed_s"] = time.perf_counter() - t0
-        run.log_metrics(row)
-        # checkpoint "loss": the best held-out loss of the skills (reconstruction and KLs), so that a
-        # separate termination head does not pick the skills' epoch; with the logit on the decoder
-        # (termination_head shared / detached) its loss is part of the skills'
-        separate = model.termination_net is not None
-        score = val.get("skill_loss" if separate else "loss", row["train_loss"])
-        if cfg.checkpoint == "last" or score < state["best_val"]:
-            state["best_val"], state["kept_row"] = score, row
-            save(best_path, with_opt=False)
-            forget_calibration(run.path)  # a gain fitted on the previous best is not this one's
-        save(last_path, with_opt=True)
-        bar.set_postfix(val=f"{score:.3f}", f1=f"{val.get('termination_f1', float('nan')):.2f}")
+    while fit.state["epoch"] < cfg.epochs:
+        bar.set_postfix(**end_epoch(fit, train_epoch(fit, freeze_at, bar), t0))
     bar.close()
-    rows = read_metrics(run.path)
-    if rows:
-        ep = [int(r["epoch"]) for r in rows]
-        curves = {k: [float(r[k]) for r in rows] for k in ("train_loss", "val_loss", "val_action_mse", "val_prior_nll")}
-        if cfg.mode == "nbdi":
-            curves["val_termination_f1"] = [float(r["val_termination_f1"]) for r in rows]
-        plot_curves(run.path / "plots" / "loss.png", ep, curves, xlabel="epoch", title=f"skill model ({cfg.mode})")
-    # the held-out figures of the epoch best.pt keeps, the model RL loads (not the last epoch's)
-    kept = state.get("kept_row") or (rows[-1] if rows else {})  # (a run checkpointed before kept_row existed)
-    summary = {"mode": cfg.mode, "horizon": h, "epochs": state["epoch"], "steps_per_epoch": steps_per_epoch,
-               "train_segments": int(n_tr), "val_segments": int(len(val_seg[0])), "checkpoint": cfg.checkpoint,
-               "kept_epoch": int(kept["epoch"]) if "epoch" in kept else None, "best_val_loss": state["best_val"],
-               "seconds": time.perf_counter() - t0}
-    for k in ("val_action_mse", "val_termination_precision", "val_termination_recall", "val_termination_f1",
-              "val_kl", "val_prior_nll"):
-        if k in kept and math.isfinite(float(kept[k])):  # spirl mode has no termination metrics
-            summary[k] = float(kept[k])
+    summary = fit_summary(fit, t0)
     ds.close()
     if cfg.calibrate:
-        cal = calibrate_run(run.path)
-        summary["action_gain"] = [round(g, 4) for g in cal["action_gain"]]
+        summary["action_gain"] = [round(g, 4) for g in calibrate_run(run.path)["action_gain"]]
     run.log(f"done: {summary}")
     run.close()
     return summary
@@ -414,10 +479,6 @@ def calibrate_run(run: str | Path) -> dict:
     """Fit the action gain of the skill model in ``run`` on its held-out segments (the fit's own
     split) and write ``run/calibration.json`` atomically (:mod:`nbdi.skills.calibration`).
     Returns what it wrote."""
-    from ..config import from_dict, read_yaml_mapping
-    from ..data.preprocess import split_episodes
-    from ..io import write_json_atomic
-    from .calibration import CALIBRATION_FILE, action_gain, checkpoint_digest, held_out_actions
 
     run = Path(run)
     sk = LoadedSkills.load(run, calibrated=False)
