@@ -14,17 +14,23 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 import torch
 
+from ..baselines.relative_novelty import relative_novelty_along
 from ..checkpoints import load_checkpoint
 from ..config import require_choice, require_ranges
 from ..data import DatasetError, TrajectoryDataset, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
 from ..envs import dataset_family
+from ..io import atomic_path
 from ..memory import reuse_large_allocations
+from ..plots import plot_curves
+from ..progress import progress_bar
+from ..runs import Run, best_checkpoint, read_metrics
+from ..seeding import seed_everything
 from .data import TransitionData, discrete_action_count
 from .icm import ICM, ICMConfig, StateNovelty
 from .labels import MEASURES
@@ -95,8 +101,6 @@ class NoveltyModel:
 
     @classmethod
     def load(cls, run: str | Path) -> "NoveltyModel":
-        from ..runs import best_checkpoint
-
         ckpt = load_checkpoint(best_checkpoint(run, "novelty model", "nbdi novelty fit"))
         icm_cfg = ICMConfig(**ckpt["icm_cfg"])
         dims = ckpt["dims"]
@@ -134,11 +138,7 @@ class NoveltyModel:
         the relative novelty of chi(s) along each episode (mean chi(s) of the ``relative_lag``
         states after a step over that of the ``relative_lag`` before it; NaN where a window is
         incomplete), Simsek & Barto's measure with the distilled chi(s) in place of visit counts."""
-        from ..progress import progress_bar
-
         if measure == "relative_state":
-            from ..baselines.relative_novelty import relative_novelty_along
-
             chi_s = self.score(ds, "state", batch, progress)
             out = np.full_like(chi_s, np.nan)
             for s0, n in zip(ds.starts.tolist(), ds.lengths.tolist()):
@@ -187,13 +187,182 @@ def _rng_state(rng: np.random.Generator) -> dict:
     return rng.bit_generator.state
 
 
+@torch.no_grad()
+def icm_held_out_losses(icm: ICM, data: TransitionData, val_rows: np.ndarray) -> dict[str, float]:
+    """The ICM's losses (total, inverse, forward) on the held-out transitions ``val_rows``."""
+    if len(val_rows) == 0:
+        return {}
+    icm.eval()
+    tot = {"loss": 0.0, "inverse": 0.0, "forward": 0.0}
+    for lo in range(0, len(val_rows), 1024):
+        r = val_rows[lo:lo + 1024]
+        b = data.batch(r)
+        ls = icm.losses(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
+        for k in tot:
+            tot[k] += float(ls[k]) * len(r)
+    icm.train()
+    return {k: v / len(val_rows) for k, v in tot.items()}
+
+
+@dataclass
+class _NoveltyFit:
+    """What the fit's phases share: the ICM (and the chi(s) net) with their optimisers, the data and
+    its splits, the run folder, and the state a checkpoint carries (step, phase, best held-out loss,
+    patience, the best ICM's weights, the sampling stream)."""
+    cfg: NoveltyFitConfig
+    icm_cfg: ICMConfig
+    icm: ICM
+    opt: torch.optim.Optimizer
+    state_net: Optional[StateNovelty]
+    state_opt: Optional[torch.optim.Optimizer]
+    data: TransitionData
+    normaliser: Normaliser
+    train_rows: np.ndarray
+    val_rows: np.ndarray
+    run: Any
+    dims: dict
+    meta: dict
+    rng: np.random.Generator
+    state: dict = field(default_factory=lambda: {"step": 0, "phase": "icm", "best_val": math.inf, "bad_evals": 0,
+                                                 "state_step": 0, "stopped_early": False})
+    best_icm: dict = field(default_factory=dict)
+
+    def save_last(self) -> None:
+        with atomic_path(self.run.path / "checkpoints" / "last.pt", suffix=".pt") as tmp:
+            torch.save({"icm": self.icm.state_dict(), "opt": self.opt.state_dict(), "best_icm": self.best_icm,
+                        "state_net": self.state_net.state_dict() if self.state_net is not None else None,
+                        "state_opt": self.state_opt.state_dict() if self.state_opt is not None else None,
+                        "state": self.state, "rng": _rng_state(self.rng), "torch_rng": torch.get_rng_state()}, tmp)
+
+    def save_best(self) -> None:
+        done = self.state_net is not None and self.state["phase"] == "done"
+        with atomic_path(self.run.path / "checkpoints" / "best.pt", suffix=".pt") as tmp:
+            torch.save({"icm": self.best_icm, "icm_cfg": dataclasses.asdict(self.icm_cfg), "dims": self.dims,
+                        "normaliser": self.normaliser.state_dict(),
+                        "state_net": self.state_net.state_dict() if done else None, "meta": self.meta}, tmp)
+
+    def resume_from(self, path: Path) -> None:
+        ck = load_checkpoint(path)
+        self.icm.load_state_dict(ck["icm"])
+        self.opt.load_state_dict(ck["opt"])
+        self.best_icm = ck["best_icm"]
+        if self.state_net is not None and ck.get("state_net") is not None:
+            self.state_net.load_state_dict(ck["state_net"])
+            self.state_opt.load_state_dict(ck["state_opt"])
+        self.state = {"stopped_early": False, **ck["state"]}
+        self.rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        if self.state["step"] < self.cfg.steps and not self.state["stopped_early"] and self.state["phase"] != "icm":
+            # a finished run resumed with a larger step budget: train the ICM on, then redo chi(s)
+            self.state["phase"], self.state["state_step"] = "icm", 0
+        self.run.log(f"resumed at step {self.state['step']} (phase {self.state['phase']})")
+
+    def batch(self) -> dict:
+        return self.data.batch(self.train_rows[self.rng.integers(0, len(self.train_rows), self.cfg.batch_size)])
+
+
+def train_icm(fit: _NoveltyFit, t0: float, progress: bool) -> None:
+    """Phase 1: the ICM's inverse and forward losses on random training transitions, evaluated on
+    the held-out ones every ``eval_every`` steps; the best evaluation's weights are kept, and the
+    phase stops early after ``patience`` evaluations without improvement."""
+    cfg, icm, state = fit.cfg, fit.icm, fit.state
+    bar = progress_bar(total=cfg.steps, initial=state["step"], desc="fitting ICM", unit="step", disable=not progress)
+    run_loss, n_run = {"loss": 0.0, "inverse": 0.0, "forward": 0.0}, 0
+    while state["step"] < cfg.steps:
+        b = fit.batch()
+        ls = icm.losses(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
+        fit.opt.zero_grad(set_to_none=True)
+        ls["loss"].backward()
+        fit.opt.step()
+        for k in run_loss:
+            run_loss[k] += ls[k].item()
+        n_run += 1
+        state["step"] += 1
+        bar.update(1)
+        if state["step"] % cfg.eval_every == 0 or state["step"] == cfg.steps:
+            val = icm_held_out_losses(icm, fit.data, fit.val_rows)
+            row = {"phase": "icm", "step": state["step"],
+                   "train_loss": run_loss["loss"] / n_run, "train_inverse": run_loss["inverse"] / n_run,
+                   "train_forward": run_loss["forward"] / n_run,
+                   "val_loss": val.get("loss", float("nan")), "val_inverse": val.get("inverse", float("nan")),
+                   "val_forward": val.get("forward", float("nan")), "elapsed_s": time.perf_counter() - t0}
+            state["elapsed_s"] = row["elapsed_s"]
+            fit.run.log_metrics(row)
+            run_loss, n_run = {k: 0.0 for k in run_loss}, 0
+            score = val.get("loss", row["train_loss"])
+            if score < state["best_val"] - 1e-6:
+                state["best_val"], state["bad_evals"] = score, 0
+                fit.best_icm = {k: v.clone() for k, v in icm.state_dict().items()}
+                fit.save_best()
+            else:
+                state["bad_evals"] += 1
+            bar.set_postfix(val=f"{score:.4f}", best=f"{state['best_val']:.4f}")
+            fit.save_last()
+            if state["bad_evals"] >= cfg.patience:
+                state["stopped_early"] = True
+                fit.save_last()
+                fit.run.log(f"early stop at step {state['step']}: no improvement in {cfg.patience} evaluations")
+                break
+    bar.close()
+    icm.load_state_dict(fit.best_icm)
+    state["phase"] = "state" if fit.state_net is not None else "done"
+    fit.save_last()
+    fit.save_best()
+
+
+def distil_state_novelty(fit: _NoveltyFit, t0: float, progress: bool) -> None:
+    """Phase 2: chi(s), a net regressing log chi(s, a) of the best ICM from the state alone."""
+    cfg, state, state_net = fit.cfg, fit.state, fit.state_net
+    bar = progress_bar(total=cfg.state_novelty_steps, initial=state["state_step"], desc="fitting chi(s)",
+                       unit="step", disable=not progress)
+    state_net.train()
+    running, n_run = 0.0, 0
+    while state["state_step"] < cfg.state_novelty_steps:
+        b = fit.batch()
+        target = fit.icm.novelty(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
+        pred = state_net.log_novelty(b["state"], b.get("image"))
+        loss = torch.nn.functional.mse_loss(pred, torch.log(target + 1e-8))
+        fit.state_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        fit.state_opt.step()
+        running += loss.item()
+        n_run += 1
+        state["state_step"] += 1
+        bar.update(1)
+        if state["state_step"] % cfg.eval_every == 0 or state["state_step"] == cfg.state_novelty_steps:
+            fit.run.log_metrics({"phase": "state_novelty", "step": state["state_step"], "train_loss": running / n_run,
+                                 "train_inverse": float("nan"), "train_forward": float("nan"),
+                                 "val_loss": float("nan"), "val_inverse": float("nan"), "val_forward": float("nan"),
+                                 "elapsed_s": time.perf_counter() - t0})
+            running, n_run = 0.0, 0
+            fit.save_last()
+    bar.close()
+    state["phase"] = "done"
+    fit.save_last()
+    fit.save_best()
+
+
+def novelty_summary(fit: _NoveltyFit, train_eps: np.ndarray, val_eps: np.ndarray, t0: float) -> dict:
+    """The ICM's loss curves (plots/loss.png) and the fit's summary."""
+    rows = [r for r in read_metrics(fit.run.path) if r["phase"] == "icm"]
+    if rows:
+        plot_curves(fit.run.path / "plots" / "loss.png", [int(r["step"]) for r in rows],
+                    {"train loss": [float(r["train_loss"]) for r in rows],
+                     "validation loss": [float(r["val_loss"]) for r in rows],
+                     "validation inverse": [float(r["val_inverse"]) for r in rows],
+                     "validation forward": [float(r["val_forward"]) for r in rows]},
+                    xlabel="step", title="ICM losses", logy=True)
+    return {"steps": fit.state["step"], "best_val_loss": fit.state["best_val"], "obs": fit.icm_cfg.obs,
+            "train_episodes": len(train_eps), "val_episodes": len(val_eps),
+            "train_transitions": int(len(fit.train_rows)), "seconds": time.perf_counter() - t0,
+            "state_novelty": fit.state_net is not None}
+
+
 def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
                 progress: bool = True) -> dict:
-    from ..plots import plot_curves
-    from ..progress import progress_bar
-    from ..runs import Run
-    from ..seeding import seed_everything
-
+    """Fit the novelty module of ``cfg`` into the run folder ``run_dir`` (SPEC stage 2): the ICM on
+    the training episodes' transitions with early stopping on the held-out ones, then (with
+    ``state_novelty_steps``) chi(s) distilled from it; ``resume`` continues a stopped fit exactly."""
     reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -202,17 +371,18 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
         raise DatasetError("needs at least 2 episodes for a train/validation split", path=cfg.data)
     icm_cfg = resolve_icm_config(cfg, ds)
     use_images = icm_cfg.obs in ("image", "both")
+    # the data: the training episodes' normaliser, the valid (s, a, s') rows of each split
     rng = seed_everything(cfg.seed)
     train_eps, val_eps = split_episodes(ds.num_episodes, cfg.val_fraction, cfg.seed)
     obs_all = np.asarray(ds["observations"][...], dtype=np.float32).reshape(ds.num_transitions, -1)
-    train_mask = np.isin(ds.episode_ids(), train_eps)
-    normaliser = Normaliser.fit(obs_all[train_mask])
+    normaliser = Normaliser.fit(obs_all[np.isin(ds.episode_ids(), train_eps)])
     data = TransitionData(ds, use_images=use_images, frame_stack=icm_cfg.frame_stack, normaliser=normaliser)
     train_rows, val_rows = data.valid_rows(train_eps), data.valid_rows(val_eps)
     if len(train_rows) == 0:
         raise DatasetError("no (s, a, s') transition in the training episodes", path=cfg.data)
     if len(val_rows) > cfg.val_transitions:
         val_rows = np.sort(np.random.default_rng(cfg.seed + 1).choice(val_rows, cfg.val_transitions, replace=False))
+    # the networks
     n_discrete = discrete_action_count(np.asarray(ds["actions"][...]))
     image_shape = None
     if use_images:
@@ -224,161 +394,23 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
     opt = torch.optim.Adam(icm.parameters(), lr=cfg.lr, betas=(0.9, 0.999))
     state_net = StateNovelty(icm_cfg, dims["state_dim"], image_shape) if cfg.state_novelty_steps > 0 else None
     state_opt = torch.optim.Adam(state_net.parameters(), lr=cfg.lr) if state_net is not None else None
-    saved_cfg = dataclasses.replace(cfg, icm=icm_cfg)
-    run = Run(run_dir, saved_cfg, resume=resume, overwrite=overwrite)
-    ckpt_dir = run.path / "checkpoints"
-    last_path, best_path = ckpt_dir / "last.pt", ckpt_dir / "best.pt"
-    state = {"step": 0, "phase": "icm", "best_val": math.inf, "bad_evals": 0, "state_step": 0,
-             "stopped_early": False}
-    best_icm = {k: v.clone() for k, v in icm.state_dict().items()}
-    if resume and last_path.exists():
-        ck = load_checkpoint(last_path)
-        icm.load_state_dict(ck["icm"])
-        opt.load_state_dict(ck["opt"])
-        best_icm = ck["best_icm"]
-        if state_net is not None and ck.get("state_net") is not None:
-            state_net.load_state_dict(ck["state_net"])
-            state_opt.load_state_dict(ck["state_opt"])
-        state = {"stopped_early": False, **ck["state"]}
-        rng.bit_generator.state = ck["rng"]
-        torch.set_rng_state(ck["torch_rng"])
-        if state["step"] < cfg.steps and not state["stopped_early"] and state["phase"] != "icm":
-            # a finished run resumed with a larger step budget: train the ICM on, then redo chi(s)
-            state["phase"], state["state_step"] = "icm", 0
-        run.log(f"resumed at step {state['step']} (phase {state['phase']})")
+    run = Run(run_dir, dataclasses.replace(cfg, icm=icm_cfg), resume=resume, overwrite=overwrite)
     meta = {"dims": dims, "train_episodes": train_eps.tolist(), "val_episodes": val_eps.tolist(),
             "data": str(cfg.data)}
-
-    def save_last():
-        from ..io import atomic_path
-
-        with atomic_path(last_path, suffix=".pt") as tmp:
-            torch.save({"icm": icm.state_dict(), "opt": opt.state_dict(), "best_icm": best_icm,
-                        "state_net": state_net.state_dict() if state_net is not None else None,
-                        "state_opt": state_opt.state_dict() if state_opt is not None else None,
-                        "state": state, "rng": _rng_state(rng), "torch_rng": torch.get_rng_state()}, tmp)
-
-    def save_best():
-        from ..io import atomic_path
-
-        with atomic_path(best_path, suffix=".pt") as tmp:
-            torch.save({"icm": best_icm, "icm_cfg": dataclasses.asdict(icm_cfg), "dims": dims,
-                        "normaliser": normaliser.state_dict(),
-                        "state_net": (state_net.state_dict() if (state_net is not None and state["phase"] == "done")
-                                      else None),
-                        "meta": meta}, tmp)
-
-    @torch.no_grad()
-    def validate() -> dict[str, float]:
-        if len(val_rows) == 0:
-            return {}
-        icm.eval()
-        tot = {"loss": 0.0, "inverse": 0.0, "forward": 0.0}
-        for lo in range(0, len(val_rows), 1024):
-            r = val_rows[lo:lo + 1024]
-            b = data.batch(r)
-            ls = icm.losses(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
-            for k in tot:
-                tot[k] += float(ls[k]) * len(r)
-        icm.train()
-        return {k: v / len(val_rows) for k, v in tot.items()}
-
-    t0 = time.perf_counter() - state.get("elapsed_s", 0.0)  # elapsed time carries over a resume
+    fit = _NoveltyFit(cfg, icm_cfg, icm, opt, state_net, state_opt, data, normaliser, train_rows, val_rows, run, dims,
+                      meta, rng, best_icm={k: v.clone() for k, v in icm.state_dict().items()})
+    if resume and (run.path / "checkpoints" / "last.pt").exists():
+        fit.resume_from(run.path / "checkpoints" / "last.pt")
+    # the phases: the ICM, then chi(s)
+    t0 = time.perf_counter() - fit.state.get("elapsed_s", 0.0)  # elapsed time carries over a resume
     icm.train()
-    if state["phase"] == "icm":
-        bar = progress_bar(total=cfg.steps, initial=state["step"], desc="fitting ICM", unit="step",
-                           disable=not progress)
-        run_loss = {"loss": 0.0, "inverse": 0.0, "forward": 0.0}
-        n_run = 0
-        while state["step"] < cfg.steps:
-            rows = train_rows[rng.integers(0, len(train_rows), cfg.batch_size)]
-            b = data.batch(rows)
-            ls = icm.losses(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
-            opt.zero_grad(set_to_none=True)
-            ls["loss"].backward()
-            opt.step()
-            for k in run_loss:
-                run_loss[k] += ls[k].item()
-            n_run += 1
-            state["step"] += 1
-            bar.update(1)
-            if state["step"] % cfg.eval_every == 0 or state["step"] == cfg.steps:
-                val = validate()
-                row = {"phase": "icm", "step": state["step"],
-                       "train_loss": run_loss["loss"] / n_run, "train_inverse": run_loss["inverse"] / n_run,
-                       "train_forward": run_loss["forward"] / n_run,
-                       "val_loss": val.get("loss", float("nan")), "val_inverse": val.get("inverse", float("nan")),
-                       "val_forward": val.get("forward", float("nan")), "elapsed_s": time.perf_counter() - t0}
-                state["elapsed_s"] = row["elapsed_s"]
-                run.log_metrics(row)
-                run_loss = {k: 0.0 for k in run_loss}
-                n_run = 0
-                score = val.get("loss", row["train_loss"])
-                if score < state["best_val"] - 1e-6:
-                    state["best_val"], state["bad_evals"] = score, 0
-                    best_icm = {k: v.clone() for k, v in icm.state_dict().items()}
-                    save_best()
-                else:
-                    state["bad_evals"] += 1
-                bar.set_postfix(val=f"{score:.4f}", best=f"{state['best_val']:.4f}")
-                save_last()
-                if state["bad_evals"] >= cfg.patience:
-                    state["stopped_early"] = True
-                    save_last()
-                    run.log(f"early stop at step {state['step']}: no improvement in {cfg.patience} evaluations")
-                    break
-        bar.close()
-        icm.load_state_dict(best_icm)
-        state["phase"] = "state" if state_net is not None else "done"
-        save_last()
-        save_best()
-    icm.load_state_dict(best_icm)
+    if fit.state["phase"] == "icm":
+        train_icm(fit, t0, progress)
+    icm.load_state_dict(fit.best_icm)
     icm.eval()
-    if state["phase"] == "state":
-        # distil chi(s): regress log chi(s, a) of the best ICM from the state alone
-        bar = progress_bar(total=cfg.state_novelty_steps, initial=state["state_step"], desc="fitting chi(s)",
-                           unit="step", disable=not progress)
-        state_net.train()
-        running, n_run = 0.0, 0
-        while state["state_step"] < cfg.state_novelty_steps:
-            rows = train_rows[rng.integers(0, len(train_rows), cfg.batch_size)]
-            b = data.batch(rows)
-            target = icm.novelty(b["state"], b["action"], b["next_state"], b.get("image"), b.get("next_image"))
-            pred = state_net.log_novelty(b["state"], b.get("image"))
-            loss = torch.nn.functional.mse_loss(pred, torch.log(target + 1e-8))
-            state_opt.zero_grad(set_to_none=True)
-            loss.backward()
-            state_opt.step()
-            running += loss.item()
-            n_run += 1
-            state["state_step"] += 1
-            bar.update(1)
-            if state["state_step"] % cfg.eval_every == 0 or state["state_step"] == cfg.state_novelty_steps:
-                run.log_metrics({"phase": "state_novelty", "step": state["state_step"], "train_loss": running / n_run,
-                                 "train_inverse": float("nan"), "train_forward": float("nan"),
-                                 "val_loss": float("nan"), "val_inverse": float("nan"), "val_forward": float("nan"),
-                                 "elapsed_s": time.perf_counter() - t0})
-                running, n_run = 0.0, 0
-                save_last()
-        bar.close()
-        state["phase"] = "done"
-        save_last()
-        save_best()
-    from ..runs import read_metrics
-
-    rows = [r for r in read_metrics(run.path) if r["phase"] == "icm"]
-    if rows:
-        steps = [int(r["step"]) for r in rows]
-        plot_curves(run.path / "plots" / "loss.png", steps,
-                    {"train loss": [float(r["train_loss"]) for r in rows],
-                     "validation loss": [float(r["val_loss"]) for r in rows],
-                     "validation inverse": [float(r["val_inverse"]) for r in rows],
-                     "validation forward": [float(r["val_forward"]) for r in rows]},
-                    xlabel="step", title="ICM losses", logy=True)
-    summary = {"steps": state["step"], "best_val_loss": state["best_val"], "obs": icm_cfg.obs,
-               "train_episodes": len(train_eps), "val_episodes": len(val_eps),
-               "train_transitions": int(len(train_rows)), "seconds": time.perf_counter() - t0,
-               "state_novelty": state_net is not None}
+    if fit.state["phase"] == "state":
+        distil_state_novelty(fit, t0, progress)
+    summary = novelty_summary(fit, train_eps, val_eps, t0)
     run.log(f"done: {summary}")
     run.close()
     ds.close()
