@@ -34,8 +34,12 @@ from ..envs import env_family, sac_reads_views
 from ..io import atomic_path
 from ..memory import reuse_large_allocations
 from ..methods import METHODS, Method, get_method
+from ..plots import plot_curves
 from ..precision import resolve_precision
-from ..seeding import derive_seed
+from ..progress import progress_bar
+from ..runs import Run, metric_float, read_metrics
+from ..seeding import derive_seed, seed_everything
+from ..tensorboard import ScalarWriter
 from .collector import EnvBatch, SMDPCollector, TransitionNovelty, split_obs
 from .executor import RolloutPolicy, check_backend, make_skill_executor
 from .replay import ReplayBuffer
@@ -484,14 +488,80 @@ def budget_problems(cfg: RLConfig) -> list[str]:
     return problems
 
 
+def config_as_run(cfg: RLConfig, learner: Learner) -> RLConfig:
+    """The config as it ran: the implementation and precision "auto" resolved to on this machine
+    (bf16 only where the CPU computes it natively; the reference update is float32), the critic's
+    observations, gamma and delta as the Learner resolved them."""
+    precision = "fp32" if learner.update_name == "reference" else resolve_precision(cfg.sac.precision)
+    return dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
+                                                            target_divergence=learner.sac.delta,
+                                                            update=learner.update_name, precision=precision,
+                                                            critic_obs=learner.cfg.sac.critic_obs))
+
+
+def carried_evaluation(cfg: RLConfig, learner: Learner, previous: list[dict]) -> dict[str, float]:
+    """The evaluation every metrics row carries until the next one: none yet (NaN), or for a resumed
+    run the one in its checkpoint (an evaluation between the last row and the checkpoint is in no
+    row yet), else its last row's, as the uninterrupted run's rows would."""
+    keys = ("eval_return", "eval_success", "eval_score") if learner.scored else ("eval_return", "eval_success")
+    last = {k: math.nan for k in keys}
+    if cfg.eval_policy == "both":
+        last.update({k.replace("eval_", "eval_sample_"): math.nan for k in keys})
+    if learner.last_eval is not None:
+        last.update(learner.last_eval)
+    elif previous:
+        last.update({k: float(previous[-1][k]) for k in last if previous[-1].get(k) not in (None, "")})
+    return last
+
+
+def metrics_row(learner: Learner, ep_seen: int, last_eval: dict, losses: dict[str, list[float]], since: tuple) -> dict:
+    """A metrics row: the episodes finished since the last row (return, success, score), the
+    carried evaluation, the executed skills' lengths, the updates' mean losses and the rates
+    since ``since = (t0, env steps, updates)``."""
+    col, (t0, steps0, upd0) = learner.collector, since
+    st, s = col.stats, learner.env_steps
+    rets, succ = st.returns[ep_seen:], st.successes[ep_seen:]
+    dt = time.perf_counter() - t0
+    return {"env_steps": s, "episodes": learner.episodes, "updates": learner.sac.updates,
+            "return": float(np.mean(rets)) if rets else math.nan,
+            "success": float(np.nanmean(succ)) if rets and np.isfinite(succ).any() else math.nan,
+            **({"score": float(np.nanmean(st.scores[ep_seen:])) if rets else math.nan} if learner.scored else {}),
+            **last_eval, "choices": len(col.skill_lengths),
+            **_length_histogram(col.skill_lengths, learner.horizon),
+            **{k: float(np.mean(losses[k])) if losses.get(k) else math.nan
+               for k in ("critic_loss", "actor_loss", "divergence", "omega", "q")},
+            "env_steps_per_s": (s - steps0) / dt, "updates_per_s": (learner.sac.updates - upd0) / dt}
+
+
+def finish_run(cfg: RLConfig, saved: RLConfig, learner: Learner, run: Any) -> dict:
+    """The final policy (``checkpoints/policy.pt``), the curves' plots and the run's summary."""
+    with atomic_path(run.path / "checkpoints" / "policy.pt", suffix=".pt") as tmp:
+        torch.save({"actor": learner.sac.actor.state_dict(), "config": dataclasses.asdict(saved)}, tmp)
+    rows = read_metrics(run.path)
+    x = [float(r["env_steps"]) for r in rows]
+    series = lambda k: [float(r[k]) if r[k] not in ("", "nan") else math.nan for r in rows]  # noqa: E731
+    title = f"{cfg.method} on {cfg.env}"
+    plot_curves(run.path / "plots" / "return.png", x, {"train": series("return"), "eval": series("eval_return")},
+                xlabel="env steps", ylabel="episode return", title=title)
+    plot_curves(run.path / "plots" / "success.png", x, {"train": series("success"), "eval": series("eval_success")},
+                xlabel="env steps", ylabel="success rate", title=title)
+    if learner.scored:
+        plot_curves(run.path / "plots" / "score.png", x, {"train": series("score"), "eval": series("eval_score")},
+                    xlabel="env steps", ylabel="episode score", title=title)
+    final = rows[-1]
+    return {"method": cfg.method, "env": cfg.env, "seed": cfg.seed, "env_steps": learner.env_steps,
+            "episodes": int(final["episodes"]), "updates": learner.sac.updates,
+            "final_eval_return": float(final["eval_return"]), "final_eval_success": metric_float(final["eval_success"]),
+            **({"final_eval_score": metric_float(final["eval_score"])} if learner.scored else {}),
+            "run_folder": str(run.path)}
+
+
 def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,
              progress: bool = True) -> dict:
-    from ..plots import plot_curves
-    from ..progress import progress_bar
-    from ..runs import Run, metric_float, read_metrics
-    from ..seeding import seed_everything
-    from ..tensorboard import ScalarWriter
-
+    """Train the agent of ``cfg`` (SPEC stage 5: flat SAC, or skill-space SAC on the semi-MDP) into
+    the run folder ``run_dir``: lock-steps of ``envs`` environments, choices where a skill ended,
+    ``updates_per_choice`` updates per stored transition, evaluations, metrics rows and checkpoints
+    at their intervals; ``resume`` continues a stopped run where the uninterrupted one would be."""
     reuse_large_allocations()  # the steps' large tensors reuse their pages (nbdi/memory.py)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -504,14 +574,7 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
                          f"--envs)")
     for problem in budget_problems(cfg):
         print(f"nbdi rl: warning: {problem}", file=sys.stderr)
-    # the config as it ran: the implementation and precision "auto" resolved to on this machine
-    # (bf16 only where the CPU computes it natively; the reference update is float32)
-    precision = "fp32" if learner.update_name == "reference" else resolve_precision(cfg.sac.precision)
-    critic_obs = learner.cfg.sac.critic_obs  # resolved by the Learner
-    saved = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, gamma=learner.sac.gamma,
-                                                             target_divergence=learner.sac.delta,
-                                                             update=learner.update_name, precision=precision,
-                                                             critic_obs=critic_obs))
+    saved = config_as_run(cfg, learner)
     ckpt_dir = Path(run_dir) / "checkpoints"
     # read (and checked) before Run records this config: a refused resume leaves the folder as it was
     ck = learner.read_checkpoint(ckpt_dir) if resume and (ckpt_dir / "last.pt").exists() else None
@@ -528,24 +591,16 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
     flat = not get_method(cfg.method).uses_skills
     E = cfg.envs
     losses: dict[str, list[float]] = {}
-    t0, steps0, upd0 = time.perf_counter(), learner.env_steps, learner.sac.updates
+    since = (time.perf_counter(), learner.env_steps, learner.sac.updates)
     previous = read_metrics(run.path) if learner.env_steps else []
     # a resumed run logs where the uninterrupted one would: counted from its last kept row, not from
     # the checkpoint (a checkpoint between two rows would shift every later row off the seeds' grid)
     last_log, ep_seen = (int(float(previous[-1]["env_steps"])) if previous else 0), 0
-    eval_keys = ("eval_return", "eval_success", "eval_score") if learner.scored else ("eval_return", "eval_success")
-    last_eval = {k: math.nan for k in eval_keys}
-    if cfg.eval_policy == "both":
-        last_eval.update({k.replace("eval_", "eval_sample_"): math.nan for k in eval_keys})
-    # a resumed run's rows carry the last evaluation on, as the uninterrupted run's do: the one in the
-    # checkpoint (an evaluation between the last row and the checkpoint is in no row yet)
-    if learner.last_eval is not None:
-        last_eval.update(learner.last_eval)
-    elif previous:
-        last_eval.update({k: float(previous[-1][k]) for k in last_eval if previous[-1].get(k) not in (None, "")})
+    last_eval = carried_evaluation(cfg, learner, previous)
     bar = progress_bar(total=cfg.steps, desc=f"rl {cfg.method}", unit="step", disable=not progress,
                        initial=learner.env_steps)
     while learner.env_steps < cfg.steps:
+        # act: a choice for every environment whose skill ended, then one lock-step
         idx = np.flatnonzero(col.need_choice)
         if len(idx):
             warmup = flat and learner.env_steps < cfg.learning_starts
@@ -553,58 +608,30 @@ def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwr
         new = learner.store(col.step())
         learner.env_steps += E
         bar.update(E)
+        # learn: updates_per_choice updates per transition stored, once the replay can fill a batch
         if learner.env_steps >= cfg.learning_starts and len(learner.replay) >= cfg.sac.batch_size:
             learner.update_credit += cfg.updates_per_choice * new
             while learner.update_credit >= 1.0:
                 learner.update_credit -= 1.0
                 for k, v in learner.update(learner.replay.sample(cfg.sac.batch_size, learner.rng)).items():
                     losses.setdefault(k, []).append(v)
+        # evaluate, log, checkpoint at their intervals
         s = learner.env_steps
         if _crossed(s, E, cfg.eval_interval) or s >= cfg.steps:
             last_eval = learner.last_eval = learner.evaluate()
             run.log(f"eval at {s}: {last_eval}")
         if s - last_log >= cfg.log_interval or s >= cfg.steps:
-            st = col.stats
-            rets, succ = st.returns[ep_seen:], st.successes[ep_seen:]
-            dt = time.perf_counter() - t0
-            row = {"env_steps": s, "episodes": learner.episodes, "updates": learner.sac.updates,
-                   "return": float(np.mean(rets)) if rets else math.nan,
-                   "success": float(np.nanmean(succ)) if rets and np.isfinite(succ).any() else math.nan,
-                   **({"score": float(np.nanmean(st.scores[ep_seen:])) if rets else math.nan} if learner.scored
-                      else {}),
-                   **last_eval, "choices": len(col.skill_lengths),
-                   **_length_histogram(col.skill_lengths, learner.horizon),
-                   **{k: float(np.mean(losses[k])) if losses.get(k) else math.nan
-                      for k in ("critic_loss", "actor_loss", "divergence", "omega", "q")},
-                   "env_steps_per_s": (s - steps0) / dt, "updates_per_s": (learner.sac.updates - upd0) / dt}
+            row = metrics_row(learner, ep_seen, last_eval, losses, since)
             run.log_metrics(row)
             tb.add_scalars(s, row)
-            ep_seen, last_log = len(st.returns), s
+            ep_seen, last_log = len(col.stats.returns), s
             col.skill_lengths.clear()
             losses.clear()
         if _crossed(s, E, cfg.checkpoint_interval) or s >= cfg.steps:
             learner.save(ckpt_dir, with_replay=s < cfg.steps or cfg.keep_replay)
     bar.close()
     tb.close()
-    with atomic_path(ckpt_dir / "policy.pt", suffix=".pt") as tmp:
-        torch.save({"actor": learner.sac.actor.state_dict(), "config": dataclasses.asdict(saved)}, tmp)
-    rows = read_metrics(run.path)
-    x = [float(r["env_steps"]) for r in rows]
-    series = lambda k: [float(r[k]) if r[k] not in ("", "nan") else math.nan for r in rows]  # noqa: E731
-    plot_curves(run.path / "plots" / "return.png", x, {"train": series("return"), "eval": series("eval_return")},
-                xlabel="env steps", ylabel="episode return", title=f"{cfg.method} on {cfg.env}")
-    plot_curves(run.path / "plots" / "success.png", x, {"train": series("success"), "eval": series("eval_success")},
-                xlabel="env steps", ylabel="success rate", title=f"{cfg.method} on {cfg.env}")
-    if learner.scored:
-        plot_curves(run.path / "plots" / "score.png", x, {"train": series("score"), "eval": series("eval_score")},
-                    xlabel="env steps", ylabel="episode score", title=f"{cfg.method} on {cfg.env}")
-    final = rows[-1]
-    summary = {"method": cfg.method, "env": cfg.env, "seed": cfg.seed, "env_steps": learner.env_steps,
-               "episodes": int(final["episodes"]), "updates": learner.sac.updates,
-               "final_eval_return": float(final["eval_return"]),
-               "final_eval_success": metric_float(final["eval_success"]),
-               **({"final_eval_score": metric_float(final["eval_score"])} if learner.scored else {}),
-               "run_folder": str(run.path)}
+    summary = finish_run(cfg, saved, learner, run)
     run.log(f"done: {summary}")
     run.close()
     learner.envs.close()
