@@ -1,5 +1,5 @@
-"""Property-based bad input: generated native and D4RL-style HDF5 datasets, malformed in the ways a
-file from elsewhere can be (zero, one or mismatched widths and lengths, dtypes a stage cannot use,
+"""Property-based bad input: generated native HDF5, D4RL-style HDF5 and Minari datasets, malformed in
+the ways a file from elsewhere can be (zero, one or mismatched widths and lengths, dtypes a stage cannot use,
 missing and extra keys, NaN and inf, episode boundaries none / every step / out of range), run
 through the commands that read data. Every case exits 0 with the data's description, or 2 with
 one line and no traceback; a case built to be well-formed must exit 0 and one built malformed
@@ -7,7 +7,10 @@ must not; a destination that existed before a refused command is byte-identical 
 
 The suite's profile is a fixed seed and a small example budget (40 cases through the reading
 commands, 8 through the training ones); ``make fuzz`` runs the deep one (``NBDI_FUZZ_EXAMPLES=2000``).
-Minari datasets are not generated yet (their reader is exercised by tests/test_formats.py).
+A Minari case is a dataset folder written as Minari writes one (``data/main_data.hdf5``, one group
+per episode with ``T + 1`` observations for ``T`` actions, and ``data/metadata.json`` with the
+spaces), read through the ``minari`` package; its extra key is a numeric ``infos`` entry, and its
+broken boundary is an episode with as many observations as actions.
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ DTYPES = (*FLOATS, "int32", "int64", "bool")
 class Case:
     """A generated dataset and whether this project's rules call it well-formed."""
 
-    fmt: str  # native | d4rl
+    fmt: str  # native | d4rl | minari
     lengths: list[int]
     obs_width: int
     obs_dtype: str
@@ -45,7 +48,8 @@ class Case:
     extra: int = -1  # the width of one more per-step key (-1: none)
     negative_actions: bool = False  # integer actions with an index below 0
     bad_value: str = ""  # "", nan, inf (in the observations)
-    boundaries: str = "episodes"  # d4rl: episodes | none | every; native: episodes | rows | starts
+    boundaries: str = "episodes"  # d4rl: episodes | none | every; native: episodes | rows | starts;
+    # minari: episodes | no_final (T observations for T actions)
     problems: list[str] = field(default_factory=list)
 
     @property
@@ -61,7 +65,7 @@ ASPECTS = ("lengths", "obs_width", "obs_dtype", "act_width", "act_dtype", "missi
 def cases(draw) -> Case:
     """A well-formed dataset with up to two aspects drawn from their malformed values (a drawn
     value may still be a good one: the rules below decide)."""
-    fmt = draw(st.sampled_from(["native", "d4rl"]))
+    fmt = draw(st.sampled_from(["native", "d4rl", "minari"]))
     broken = draw(st.sets(st.sampled_from(ASPECTS), max_size=2))
 
     def pick(aspect, good, anything):
@@ -79,18 +83,21 @@ def cases(draw) -> Case:
              negative_actions=pick("negative_actions", st.just(False), st.booleans()),
              bad_value=pick("bad_value", st.just(""), st.sampled_from(["nan", "inf"])),
              boundaries=pick("boundaries", st.just("episodes"),
-                             st.sampled_from(["none", "every"] if fmt == "d4rl" else ["rows", "starts"])))
+                             st.sampled_from({"d4rl": ["none", "every"], "native": ["rows", "starts"],
+                                              "minari": ["no_final"]}[fmt])))
     p = c.problems
     if c.missing:
         p.append(f"no {c.missing}")
     steps = sum(c.lengths)
-    if fmt == "native":
+    if fmt in ("native", "minari"):
         if not c.lengths:
             p.append("no episodes")
         elif min(c.lengths) == 0:
             p.append("an empty episode")
         if c.boundaries in ("rows", "starts") and c.lengths:
             p.append(f"episode index: {c.boundaries}")
+        if c.boundaries == "no_final" and c.lengths and c.missing != "observations":
+            p.append("as many observations as actions")
     else:  # d4rl: episodes come from the flags; rows without any are one open episode
         if steps == 0:
             p.append("no steps")
@@ -121,6 +128,45 @@ def _array(rng, n: int, width: int, dtype: str, low: int = -2) -> np.ndarray:
     return rng.uniform(-1, 1, (n, width)).astype(dtype)
 
 
+def _space(width: int, dtype: str) -> str:
+    """A Box space as Minari's metadata serialises it."""
+    kind = "float32" if dtype in FLOATS else dtype
+    if dtype == "bool":
+        return json.dumps({"type": "MultiBinary", "n": [width]})
+    return json.dumps({"type": "Box", "dtype": kind, "shape": [width], "low": [-1e6] * width, "high": [1e6] * width})
+
+
+def write_minari(case: Case, arrays: dict[str, np.ndarray], folder: Path) -> Path:
+    """The case as a Minari dataset folder: per episode, ``T + 1`` observations (the final one after
+    the last action; ``T`` with ``boundaries: no_final``), the actions and the flags; the extra key an
+    ``infos`` entry of ``T + 1`` rows."""
+    root, rng = folder / "minari_case", np.random.default_rng(1)
+    (root / "data").mkdir(parents=True)
+    with h5py.File(root / "data" / "main_data.hdf5", "w") as f:
+        lo = 0
+        for i, t in enumerate(case.lengths):
+            g = f.create_group(f"episode_{i}")
+            g.attrs["id"], g.attrs["total_steps"] = i, t
+            for k, a in arrays.items():
+                if k == "observations":
+                    final = rng.uniform(-1, 1, (1, a.shape[1])).astype(a.dtype)
+                    g[k] = a[lo:lo + t] if case.boundaries == "no_final" else np.concatenate([a[lo:lo + t], final])
+                elif k == "actions":
+                    g[k] = a[lo:lo + t]
+                else:  # the extra key: an info, recorded at reset and after every step
+                    g.create_group("infos")["extra"] = rng.standard_normal((t + 1, a.shape[1])).astype(np.float32)
+            g["rewards"] = np.zeros(t)
+            g["terminations"] = np.zeros(t, bool)
+            g["truncations"] = np.eye(1, t, t - 1, dtype=bool)[0] if t else np.zeros(0, bool)
+            lo += t
+    meta = {"total_episodes": len(case.lengths), "total_steps": int(sum(case.lengths)), "data_format": "hdf5",
+            "observation_space": _space(case.obs_width, case.obs_dtype),
+            "action_space": _space(case.act_width, case.act_dtype), "dataset_id": "fuzz/case-v0",
+            "author": ["nbdi tests"], "algorithm_name": "fuzz", "minari_version": "0.5.4", "dataset_size": 0.0}
+    (root / "data" / "metadata.json").write_text(json.dumps(meta))
+    return root
+
+
 def write(case: Case, folder: Path) -> Path:
     rng = np.random.default_rng(0)
     n = sum(case.lengths)
@@ -134,6 +180,8 @@ def write(case: Case, folder: Path) -> Path:
     if case.extra >= 0:
         arrays["extra"] = rng.standard_normal((n, case.extra)).astype(np.float32)
     arrays.pop(case.missing, None)
+    if case.fmt == "minari":
+        return write_minari(case, arrays, folder)
     if case.fmt == "d4rl":
         path = folder / "data.hdf5"
         ends = np.zeros(n, bool)

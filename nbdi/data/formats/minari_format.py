@@ -97,8 +97,23 @@ def read(path: str) -> EpisodeSource:
                            path=path) from None
     attrs: dict[str, Any] = {"format": "minari", "dataset_id": dataset.spec.dataset_id}
 
+    def minari_episodes():
+        """Minari's episodes, a malformed one (a key missing, arrays its spaces cannot hold) as one
+        error naming it: Minari reads an episode's arrays only when it is reached."""
+        it = iter(dataset.iterate_episodes())
+        for index in range(int(dataset.total_episodes)):
+            try:
+                yield next(it)
+            except StopIteration:
+                return
+            except DatasetError:
+                raise
+            except Exception as exc:
+                raise DatasetError(f"Minari cannot read this episode [{type(exc).__name__}: {exc}]", path=path,
+                                   episode=index) from None
+
     def episodes():
-        for ep in dataset.iterate_episodes():
+        for ep in minari_episodes():
             obs_fields, used = _split_observations(ep.observations)
             attrs.setdefault("observation_keys", used)
             t = len(ep.actions) if not isinstance(ep.actions, dict) else None
