@@ -130,3 +130,27 @@ def test_no_episodes():
 def test_valid_dataset_passes_unchanged():
     ds = TrajectoryDataset.from_episodes(make_episodes(4, images=True))
     assert validate(ds) is ds
+
+
+def test_a_stage_says_which_keys_it_read_as_float32(tmp_path):
+    """float64 observations and float16 actions are read as float32, and the fits' logs say so."""
+    from nbdi.data import float32_conversions
+    from nbdi.novelty.train import NoveltyFitConfig, fit_novelty
+    from nbdi.rl.offline import OfflineFitConfig, fit_offline
+
+    eps = make_episodes(4, min_len=6)
+    for ep in eps:
+        ep["observations"] = ep["observations"].astype(np.float64)
+        ep["actions"] = ep["actions"].astype(np.float16)
+    path = _saved(tmp_path, eps)
+    ds = load_dataset(path)
+    assert float32_conversions(ds) == ["observations: float64, read as float32", "actions: float16, read as float32"]
+    ds.close()
+    assert float32_conversions(load_dataset(_saved(tmp_path, make_episodes(2), "f32.h5"))) == []
+    fit_novelty(NoveltyFitConfig(data=str(path), steps=2, eval_every=2, batch_size=4, state_novelty_steps=0),
+                tmp_path / "nov", progress=False)
+    fit_offline(OfflineFitConfig(data=str(path), algo="bc", steps=2, eval_every=2, batch_size=4), tmp_path / "off",
+                progress=False)
+    for run in ("nov", "off"):
+        log = (tmp_path / run / "log.txt").read_text()
+        assert "observations: float64, read as float32" in log and "actions: float16, read as float32" in log, run

@@ -19,6 +19,17 @@ def _is_float(dtype) -> bool:
     return np.issubdtype(dtype, np.floating)
 
 
+def float32_conversions(ds: TrajectoryDataset, keys: tuple[str, ...] = ("observations", "actions")) -> list[str]:
+    """The lines a stage logs for the keys it reads as float32 that the file stores otherwise
+    (float16, float64): ``"observations: float64, read as float32"``. Integer actions (discrete
+    indices) and uint8 views are read as they are."""
+    notes = []
+    for key in keys:
+        if key in ds and _is_float(ds[key].dtype) and np.dtype(ds[key].dtype) != np.float32:
+            notes.append(f"{key}: {np.dtype(ds[key].dtype).name}, read as float32")
+    return notes
+
+
 def validate(
     ds: TrajectoryDataset,
     *,

@@ -22,7 +22,7 @@ import torch
 from ..baselines.relative_novelty import relative_novelty_along
 from ..checkpoints import load_checkpoint
 from ..config import require_choice, require_ranges
-from ..data import DatasetError, TrajectoryDataset, load_dataset
+from ..data import DatasetError, TrajectoryDataset, float32_conversions, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
 from ..envs import dataset_family
 from ..io import atomic_path
@@ -395,6 +395,8 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
     state_net = StateNovelty(icm_cfg, dims["state_dim"], image_shape) if cfg.state_novelty_steps > 0 else None
     state_opt = torch.optim.Adam(state_net.parameters(), lr=cfg.lr) if state_net is not None else None
     run = Run(run_dir, dataclasses.replace(cfg, icm=icm_cfg), resume=resume, overwrite=overwrite)
+    for note in float32_conversions(ds, ("observations",) if n_discrete else ("observations", "actions")):
+        run.log(note)
     meta = {"dims": dims, "train_episodes": train_eps.tolist(), "val_episodes": val_eps.tolist(),
             "data": str(cfg.data)}
     fit = _NoveltyFit(cfg, icm_cfg, icm, opt, state_net, state_opt, data, normaliser, train_rows, val_rows, run, dims,

@@ -41,8 +41,15 @@ import torch
 
 from ..checkpoints import load_checkpoint
 from ..config import require, require_choice, require_ranges
+from ..data import DatasetError, float32_conversions, load_dataset
+from ..data.preprocess import split_episodes
+from ..io import atomic_path
 from ..methods import OFFLINE_ALGOS
 from ..nets import ObsEncoder, mlp
+from ..novelty.data import TransitionData
+from ..progress import progress_bar
+from ..runs import Run, best_checkpoint
+from ..seeding import seed_everything
 from .networks import GaussianActor, TwinCritic
 from .sac import squashed_log_prob
 
@@ -114,9 +121,6 @@ class ValueNet(torch.nn.Module):
 
 def _transitions(cfg: OfflineFitConfig):
     """The dataset's transitions as flat SAC sees them, the split of episodes, rewards and dones."""
-    from ..data import DatasetError, load_dataset
-    from ..data.preprocess import split_episodes
-    from ..novelty.data import TransitionData
 
     ds = load_dataset(cfg.data)
     use_images = cfg.obs == "both" or (cfg.obs == "auto" and "images" in ds)
@@ -143,9 +147,6 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
     """Train the offline policy for ``steps``; ``run/checkpoints/best.pt`` holds the candidate
     that best explains the held-out demonstrations (the module's docstring), with its
     observation shapes for ``nbdi rl --offline``."""
-    from ..progress import progress_bar
-    from ..runs import Run
-    from ..seeding import seed_everything
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -156,6 +157,8 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
     state_dim, action_dim = data.states.shape[1], data.actions.shape[1]
     image_shape = tuple(data.batch(train_rows[:1])["image"].shape[1:]) if data.use_images else None
     run = Run(run_dir, cfg, overwrite=overwrite)
+    for note in float32_conversions(ds):
+        run.log(note)
     actor = GaussianActor(state_dim, action_dim, image_shape, cfg.hidden, cfg.layers)
     params = list(actor.parameters())
     if cfg.algo == "iql":
@@ -237,7 +240,6 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
     meta = {"algo": cfg.algo, "state_dim": state_dim, "action_dim": action_dim,
             "image_shape": list(image_shape) if image_shape else None, "hidden": cfg.hidden, "layers": cfg.layers,
             "frame_stack": cfg.frame_stack, "data": cfg.data}
-    from ..io import atomic_path
 
     ckpt = run.path / "checkpoints" / "best.pt"
     ckpt.parent.mkdir(parents=True, exist_ok=True)
@@ -254,7 +256,6 @@ def fit_offline(cfg: OfflineFitConfig, run_dir: str | Path, *, overwrite: bool =
 
 def load_offline_policy(run: str | Path) -> tuple[GaussianActor, dict]:
     """The policy of an ``nbdi offline fit`` run and its meta (algo, observation shapes)."""
-    from ..runs import best_checkpoint
 
     ck = load_checkpoint(best_checkpoint(run, "offline policy", "nbdi offline fit"))
     meta = ck["meta"]

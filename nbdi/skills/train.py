@@ -24,7 +24,7 @@ import torch
 
 from ..checkpoints import load_checkpoint
 from ..config import from_dict, read_yaml_mapping, require, require_choice, require_ranges
-from ..data import DatasetError, TrajectoryDataset, load_dataset
+from ..data import DatasetError, TrajectoryDataset, float32_conversions, load_dataset
 from ..data.preprocess import Normaliser, split_episodes
 from ..defaults import FAMILIES, MAX_SKILL_LENGTH, SPIRL_SKILL_LENGTH
 from ..envs import dataset_family
@@ -448,6 +448,8 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     run = Run(run_dir, dataclasses.replace(cfg, model=model_cfg, obs=obs_kind, max_skill_length=h), resume=resume,
               overwrite=overwrite)
     run.log(preset_line)
+    for note in float32_conversions(ds):
+        run.log(note)
     meta = {"state_dim": int(data.states.shape[1]), "action_dim": int(data.actions.shape[1]),
             "termination": cfg.mode == "nbdi", "image_shape": list(image_shape) if image_shape else None,
             "uses_images": use_images, "frame_stack": cfg.frame_stack, "horizon": h, "mode": cfg.mode,
