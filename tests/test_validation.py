@@ -154,3 +154,24 @@ def test_a_stage_says_which_keys_it_read_as_float32(tmp_path):
     for run in ("nov", "off"):
         log = (tmp_path / run / "log.txt").read_text()
         assert "observations: float64, read as float32" in log and "actions: float16, read as float32" in log, run
+
+
+def test_episodes_too_short_for_a_stage_are_one_line_naming_what_it_needs(tmp_path, capsys):
+    from nbdi.cli import main
+
+    rng = np.random.default_rng(0)
+    eps = [{"observations": rng.standard_normal((1, 2)).astype(np.float32),
+            "actions": rng.uniform(-1, 1, (1, 1)).astype(np.float32)} for _ in range(4)]
+    path = _saved(tmp_path, eps)
+    commands = {
+        "an episode of at least 2 steps": ["novelty", "fit", "--data", path, "--out", tmp_path / "n", "--set", "steps=2",
+                                           "--set", "eval_every=2", "--set", "state_novelty_steps=0"],
+        "episodes of at least H = 10 steps": ["skills", "fit", "--data", path, "--mode", "spirl", "--epochs", "1",
+                                              "--out", tmp_path / "s", "--set", "steps_per_epoch=1"],
+        "and the longest has 1 step(s)": ["offline", "fit", "--data", path, "--algo", "bc", "--out", tmp_path / "o",
+                                          "--set", "steps=2", "--set", "eval_every=2"]}
+    for needs, argv in commands.items():
+        capsys.readouterr()
+        assert main([str(a) for a in argv]) == 2, argv[:2]
+        err = [ln for ln in capsys.readouterr().err.replace("\r", "\n").splitlines() if ln.startswith("nbdi:")]
+        assert len(err) == 1 and needs in err[0] and str(path) in err[0], (argv[:2], err)

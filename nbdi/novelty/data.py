@@ -97,3 +97,11 @@ class TransitionData:
             out["image"] = torch.from_numpy(self._stacked(rows, False))
             out["next_image"] = torch.from_numpy(self._stacked(rows, True))
         return out
+
+
+def no_transitions(ds: TrajectoryDataset, episodes: np.ndarray, where: str) -> DatasetError:
+    """The error of a stage that learns from (s, a, s') transitions and found none in ``episodes``."""
+    longest = int(ds.lengths[episodes].max()) if len(episodes) else 0
+    return DatasetError(f"no (s, a, s') transition in the {where}: a transition needs the next observation (an "
+                        f"episode of at least 2 steps, or 1 with its final observation), and the longest has {longest} "
+                        "step(s)", path=ds.source)

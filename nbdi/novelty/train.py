@@ -31,7 +31,7 @@ from ..plots import plot_curves
 from ..progress import progress_bar
 from ..runs import Run, best_checkpoint, read_metrics
 from ..seeding import seed_everything
-from .data import TransitionData, discrete_action_count
+from .data import TransitionData, discrete_action_count, no_transitions
 from .icm import ICM, ICMConfig, StateNovelty
 from .labels import MEASURES
 
@@ -379,7 +379,7 @@ def fit_novelty(cfg: NoveltyFitConfig, run_dir: str | Path, *, resume: bool = Fa
     data = TransitionData(ds, use_images=use_images, frame_stack=icm_cfg.frame_stack, normaliser=normaliser)
     train_rows, val_rows = data.valid_rows(train_eps), data.valid_rows(val_eps)
     if len(train_rows) == 0:
-        raise DatasetError("no (s, a, s') transition in the training episodes", path=cfg.data)
+        raise no_transitions(ds, train_eps, "training episodes")
     if len(val_rows) > cfg.val_transitions:
         val_rows = np.sort(np.random.default_rng(cfg.seed + 1).choice(val_rows, cfg.val_transitions, replace=False))
     # the networks

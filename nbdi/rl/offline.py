@@ -46,7 +46,7 @@ from ..data.preprocess import split_episodes
 from ..io import atomic_path
 from ..methods import OFFLINE_ALGOS
 from ..nets import ObsEncoder, mlp
-from ..novelty.data import TransitionData
+from ..novelty.data import TransitionData, no_transitions
 from ..progress import progress_bar
 from ..runs import Run, best_checkpoint
 from ..seeding import seed_everything
@@ -121,7 +121,6 @@ class ValueNet(torch.nn.Module):
 
 def _transitions(cfg: OfflineFitConfig):
     """The dataset's transitions as flat SAC sees them, the split of episodes, rewards and dones."""
-
     ds = load_dataset(cfg.data)
     use_images = cfg.obs == "both" or (cfg.obs == "auto" and "images" in ds)
     data = TransitionData(ds, use_images=use_images, frame_stack=cfg.frame_stack, normaliser=None)
@@ -133,6 +132,8 @@ def _transitions(cfg: OfflineFitConfig):
         raise DatasetError(f"actions must lie in [-1, 1] (flat SAC's box), found |a| up to {worst:.3g}",
                            path=ds.source, key="actions")
     rows = data.valid_rows()
+    if not len(rows):
+        raise no_transitions(ds, np.arange(ds.num_episodes), "demonstrations")
     # the last transition of each episode that has one: where its demonstration ended
     last = np.zeros(data.n, bool)
     ep = data.episode[rows]

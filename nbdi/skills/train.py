@@ -130,7 +130,12 @@ def split_segments(cfg: SkillFitConfig, ds: TrajectoryDataset, h: int, train_eps
     train_seg = tuple(a[tr] for a in seg)
     val_seg = tuple(a[~tr] for a in seg)
     if len(train_seg[0]) == 0:
-        raise DatasetError(f"no training segment (episodes shorter than H={h}?)", path=cfg.data)
+        longest = int(ds.lengths[train_eps].max()) if len(train_eps) else 0
+        need = (f"SPiRL's fixed-length segments need episodes of at least H = {h} steps" if cfg.mode == "spirl" else
+                "a segment needs a step" if cfg.end_cut_segments else
+                f"with end_cut_segments false a segment needs H = {h} steps or a decision point before its end")
+        raise DatasetError(f"no training segment: {need}, and the longest training episode has {longest} (a smaller "
+                           "--max-skill-length, or longer episodes)", path=cfg.data)
     if len(val_seg[0]) > cfg.val_segments:
         pick = np.sort(np.random.default_rng(cfg.seed + 1).choice(len(val_seg[0]), cfg.val_segments, replace=False))
         val_seg = tuple(a[pick] for a in val_seg)
