@@ -1,5 +1,5 @@
 """NBDI (and SPiRL, the control) on the 40x40 maze, the RL code against the skill model
-(docs/results/maze.md, "One skill model decides NBDI's result on the 40x40 maze"):
+(docs/results/maze_skill_draws.md):
 ``nbdi study baselines --only nbdi-draws`` (:func:`run`). docs/results/maze.md's NBDI (code
 3323ef1, its own skill model) reached the goal in 3 of 5 seeds; the baselines grid's NBDI (a skill
 model fit on this machine from the same demonstrations) in none. Into OUT (runs/maze_nbdi_draws):

@@ -143,8 +143,8 @@ def notermdistr_minlen(ctx: StudyContext) -> None:
     head = ("## NoTermDistr and NBDI on the kitchen, the skill end held back for 5 steps\n\n"
             "`nbdi study kitchen --only notermdistr-minlen`: 3 seeds per method at 200k env steps on\n"
             "nbdi/KitchenMKBL-v0 (runs/kitchen_results' skill models and configs plus `min_skill_length=5`),\n"
-            "mean +- 95 % CI over the seeds, return = subtasks solved of 4. Readings: docs/results/baselines.md,\n"
-            "\"The kitchen's NoTermDistr\".\n\n")
+            "mean +- 95 % CI over the seeds, return = subtasks solved of 4. Readings:\n"
+            "[baselines_kitchen_reading.md](baselines_kitchen_reading.md), \"The kitchen's NoTermDistr\".\n\n")
     ctx.write_page("results/kitchen_notermdistr_minlen.md", head + printed(minlen.main, [
         "--ci", f"NoTermDistr={root}/rl/nbdi-notermdistr_*",
         f"NoTermDistr, min_skill_length 5={out}/nbdi-notermdistr_m5_s*",
