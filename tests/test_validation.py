@@ -164,8 +164,9 @@ def test_episodes_too_short_for_a_stage_are_one_line_naming_what_it_needs(tmp_pa
             "actions": rng.uniform(-1, 1, (1, 1)).astype(np.float32)} for _ in range(4)]
     path = _saved(tmp_path, eps)
     commands = {
-        "an episode of at least 2 steps": ["novelty", "fit", "--data", path, "--out", tmp_path / "n", "--set", "steps=2",
-                                           "--set", "eval_every=2", "--set", "state_novelty_steps=0"],
+        "an episode of at least 2 steps": ["novelty", "fit", "--data", path, "--out", tmp_path / "n",
+                                           "--set", "steps=2", "--set", "eval_every=2",
+                                           "--set", "state_novelty_steps=0"],
         "episodes of at least H = 10 steps": ["skills", "fit", "--data", path, "--mode", "spirl", "--epochs", "1",
                                               "--out", tmp_path / "s", "--set", "steps_per_epoch=1"],
         "and the longest has 1 step(s)": ["offline", "fit", "--data", path, "--algo", "bc", "--out", tmp_path / "o",
