@@ -1,4 +1,4 @@
-# The kitchen experiment at 500k env steps per skill agent (docs/results/kitchen.md, "500k"):
+# The kitchen experiment at 500k env steps per skill agent (docs/results/kitchen/kitchen.md, "500k"):
 # configs/kitchen_results.yaml with rl.steps 500000 (evaluations and checkpoints every 50k), flat
 # SAC as there (150k). Resumable: rerun the same command after a stop.
 #   nbdi pipeline configs/kitchen_500k.yaml

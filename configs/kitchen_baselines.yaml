@@ -1,9 +1,9 @@
-# The paper's kitchen subset of the baselines and ablations (docs/results/baselines.md) on
+# The paper's kitchen subset of the baselines and ablations (docs/results/baselines/baselines.md) on
 # nbdi/KitchenMKBL-v0: terminating criteria (chi(s), chi(a|s)), NoTermDistr, cumulative sum, the
 # threshold (90, 95, 99; 97 is nbdi), avg-fixed SPiRL (25, the paper's kitchen average) and the flat
 # baselines, at the budget of configs/kitchen_results.yaml (200k env steps per skill agent, 150k
 # flat), 3 seeds. Every section is kitchen_results.yaml's and so is `out`: the data, novelty model,
-# NBDI and SPiRL skills and the nbdi / spirl / sac agents of docs/results/kitchen.md are reused.
+# NBDI and SPiRL skills and the nbdi / spirl / sac agents of docs/results/kitchen/kitchen.md are reused.
 #   nbdi pipeline configs/kitchen_baselines.yaml --dry-run
 #   nbdi pipeline configs/kitchen_baselines.yaml    (resumable; ~13 more agents x 3 seeds, ~25 min each)
 #   nbdi study baselines --only kitchen --set 'methods=[nbdi-p90,nbdi-p99]'   (some methods only, recorded)

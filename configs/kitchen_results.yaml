@@ -1,4 +1,4 @@
-# The kitchen experiment of docs/results/kitchen.md: NBDI vs SPiRL vs flat SAC on the ordered
+# The kitchen experiment of docs/results/kitchen/kitchen.md: NBDI vs SPiRL vs flat SAC on the ordered
 # kitchen task nbdi/KitchenMKBL-v0 (microwave -> kettle -> bottom burner -> light switch).
 #   nbdi pipeline configs/kitchen_results.yaml      (resumable: rerun the same command after a stop)
 # Data: 600 scripted-expert episodes of 3-4 subtasks in varied orders, never the downstream order,

@@ -1,10 +1,10 @@
-# The paper's baselines and ablations on the unseen 40x40 maze (docs/results/baselines.md): every
+# The paper's baselines and ablations on the unseen 40x40 maze (docs/results/baselines/baselines.md): every
 # method of the registry (nbdi/methods.py) that runs here, 3 seeds, on the data, novelty module and
 # training budgets of configs/maze_results.yaml.
 #   nbdi pipeline configs/maze_baselines.yaml --dry-run   # the stages, shared ones once
 #   nbdi pipeline configs/maze_baselines.yaml             # resumable: rerun the same command after a stop
 # Budget: the main comparisons (flat baselines, terminating criteria, relative novelty,
-# cumulative sum, SPiRL) at 300k env steps, as the 300k sections of docs/results/maze.md;
+# cumulative sum, SPiRL) at 300k env steps, as the 300k sections of docs/results/maze/maze.md;
 # NoTermDistr and the threshold and fixed-length sweeps at 100k. Measured on this 2-core machine,
 # two agents side by side: per 100k env steps ~23 min for a flat agent (one image-SAC update per
 # lock-step of the 8 environments), ~18 min for SPiRL, ~7 min for NBDI (fewer, longer skills:

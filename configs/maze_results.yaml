@@ -1,4 +1,4 @@
-# The maze experiment of docs/results/maze.md: NBDI vs SPiRL vs flat SAC on the unseen 40x40 maze.
+# The maze experiment of docs/results/maze/maze.md: NBDI vs SPiRL vs flat SAC on the unseen 40x40 maze.
 #   nbdi pipeline configs/maze_results.yaml        (about 70 minutes on 2 cores)
 # A small budget that fits a 2-core CPU: 200 demonstration episodes (SPiRL used many more),
 # 100k env steps per agent (the paper trains for millions), 3 seeds.

@@ -150,7 +150,7 @@ def _summary_text(found: dict, env: str) -> str:
               "agents, which move skill by skill along the corridors, reach it in a share of their training",
               "episodes and evaluations. One seed at 20k steps does not tell NBDI from SPiRL, and NBDI's",
               "termination head is still young (its executed skills end before H far less often than its",
-              "training skills do): telling them apart takes the budget of docs/results/maze.md",
+              "training skills do): telling them apart takes the budget of docs/results/maze/maze.md",
               "(commands there)."]
     return "\n".join(lines)
 

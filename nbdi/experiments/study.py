@@ -109,14 +109,15 @@ class StudyContext:
         return target
 
     def publish_report(self, report: Path, stem: str, curves_prefix: str = "") -> None:
-        """An `nbdi report` folder under docs/results/: ``STEM_results.md``, ``STEM_skill_lengths.md``,
-        ``STEM_results.json`` (those it has) and its curves (``PREFIXcurves_*.png``)."""
-        self.publish(report / "results.md", f"results/{stem}_results.md")
+        """An `nbdi report` folder into the docs: ``STEM_results.md``, ``STEM_skill_lengths.md``,
+        ``STEM_results.json`` (those it has) and its curves (``PREFIXcurves_*.png`` beside them);
+        ``stem`` is docs-relative, e.g. ``results/maze/maze``."""
+        self.publish(report / "results.md", f"{stem}_results.md")
         for name, dest in (("skill_lengths.md", "skill_lengths.md"), ("results.json", "results.json")):
             if (report / name).exists():
-                self.publish(report / name, f"results/{stem}_{dest}")
+                self.publish(report / name, f"{stem}_{dest}")
         for curve in sorted(Path(report).glob("curves_*.png")):
-            self.publish(curve, f"results/{curves_prefix}{curve.name}")
+            self.publish(curve, str(Path(stem).parent / f"{curves_prefix}{curve.name}"))
 
     def write_page(self, dest: str, text: str) -> Path:
         """Write a page (or record) ``DOCS/dest`` atomically."""

@@ -66,7 +66,7 @@ class SACConfig:
     # bc-sac / iql-sac: the offline prior's std floor in the KL (PolicyPrior; 0: none). At 0.1, a
     # mean 0.1 away from the prior's (before the tanh) costs 0.5 nats per dimension: the kitchen's
     # delta of 5 lets the policy move about that far in each of its 9 dimensions. Without it the KL
-    # to a policy fit to scripted demonstrations reached 1e5-1e6 nats (docs/results/baselines.md)
+    # to a policy fit to scripted demonstrations reached 1e5-1e6 nats (docs/results/baselines/baselines.md)
     prior_min_std: float = 0.1
     # bc-sac / iql-sac: D is clipped at this many nats in the critic's targets, the actor's loss and
     # omega's (SPiRL's flat-prior agent clips its divergence at 100 too); null: no clip

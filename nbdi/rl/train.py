@@ -84,7 +84,7 @@ class RLConfig:
     sample_termination: bool = False  # Bernoulli termination instead of p > 0.5
     # the termination head is ignored until a skill has run this many steps. 1 (the SPEC): a skill
     # may end after one step, and NBDI's head fires again and again on states near decision points,
-    # chaining one-step decisions each discounted by gamma ** 1 ~ 0.999 (docs/results/kitchen.md)
+    # chaining one-step decisions each discounted by gamma ** 1 ~ 0.999 (docs/results/kitchen/kitchen.md)
     min_skill_length: int = 1
     log_interval: int = 10_000
     eval_interval: int = 50_000

@@ -5,7 +5,7 @@ demonstrations its actions come out a few per cent short of the recorded ones, p
 (the least-squares slope of decoded on recorded, with the posterior mean as z). Under a
 position servo whose target is re-based on the observed joints every step (FrankaKitchen), a
 move a few per cent short every step integrates into a sag of centimetres over a skill, and the
-arm misses the handles (docs/results/kitchen.md). The calibration stores one gain per action
+arm misses the handles (docs/results/kitchen/kitchen.md). The calibration stores one gain per action
 dimension, ``gain = 1 / slope``, fitted on the fit's held-out segments, in ``RUN/calibration.json``;
 :meth:`nbdi.skills.train.LoadedSkills.load` folds it into the decoder's last layer, so that every
 consumer (the probe, `nbdi rl`, both skill executors) runs the calibrated decoder with no code of

@@ -1,4 +1,4 @@
-"""The maze experiment of docs/results/maze.md: NBDI vs SPiRL vs flat SAC on the unseen 40x40 and
+"""The maze experiment of docs/results/maze/maze.md: NBDI vs SPiRL vs flat SAC on the unseen 40x40 and
 30x30 mazes (configs/maze_results.yaml: 200 demonstration episodes, 100k env steps, 3 seeds), the
 SPiRL and NBDI agents continued to 300k, two more seeds at 300k on the 40x40 maze, and the
 equal-update-budget check on the 30x30 maze.
@@ -25,8 +25,8 @@ def results(ctx: StudyContext) -> None:
     rl = ctx.run_path(RESULTS, "rl")
     ctx.nbdi("behaviour", rl / "spirl_maze40_v0_s0", rl / "nbdi_maze40_v0_s0", "--episodes", 100,
              "--out", ctx.run_path(RESULTS, "behaviour"), threads=None)
-    ctx.publish_report(ctx.run_path(RESULTS, "report"), "maze")
-    ctx.publish(ctx.run_path(RESULTS, "behaviour", "behaviour.png"), "results/maze40_behaviour.png")
+    ctx.publish_report(ctx.run_path(RESULTS, "report"), "results/maze/maze")
+    ctx.publish(ctx.run_path(RESULTS, "behaviour", "behaviour.png"), "results/maze/maze40_behaviour.png")
 
 
 def _continue_runs(ctx: StudyContext, maze: int, name: str, seeds: tuple[int, ...], steps: int = 300_000,
@@ -58,7 +58,7 @@ def longer(ctx: StudyContext, maze: int = 40, name: str = "maze_longer") -> None
     runs = sorted((out / "rl").glob(f"*_maze{maze}_v0_s[012]"))
     ctx.nbdi("report", *runs, "--out", out / "report", threads=None)
     ctx.nbdi("behaviour", *runs, "--episodes", 40, "--envs", 8, "--out", out / "behaviour_sampled", threads=None)
-    ctx.publish_report(out / "report", name, curves_prefix="longer_")
+    ctx.publish_report(out / "report", f"results/maze/{name}", curves_prefix="longer_")
 
 
 def longer30(ctx: StudyContext) -> None:
@@ -70,7 +70,7 @@ def more_seeds(ctx: StudyContext) -> None:
     runs = sorted((out / "rl").glob("*_maze40_v0_s*"))
     ctx.nbdi("report", *runs, "--out", out / "report5", threads=None)
     ctx.nbdi("behaviour", *runs, "--episodes", 40, "--envs", 8, "--out", out / "behaviour_sampled5", threads=None)
-    ctx.publish_report(out / "report5", "maze_5seeds", curves_prefix="5seeds_")
+    ctx.publish_report(out / "report5", "maze/maze_5seeds", curves_prefix="5seeds_")
 
 
 def equal_updates(ctx: StudyContext) -> dict:
@@ -88,9 +88,10 @@ def equal_updates(ctx: StudyContext) -> dict:
 STUDY = Study(
     name="maze", question="does NBDI beat SPiRL and flat SAC on the unseen 40x40 and 30x30 mazes?",
     budget="about 6 hours on 2 cores",
-    parts=(Part("results", "docs/results/maze_results.md, its curves and behaviour picture (100k, 3 seeds)", results),
-           Part("longer", "docs/results/maze_longer_*: SPiRL and NBDI to 300k on the 40x40 maze", longer),
-           Part("longer30", "docs/results/maze30_longer_*: the same on the 30x30 maze", longer30),
-           Part("more-seeds", "docs/results/maze_5seeds_*: seeds 3 and 4 at 300k (5 seeds)", more_seeds),
+    parts=(Part("results", "docs/results/maze/maze_results.md, its curves and behaviour picture (100k, 3 seeds)",
+                results),
+           Part("longer", "docs/results/maze/maze_longer_*: SPiRL and NBDI to 300k on the 40x40 maze", longer),
+           Part("longer30", "docs/results/maze/maze30_longer_*: the same on the 30x30 maze", longer30),
+           Part("more-seeds", "docs/results/maze/maze_5seeds_*: seeds 3 and 4 at 300k (5 seeds)", more_seeds),
            Part("equal-updates", "NBDI with SPiRL's update budget on the 30x30 maze (printed report)",
                 equal_updates)))

@@ -1,4 +1,4 @@
-"""The block-stacking experiment of docs/results/stacking.md: 1,000 expert episodes with action
+"""The block-stacking experiment of docs/results/stacking/stacking.md: 1,000 expert episodes with action
 noise 0.3 (configs/stacking_results.yaml), NBDI vs SPiRL vs flat SAC on nbdi/StackingSparse-v0 at
 100k env steps per agent, 3 seeds; each prior alone in closed loop (sampled and mean z, 64
 episodes) and the decision-point picture. About 7 hours on 2 cores; every stage resumes."""
@@ -17,7 +17,7 @@ ENV = "nbdi/StackingSparse-v0"
 
 def results(ctx: StudyContext) -> None:
     ctx.pipeline("stacking_results.yaml")
-    ctx.publish_report(ctx.run_path(OUT, "report"), "stacking")
+    ctx.publish_report(ctx.run_path(OUT, "report"), "results/stacking/stacking")
 
 
 def probes(ctx: StudyContext) -> dict:
@@ -50,7 +50,8 @@ def closed_loop(ctx: StudyContext) -> None:
 STUDY = Study(
     name="stacking", question="does NBDI beat SPiRL and flat SAC at stacking blocks from noisy expert data?",
     budget="about 7 hours on 2 cores",
-    parts=(Part("results", "docs/results/stacking_results.md, skill lengths and curves (100k, 3 seeds)", results),
+    parts=(Part("results", "docs/results/stacking/stacking_results.md, skill lengths and curves (100k, 3 seeds)",
+                results),
            Part("probes", "each prior alone in closed loop (64 episodes, sampled and mean z)", probes),
            Part("decisions", "docs/figures/stacking_decisions_noise.png: where the labels put decision points",
                 decisions),

@@ -1,6 +1,6 @@
 """NBDI (and SPiRL, the control) on the 40x40 maze, the RL code against the skill model
-(docs/results/maze_skill_draws.md):
-``nbdi study baselines --only nbdi-draws`` (:func:`run`). docs/results/maze.md's NBDI (code
+(docs/results/maze/maze_skill_draws.md):
+``nbdi study baselines --only nbdi-draws`` (:func:`run`). docs/results/maze/maze.md's NBDI (code
 3323ef1, its own skill model) reached the goal in 3 of 5 seeds; the baselines grid's NBDI (a skill
 model fit on this machine from the same demonstrations) in none. Into OUT (runs/maze_nbdi_draws):
 
@@ -37,7 +37,7 @@ from ....checkpoints import load_checkpoint
 from ....runs import metric_float, read_metrics
 from ...study import REPO, StudyContext, printed
 
-OLD_CODE = "3323ef1"  # the rl code of docs/results/maze.md's NBDI runs
+OLD_CODE = "3323ef1"  # the rl code of docs/results/maze/maze.md's NBDI runs
 RL = {"steps": 300000, "envs": 8, "learning_starts": 5000, "log_interval": 5000, "eval_interval": 20000,
       "eval_episodes": 8, "checkpoint_interval": 20000, "threads": 1}
 

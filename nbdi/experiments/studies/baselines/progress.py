@@ -1,7 +1,7 @@
 """How far toward the goal each method's agents get on the unseen maze, where the success rates are
 mostly zeros: sampled episodes of each finished rl run's final policy, and of each method's
 starting policy (the zero-shot runs of :mod:`.zero_shot`), read by `nbdi behaviour`'s sampler
-(``nbdi study baselines --only maze-readings`` writes docs/results/baselines_maze40_progress.md).
+(``nbdi study baselines --only maze-readings`` writes docs/results/baselines/baselines_maze40_progress.md).
 
 Progress of an episode: the share of the start's path distance to the goal (in maze cells) that
 its closest cell covered, 1 at the goal. Final policies: EPISODES episodes (default 32) per seed,

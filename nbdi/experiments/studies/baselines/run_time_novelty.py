@@ -1,6 +1,6 @@
 """How often the ICM scores a transition at or above the decision-point threshold at run time on the
 unseen maze: the rule NBDI-NoTermDistr ends its skills with (and SAC+Novelty's bonus is in units of).
-(``nbdi study baselines --only maze-readings`` writes docs/results/baselines_maze40_run_time_novelty.md.)
+(``nbdi study baselines --only maze-readings`` writes docs/results/baselines/baselines_maze40_run_time_novelty.md.)
 
 Rows: the demonstrations the threshold was set on (their label stage's share), the scripted expert
 that collected them, run on ENV (default nbdi/Maze40-v0) for EPISODES episodes (default 8), uniform

@@ -3,7 +3,7 @@ the arm joints and the fingers, the held-out action MSE before and after, and th
 closed loop on nbdi/KitchenMKBL-v0 with the raw and the calibrated decoder (64 episodes each,
 95 % bootstrap intervals).
 
-  python -m nbdi.experiments.studies.kitchen.calibration runs/calib > docs/results/kitchen_calibration.md
+  python -m nbdi.experiments.studies.kitchen.calibration runs/calib > docs/results/kitchen/kitchen_calibration.md
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
-"""Per-run diagnostics of the kitchen experiment's agents, for docs/results/kitchen.md: what each
+"""Per-run diagnostics of the kitchen experiment's agents, for docs/results/kitchen/kitchen.md: what each
 agent did besides its final evaluation (the best and last evaluations, gradient updates, the KL to
 the prior against delta, executed skill lengths, and the training return at the end).
 
-  python -m nbdi.experiments.studies.kitchen.diagnostics runs/kitchen_results/rl > docs/results/kitchen_diagnostics.md
+  python -m nbdi.experiments.studies.kitchen.diagnostics runs/kitchen_results/rl \
+      > docs/results/kitchen/kitchen_diagnostics.md
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Groups of kitchen agents side by side (docs/results/kitchen.md, "chains of one-step skills"):
+"""Groups of kitchen agents side by side (docs/results/kitchen/kitchen.md, "chains of one-step skills"):
 per group of seeds, the evaluations (sampled and mean choice, the second half's mean and the final
 one), the critic (its largest mean Q over the run and its last loss), gradient updates and the
 share of executed skills of 1-5 steps. Mean +- standard deviation over the group's runs, or with

@@ -1,7 +1,7 @@
 """The kitchen experiment's skill priors alone in closed loop (before any RL), from the probes that
-nbdi study kitchen --only results runs: a markdown table for docs/results/kitchen.md.
+nbdi study kitchen --only results runs: a markdown table for docs/results/kitchen/kitchen.md.
 
-  python -m nbdi.experiments.studies.kitchen.probes runs/kitchen_results > docs/results/kitchen_probes.md
+  python -m nbdi.experiments.studies.kitchen.probes runs/kitchen_results > docs/results/kitchen/kitchen_probes.md
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The kitchen experiment of docs/results/kitchen.md: 600 expert episodes, NBDI vs SPiRL vs flat SAC
+"""The kitchen experiment of docs/results/kitchen/kitchen.md: 600 expert episodes, NBDI vs SPiRL vs flat SAC
 on nbdi/KitchenMKBL-v0 (configs/kitchen_results.yaml: 200k env steps per skill agent, 150k flat,
 3 seeds), the priors' closed-loop probes and the kitchen pictures; the same at 500k
 (configs/kitchen_500k.yaml); the decoders' action-gain calibration; NBDI's and NoTermDistr's
@@ -36,12 +36,12 @@ def results(ctx: StudyContext) -> None:
             if not (probe / "probe.json").exists():
                 ctx.nbdi("skills", "probe", "--skills", out / f"skills_{method}", "--env", ENV, "--episodes", 64,
                          "--z", z, "--out", probe)
-    ctx.write_page("results/kitchen_probes.md", printed(probes.main, [str(out)]))
-    ctx.write_page("results/kitchen_diagnostics.md", printed(diagnostics.main, [str(out / "rl")]))
+    ctx.write_page("results/kitchen/kitchen_probes.md", printed(probes.main, [str(out)]))
+    ctx.write_page("results/kitchen/kitchen_diagnostics.md", printed(diagnostics.main, [str(out / "rl")]))
     ctx.nbdi("kitchen", "timeline", "--data", out / "data.h5", "--labels", out / "novelty" / "labels.h5",
              "--out", ctx.doc_path("figures", "kitchen_timeline.png"), "--episodes", 4, threads=None)
     ctx.nbdi("kitchen", "filmstrip", "--out", ctx.doc_path("figures", "kitchen_filmstrip.png"), threads=None)
-    ctx.publish_report(out / "report", "kitchen")
+    ctx.publish_report(out / "report", "kitchen/kitchen")
 
 
 def results_500k(ctx: StudyContext) -> None:
@@ -49,8 +49,8 @@ def results_500k(ctx: StudyContext) -> None:
     folders with their replay buffers are copied into runs/kitchen_500k/rl first (they resume)."""
     ctx.pipeline("kitchen_500k.yaml")
     out = ctx.run_path("kitchen_500k")
-    ctx.write_page("results/kitchen_500k_diagnostics.md", printed(diagnostics.main, [str(out / "rl")]))
-    ctx.publish_report(out / "report", "kitchen_500k", curves_prefix="500k_")
+    ctx.write_page("results/kitchen/kitchen_500k_diagnostics.md", printed(diagnostics.main, [str(out / "rl")]))
+    ctx.publish_report(out / "report", "kitchen/kitchen_500k", curves_prefix="500k_")
 
 
 CALIBRATED = {"spirl10": (RESULTS, "skills_spirl"), "nbdi10": (RESULTS, "skills_nbdi"),
@@ -81,7 +81,7 @@ def calibration_part(ctx: StudyContext) -> None:
             text = out / f"{reading}_{name}.txt"
             if not text.exists() or not text.stat().st_size:
                 write_text_atomic(text, printed(module.main, [str(out / name), "--episodes", "16"]))
-    ctx.write_page("results/kitchen_calibration.md", printed(calibration.main, [str(out)]))
+    ctx.write_page("results/kitchen/kitchen_calibration.md", printed(calibration.main, [str(out)]))
 
 
 def _agents(ctx: StudyContext, out: Path, agents: list[tuple[str, int, list[str]]], extra: list[str]) -> None:
@@ -107,7 +107,7 @@ def minlen_part(ctx: StudyContext) -> None:
                                  f"SPiRL={root}/rl/spirl_*"])
     page += printed(critic_probe.main, [str(out / "nbdi_m5_s0"), str(root / "skills_nbdi"),
                                         str(out / "nbdi_m5_s0" / "checkpoints" / "replay_200000.npz")])
-    ctx.write_page("results/kitchen_minlen.md", page)
+    ctx.write_page("results/kitchen/kitchen_minlen.md", page)
 
 
 def minlen_500k(ctx: StudyContext) -> None:
@@ -122,13 +122,13 @@ def minlen_500k(ctx: StudyContext) -> None:
                           "--set", "checkpoint_interval=50000"], run / "resume500k.log"))
     ctx.nbdi_each(commands, parallel=3)
     k500 = ctx.run_path("kitchen_500k", "rl")
-    ctx.write_page("results/kitchen_minlen_500k.md", printed(minlen.main, [
+    ctx.write_page("results/kitchen/kitchen_minlen_500k.md", printed(minlen.main, [
         f"NBDI={k500}/nbdi_*", f"NBDI, min_skill_length 5={out}/nbdi_m5_s*", f"SPiRL={k500}/spirl_*"]))
     runs = sorted(k500.glob("*")) + sorted(out.glob("nbdi_m5_s[0-9]"))
     write_report(runs, out / "report", {str(r): "NBDI, min_skill_length 5" for r in runs if "nbdi_m5" in r.name})
-    ctx.publish(out / "report" / "results.md", "results/kitchen_minlen_500k_results.md")
+    ctx.publish(out / "report" / "results.md", "kitchen/kitchen_minlen_500k_results.md")
     for curve in sorted((out / "report").glob("curves_*.png")):
-        ctx.publish(curve, f"results/500k_m5_{curve.name}")
+        ctx.publish(curve, f"results/kitchen/500k_m5_{curve.name}")
 
 
 def notermdistr_minlen(ctx: StudyContext) -> None:
@@ -145,7 +145,7 @@ def notermdistr_minlen(ctx: StudyContext) -> None:
             "nbdi/KitchenMKBL-v0 (runs/kitchen_results' skill models and configs plus `min_skill_length=5`),\n"
             "mean +- 95 % CI over the seeds, return = subtasks solved of 4. Readings:\n"
             "[baselines_kitchen_reading.md](baselines_kitchen_reading.md), \"The kitchen's NoTermDistr\".\n\n")
-    ctx.write_page("results/kitchen_notermdistr_minlen.md", head + printed(minlen.main, [
+    ctx.write_page("results/kitchen/kitchen_notermdistr_minlen.md", head + printed(minlen.main, [
         "--ci", f"NoTermDistr={root}/rl/nbdi-notermdistr_*",
         f"NoTermDistr, min_skill_length 5={out}/nbdi-notermdistr_m5_s*",
         f"NBDI={root}/rl/nbdi_kitchenmkbl_v0_s*", f"NBDI, min_skill_length 5={out}/nbdi_m5_s*",
@@ -164,12 +164,14 @@ STUDY = Study(
     name="kitchen",
     question="does NBDI beat SPiRL and flat SAC on the kitchen's four subtasks, and what limits both?",
     budget="about 12 hours on 2 cores (in parts)",
-    parts=(Part("results", "docs/results/kitchen_results.md, probes, diagnostics, pictures (200k, 3 seeds)", results),
-           Part("500k", "docs/results/kitchen_500k_*: the skill agents at 500k env steps", results_500k),
-           Part("calibration", "docs/results/kitchen_calibration.md: the decoders' action gain", calibration_part),
-           Part("minlen", "docs/results/kitchen_minlen.md: NBDI's head held back 5 steps, and the critic probe",
+    parts=(Part("results", "docs/results/kitchen/kitchen_results.md, probes, diagnostics, pictures (200k, 3 seeds)",
+                results),
+           Part("500k", "docs/results/kitchen/kitchen_500k_*: the skill agents at 500k env steps", results_500k),
+           Part("calibration", "docs/results/kitchen/kitchen_calibration.md: the decoders' action gain",
+                calibration_part),
+           Part("minlen", "docs/results/kitchen/kitchen_minlen.md: NBDI's head held back 5 steps, and the critic probe",
                 minlen_part),
-           Part("minlen-500k", "docs/results/kitchen_minlen_500k*: the same to 500k", minlen_500k),
-           Part("notermdistr-minlen", "docs/results/kitchen_notermdistr_minlen.md: NoTermDistr's rule held back",
+           Part("minlen-500k", "docs/results/kitchen/kitchen_minlen_500k*: the same to 500k", minlen_500k),
+           Part("notermdistr-minlen", "docs/results/kitchen/kitchen_notermdistr_minlen.md: NoTermDistr's rule held back",
                 notermdistr_minlen),
            Part("ladder", "the equivalence ladder of docs/skills.md (runs/kitchen_ladder/ladder.md)", ladder_part)))
