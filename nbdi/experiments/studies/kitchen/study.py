@@ -172,6 +172,7 @@ STUDY = Study(
            Part("minlen", "docs/results/kitchen/kitchen_minlen.md: NBDI's head held back 5 steps, and the critic probe",
                 minlen_part),
            Part("minlen-500k", "docs/results/kitchen/kitchen_minlen_500k*: the same to 500k", minlen_500k),
-           Part("notermdistr-minlen", "docs/results/kitchen/kitchen_notermdistr_minlen.md: NoTermDistr's rule held back",
+           Part("notermdistr-minlen", "docs/results/kitchen/kitchen_notermdistr_minlen.md: NoTermDistr's rule held "
+                "back",
                 notermdistr_minlen),
            Part("ladder", "the equivalence ladder of docs/skills.md (runs/kitchen_ladder/ladder.md)", ladder_part)))
