@@ -14,9 +14,11 @@ from nbdi.novelty.io import write_labels
 from nbdi.novelty.labels import segment, segment_episode, summarise
 from nbdi.precision import bf16_lstm_runs
 from nbdi.runs import read_metrics
-from nbdi.skills.data import cumsum_segments, fixed_segments, nbdi_segments
+from nbdi.skills.data import SkillData, cumsum_segments, fixed_segments, nbdi_segments
 from nbdi.skills.model import SkillModel, SkillModelConfig
 from nbdi.skills.train import LoadedSkills, SkillFitConfig, fit_skills, split_segments
+
+from conftest import make_episodes
 
 DIRS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
 
@@ -784,3 +786,24 @@ def test_views_made_in_the_batch_equal_the_uint8_path():
         assert torch.equal(x[k], y[k]), k
     for n in gx:
         assert torch.equal(gx[n], gy[n]), n
+
+
+def test_a_demonstrations_posterior_skill_is_the_fits_posterior(tmp_path):
+    """LoadedSkills.posterior_skill on one segment (the replays' encoder) gives the posterior mean
+    the fit's loss computes for that segment, and the held-out episodes are those it did not train on."""
+    ds = TrajectoryDataset.from_episodes(make_episodes(6, obs_dim=3, act_dim=2, min_len=8, max_len=12))
+    cfg = SkillFitConfig(data=str(save_dataset(ds, tmp_path / "d.h5")), mode="spirl", max_skill_length=5, epochs=1,
+                         steps_per_epoch=3, batch_size=8, val_segments=8, val_fraction=0.34)
+    fit_skills(cfg, tmp_path / "sk", progress=False)
+    sk = LoadedSkills.load(tmp_path / "sk")
+    held = sk.held_out_episodes(ds.num_episodes)
+    assert held and set(held).isdisjoint(sk.meta["train_episodes"])
+    assert sorted(held + sk.meta["train_episodes"]) == list(range(ds.num_episodes))
+    data = SkillData(load_dataset(cfg.data), normaliser=sk.normaliser, use_images=False)
+    first = int(ds.starts[held[0]])
+    batch = data.batch(np.array([first]), np.array([5]), np.array([False]), 5)
+    expected = sk.model.losses(batch, sample=False)["mu_q"][0].numpy()
+    rows = slice(first, first + 5)
+    states = np.asarray(load_dataset(cfg.data)["observations"][rows], np.float32)
+    actions = np.asarray(load_dataset(cfg.data)["actions"][rows], np.float32)
+    np.testing.assert_allclose(sk.posterior_skill(states, actions), expected, rtol=1e-5, atol=1e-6)

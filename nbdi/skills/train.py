@@ -186,6 +186,23 @@ class LoadedSkills:
         mu, ls = self.model.prior_dist(s, img)
         return mu.numpy(), ls.numpy()
 
+    def held_out_episodes(self, num_episodes: int) -> list[int]:
+        """The episodes of its dataset (``num_episodes`` of them) that the model did not train on."""
+        return sorted(set(range(num_episodes)) - set(self.meta["train_episodes"]))
+
+    @torch.no_grad()
+    def posterior_skill(self, states: np.ndarray, actions: np.ndarray, image: Optional[np.ndarray] = None
+                        ) -> np.ndarray:
+        """The posterior's mean skill ``(nz,)`` for one segment of a demonstration: its raw states
+        ``(k, d)``, actions ``(k, a)`` and, for a model that reads views, its stacked views
+        ``(k, H, W, C)``; no decision point inside (beta all 0: a segment that H or the data cut)."""
+        s, img = self._obs(states, image)
+        feats = self.model.dec_obs(s, img)[None]
+        beta = torch.zeros(1, len(actions)) if self.model.termination else None
+        mu, _ = self.model.posterior(feats, torch.as_tensor(np.asarray(actions, np.float32))[None], beta,
+                                     torch.tensor([len(actions)]))
+        return mu[0].numpy()
+
     @torch.no_grad()
     def act(self, z: np.ndarray, state: np.ndarray, image: Optional[np.ndarray] = None
             ) -> tuple[np.ndarray, np.ndarray]:

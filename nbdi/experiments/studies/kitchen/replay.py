@@ -34,21 +34,19 @@ def load_held_out(description: str, data: str, argv: Optional[list[str]] = None
     sk = LoadedSkills.load(args.skills)
     sk.model.eval()
     ds = load_dataset(sk.meta["data"])
-    held_out = sorted(set(range(ds.num_episodes)) - set(sk.meta["train_episodes"]))[: args.episodes]
+    held_out = sk.held_out_episodes(ds.num_episodes)[: args.episodes]
     return args.skills, sk, ds, held_out
 
 
 def encode(sk: Any, states: np.ndarray, views: Optional[np.ndarray], actions: np.ndarray
            ) -> tuple[torch.Tensor, torch.Tensor, Optional[torch.Tensor]]:
-    """The posterior's mean skill ``(1, nz)`` for one segment of a demonstration (beta all 0: a
-    segment cut by H, not at a decision point), with the normalised states and the views as
-    tensors for decoding the same segment."""
+    """The posterior's mean skill ``(1, nz)`` for one segment of a demonstration
+    (:meth:`nbdi.skills.train.LoadedSkills.posterior_skill`), with the normalised states and the
+    views as tensors for decoding the same segment."""
+    z = torch.from_numpy(sk.posterior_skill(states, actions, views))[None]
     s = torch.from_numpy(sk.normaliser(states.astype(np.float32)))
     v = torch.from_numpy(views) if views is not None else None
-    feats = sk.model.dec_obs(s, v)[None]
-    beta = torch.zeros(1, len(actions)) if sk.model.termination else None
-    mu, _ = sk.model.posterior(feats, torch.from_numpy(actions)[None], beta, torch.tensor([len(actions)]))
-    return mu, s, v
+    return z, s, v
 
 
 def kitchen_live_state(sk: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:
