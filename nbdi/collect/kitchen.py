@@ -42,6 +42,11 @@ import numpy as np
 
 from ..config import require, require_ranges
 
+# Local imports: the environment, its expert and the writer are imported inside the functions that
+# collect. The pipeline and the command line read this module's KitchenCollectConfig (its defaults and
+# checks) to plan and validate a collect stage, and must not pay for importing the kitchen (MuJoCo,
+# gymnasium-robotics) to do so.
+
 if TYPE_CHECKING:
     from ..envs.kitchen import KitchenTaskEnv
     from .kitchen_expert import Style

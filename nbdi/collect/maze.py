@@ -25,6 +25,11 @@ import numpy as np
 
 from ..config import require, require_ranges
 
+# Local imports: the environment, its expert and the writer are imported inside the functions that
+# collect. The pipeline and the command line read this module's MazeCollectConfig (its defaults and
+# checks) to plan and validate a collect stage, and must not pay for importing PointMaze (MuJoCo,
+# Gymnasium) to do so.
+
 
 @dataclass
 class MazeCollectConfig:

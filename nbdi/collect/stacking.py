@@ -23,6 +23,11 @@ import numpy as np
 
 from ..config import require, require_ranges
 
+# Local imports: the environment, its expert and the writer are imported inside the functions that
+# collect. The pipeline and the command line read this module's StackingCollectConfig (its defaults
+# and checks) to plan and validate a collect stage, and must not pay for importing the stacking env
+# (MuJoCo) to do so.
+
 if TYPE_CHECKING:
     from ..envs.stacking import StackingEnv
     from .stacking_expert import Style
