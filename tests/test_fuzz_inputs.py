@@ -252,7 +252,11 @@ def test_every_reading_command_exits_0_or_2_with_one_line(case, tmp_path_factory
     folder = tmp_path_factory.mktemp("case")
     src = write(case, folder)
     before = destination.read_bytes()
+    plan = folder / "pipeline.yaml"  # a pipeline given the dataset: checked before it plans a stage
+    plan.write_text(json.dumps({"out": str(folder / "p"), "data": str(src), "methods": ["spirl"],
+                                "envs": ["nbdi/Maze20-v0"], "seeds": [0]}))
     commands = {"inspect": ["data", "inspect", src, "--json"],
+                "pipeline": ["pipeline", plan, "--dry-run"],
                 "convert": ["data", "convert", src, destination, "--force"],
                 "sample": ["data", "sample", src, "--out", folder / "sample", "--batch-size", "4", "--length", "2",
                            "--batches", "2", "--overwrite"]}
@@ -262,7 +266,7 @@ def test_every_reading_command_exits_0_or_2_with_one_line(case, tmp_path_factory
         if rc == 2:
             assert len(err) == 1 and err[0].startswith("nbdi: error: ") and "Traceback" not in err[0], (name, err)
             assert destination.read_bytes() == before, (name, case)
-        if name in ("inspect", "convert"):  # pure reading: the rules decide
+        if name in ("inspect", "convert", "pipeline"):  # pure reading: the rules decide
             assert (rc == 0) == case.valid, (name, case.problems, rc, err)
         if name == "convert" and rc == 0:
             destination.write_bytes(before)  # the next case's destination is the good file again

@@ -51,3 +51,23 @@ def test_pipeline_runs_part_of_its_plan(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["nbdi: error: --only rl_nbdi_*: no stage of this plan matches; its stages: "
                    "rl_sac_mazerandom_v0_s0"]
+
+
+def test_a_pipelines_dataset_is_validated_before_any_stage_starts(tmp_path, capsys):
+    import h5py
+    import numpy as np
+
+    bad = tmp_path / "bad.h5"
+    with h5py.File(bad, "w") as f:  # a native file whose observations have no width
+        f.attrs["nbdi_format"], f.attrs["nbdi_format_version"], f.attrs["attrs_json"] = "trajectories", 1, "{}"
+        f.create_group("steps").update(observations=np.zeros((6, 0), np.float32), actions=np.zeros((6, 1), np.float32))
+        eps = f.create_group("episodes")
+        eps["starts"], eps["lengths"] = np.array([0, 3]), np.array([3, 3])
+        eps.create_dataset("metadata", data=np.array(["{}", "{}"], dtype=object), dtype=h5py.string_dtype())
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump({"out": str(tmp_path / "run"), "data": str(bad), "methods": ["spirl"],
+                                    "envs": ["nbdi/Maze20-v0"], "seeds": [0]}))
+    assert main(["pipeline", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.h5: key 'observations'" in err[0] and "zero-sized dimension" in err[0]
+    assert not (tmp_path / "run" / "logs").exists()  # no stage started

@@ -34,6 +34,7 @@ from typing import Any, Callable
 import yaml
 
 from ..config import to_dict
+from ..data import load_dataset, validate
 from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
 from ..methods import METHODS, Method, get_method
@@ -173,6 +174,17 @@ def _skills_config(cfg: PipelineConfig, sp: Method) -> dict:
     return _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra)
 
 
+def check_data(path: str) -> None:
+    """The dataset a pipeline is given, validated before any stage starts (shapes, dtypes, values,
+    episodes: :func:`nbdi.data.validate`): a malformed file is one error naming it, not a failed
+    stage's log."""
+    ds = load_dataset(path)
+    try:
+        validate(ds)
+    finally:
+        ds.close()
+
+
 def plan(cfg: PipelineConfig) -> list[Stage]:
     out = Path(cfg.out)
     stages: list[Stage] = []
@@ -195,6 +207,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
         data = Path(cfg.data)
         if not data.exists() and not str(data).startswith("minari:"):
             raise ValueError(f"pipeline: data {data} not found")
+        check_data(cfg.data)
         data_dep: list[str] = []
     else:
         data = out / "data.h5"
