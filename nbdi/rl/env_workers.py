@@ -47,7 +47,8 @@ def _serve(conn, make_bytes: bytes, indices: list[int]) -> None:
                     env.close()
                 conn.send(None)
                 return
-    except (EOFError, KeyboardInterrupt):  # the learner went away or was interrupted
+    except (EOFError, ConnectionError, KeyboardInterrupt):  # the learner went away (its end of the pipe
+        # closed or reset as it exited) or was interrupted
         return
 
 
