@@ -31,7 +31,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional
 
+from ..config import load_config
 from ..io import atomic_path, write_json_atomic
+from . import pipeline as pipelines
 
 REPO = Path(__file__).resolve().parents[2]  # the checkout: the studies' pipeline configs are in configs/
 
@@ -80,15 +82,12 @@ class StudyContext:
     def pipeline(self, config: str, *overrides: str, only: tuple[str, ...] = ()) -> dict:
         """Run the pipeline config ``configs/CONFIG`` (``--set`` style ``overrides``, then the study's
         own; ``out`` is placed under ``--runs``); its finished stages are reused. Returns its summary."""
-        from ..config import load_config  # (local: config imports the data layer, needed only here)
-        from .pipeline import PipelineConfig, run_pipeline
-
         overrides = [*overrides, *self.overrides]
-        cfg = load_config(PipelineConfig, self.configs / config, overrides)
+        cfg = load_config(pipelines.PipelineConfig, self.configs / config, overrides)
         if Path(cfg.out).parts[:1] == ("runs",):  # the configs' runs/NAME, under --runs
             cfg.out = str(self.runs / Path(cfg.out).relative_to("runs"))
         self.echo(f"  nbdi pipeline {self.configs / config}{''.join(f' --set {o}' for o in overrides)}")
-        summary = run_pipeline(cfg, echo=lambda m: self.echo(f"    {m}"), only=list(only))
+        summary = pipelines.run_pipeline(cfg, echo=lambda m: self.echo(f"    {m}"), only=list(only))
         if summary.get("failed"):
             raise StudyFailed(f"part {self.part}: pipeline {config}: stages failed: {', '.join(summary['failed'])}")
         return summary
