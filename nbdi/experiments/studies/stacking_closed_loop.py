@@ -35,9 +35,9 @@ def stacked_views(frames: np.ndarray) -> np.ndarray:
 def main(argv: list[str] | None = None) -> None:
     from ...envs.stacking import StackingEnv
     from ...rl.executor import SkillExecutor
-    from .kitchen.replay import encode, load_held_out
+    from .replay import encode, load_held_out
 
-    folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "stacking", argv)
+    folder, sk, ds, held_out, _ = load_held_out(__doc__.split("\n\n")[0], "stacking", argv)
     model, horizon = sk.model, sk.horizon
     decoder = SkillExecutor(model)
     env = StackingEnv(n_blocks=int(ds.episode(held_out[0])["blocks"].shape[1]), max_episode_steps=10_000)

@@ -31,7 +31,8 @@ import torch
 def main(argv: list[str] | None = None) -> None:
     from ....envs.kitchen import KitchenTaskEnv
     from ....rl.executor import SkillExecutor
-    from .replay import encode, kitchen_live_action, kitchen_live_state, load_held_out
+    from ..replay import encode
+    from .replay import kitchen_live_action, kitchen_live_state, load_held_out
 
     folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen", argv)
     model, horizon = sk.model, sk.horizon

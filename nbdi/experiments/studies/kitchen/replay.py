@@ -1,7 +1,6 @@
-"""What the closed-loop replays (:mod:`.closed_loop`, :mod:`.subtask_replay`, the stacking study's
-``stacking_closed_loop``) share: the command line (a skill run folder, how many held-out episodes), the skill model, its
-dataset and the held-out episodes (those the model did not train on), and the posterior's skill
-for a demonstration's segment."""
+"""The kitchen's side of the closed-loop replays (:mod:`.closed_loop`, :mod:`.subtask_replay`; the
+shared part is :mod:`nbdi.experiments.studies.replay`): ``--arm-gain``, and the hooks that turn
+the kitchen's live observation into the model's state and a decoded action into the one to step."""
 
 from __future__ import annotations
 
@@ -9,44 +8,23 @@ import argparse
 from typing import Any, Callable, Optional
 
 import numpy as np
-import torch
+
+from .. import replay
 
 OPTIONS = {"arm_gain": 1.0}  # the command line's options for the kitchen hooks below
 
 
 def load_held_out(description: str, data: str, argv: Optional[list[str]] = None
                   ) -> tuple[str, Any, Any, list[int]]:
-    """Parse ``SKILLS [--episodes N]`` and return ``(folder, skills, dataset, held-out episodes)``:
-    a :class:`nbdi.skills.train.LoadedSkills` (model in eval mode) and its dataset. ``data`` names
-    the data the skills must be fit on, for the help text."""
-    from ....data import load_dataset
-    from ....skills.train import LoadedSkills
-
-    ap = argparse.ArgumentParser(description=description)
-    ap.add_argument("skills", help=f"a skill run folder fit on {data} data")
-    ap.add_argument("--episodes", type=int, default=16, help="held-out episodes to replay (default 16)")
-    if data == "kitchen":
+    """The replays' command line (:func:`nbdi.experiments.studies.replay.load_held_out`) with the
+    kitchen's ``--arm-gain``, which the hooks below read."""
+    def arm_gain(ap: argparse.ArgumentParser) -> None:
         ap.add_argument("--arm-gain", type=float, default=1.0,
                         help="multiply the decoded arm actions by this before stepping (default 1: as decoded)")
-    args = ap.parse_args(argv)
-    OPTIONS["arm_gain"] = getattr(args, "arm_gain", 1.0)
-    torch.set_num_threads(1)
-    sk = LoadedSkills.load(args.skills)
-    sk.model.eval()
-    ds = load_dataset(sk.meta["data"])
-    held_out = sk.held_out_episodes(ds.num_episodes)[: args.episodes]
-    return args.skills, sk, ds, held_out
 
-
-def encode(sk: Any, states: np.ndarray, views: Optional[np.ndarray], actions: np.ndarray
-           ) -> tuple[torch.Tensor, torch.Tensor, Optional[torch.Tensor]]:
-    """The posterior's mean skill ``(1, nz)`` for one segment of a demonstration
-    (:meth:`nbdi.skills.train.LoadedSkills.posterior_skill`), with the normalised states and the
-    views as tensors for decoding the same segment."""
-    z = torch.from_numpy(sk.posterior_skill(states, actions, views))[None]
-    s = torch.from_numpy(sk.normaliser(states.astype(np.float32)))
-    v = torch.from_numpy(views) if views is not None else None
-    return z, s, v
+    folder, sk, ds, held_out, args = replay.load_held_out(description, data, argv, arm_gain)
+    OPTIONS["arm_gain"] = args.arm_gain
+    return folder, sk, ds, held_out
 
 
 def kitchen_live_state(sk: Any, env: Any) -> Callable[[np.ndarray], np.ndarray]:

@@ -31,7 +31,8 @@ import torch
 def main(argv: list[str] | None = None) -> None:
     from ....envs.kitchen import KitchenTaskEnv
     from ....rl.executor import SkillExecutor
-    from .replay import encode, kitchen_live_action, kitchen_live_state, load_held_out
+    from ..replay import encode
+    from .replay import kitchen_live_action, kitchen_live_state, load_held_out
     from .tool_features import HANDLES, TASK_HANDLE, ToolFeatures, kitchen_model
 
     folder, sk, ds, held_out = load_held_out(__doc__.split("\n\n")[0], "kitchen", argv)
