@@ -80,22 +80,23 @@ def write_text_atomic(target: str | os.PathLike, text: str) -> None:
         tmp.write_text(text)
 
 
-def _finite_or_none(obj: Any) -> Any:
+def finite_or_none(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite float (nested in dicts, lists, NumPy scalars) as None: strict JSON."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
-        return {k: _finite_or_none(v) for k, v in obj.items()}
+        return {k: finite_or_none(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_finite_or_none(v) for v in obj]
+        return [finite_or_none(v) for v in obj]
     if hasattr(obj, "item") and getattr(obj, "ndim", None) == 0:  # a NumPy scalar
-        return _finite_or_none(obj.item())
+        return finite_or_none(obj.item())
     return obj
 
 
 def json_line(obj: Any) -> str:
     """``obj`` as one line of strict JSON, the summary a command prints: a missing number (NaN,
     infinity) is ``null``, which every JSON reader accepts (a bare ``NaN`` is not JSON)."""
-    return json.dumps(_finite_or_none(obj), allow_nan=False)
+    return json.dumps(finite_or_none(obj), allow_nan=False)
 
 
 def write_json_atomic(target: str | os.PathLike, obj: Any) -> None:

@@ -39,7 +39,7 @@ from typing import Optional
 import numpy as np
 
 from ....config import from_dict, load_config, to_dict
-from ....io import write_json_atomic
+from ....io import finite_or_none, write_json_atomic
 from ....methods import METHODS
 from ....runs import metric_float
 from ...pipeline import PipelineConfig, label_suffix, skills_name
@@ -108,10 +108,6 @@ def run_figures(run: dict, metric: str) -> dict[str, float]:
 RECORD_COLUMNS = ("env_steps", "choices", "skill_len_mean", "skill_frac_short", "success", "score", "return")
 
 
-def _finite_or_none(v: float) -> Optional[float]:
-    return v if math.isfinite(v) else None
-
-
 # the figure that tells one fit of an upstream stage from another, per table of the record
 FIT_FIELDS = {"labels": "threshold", "skills": "best_val_loss"}
 
@@ -148,7 +144,7 @@ def run_record(run: dict, upstream: Optional[dict] = None) -> dict:
     evaluation and training columns and the figures of the upstream fits it was made on."""
     keep = [k for k in run["rows"][-1] if k in RECORD_COLUMNS or k.startswith("eval_")]
     return {"cfg": {k: run["cfg"].get(k) for k in ("method", "env", "seed", "steps", "eval_interval")},
-            "rows": [{k: _finite_or_none(metric_float(r.get(k))) for k in keep} for r in run["rows"]],
+            "rows": [{k: finite_or_none(metric_float(r.get(k))) for k in keep} for r in run["rows"]],
             "upstream": upstream or {}}
 
 
