@@ -38,4 +38,6 @@ rl_sac:
   checkpoint_interval: 25000
 methods: [nbdi, spirl, sac]
 seeds: [0, 1, 2]
+# one skill fit shared by the seeds' agents (the records on the results pages were made so)
+seed_scope: rl
 parallel: 2

@@ -38,4 +38,6 @@ rl_sac:
 methods: [nbdi, spirl, sac, sac-novelty, bc-sac, iql-sac, nbdi-state, nbdi-action, nbdi-cumsum, nbdi-notermdistr,
           nbdi-p90, nbdi-p95, nbdi-p99, spirl-fixed-25]
 seeds: [0, 1, 2]
+# one skill fit shared by the seeds' agents (the records on the results pages were made so)
+seed_scope: rl
 parallel: 2

@@ -61,4 +61,6 @@ methods: [nbdi, spirl, sac, sac-novelty, bc-sac, iql-sac, nbdi-state, nbdi-actio
           nbdi-notermdistr, relative-novelty, nbdi-p90, nbdi-p95, nbdi-p99, spirl-fixed-20, spirl-fixed-26,
           spirl-fixed-30]
 seeds: [0, 1, 2]
+# one skill fit shared by the seeds' agents (the records on the results pages were made so)
+seed_scope: rl
 parallel: 2

@@ -32,4 +32,6 @@ rl_sac:
   updates_per_choice: 0.125      # one update per lock-step of the 8 environments
 methods: [nbdi, spirl, sac]
 seeds: [0, 1, 2]
+# one skill fit shared by the seeds' agents (the records on the results pages were made so)
+seed_scope: rl
 parallel: 2

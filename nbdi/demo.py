@@ -34,6 +34,7 @@ DEMO_CONFIG = {
     "rl_sac": {"updates_per_choice": 0.125},  # one update per lock-step of 8 environments
     "methods": ["nbdi", "spirl", "sac"],
     "seeds": [0],
+    "seed_scope": "rl",  # more seeds are more agents on the same skill models: a demo's minutes
     "parallel": 2,
 }
 

@@ -23,6 +23,8 @@ The entries are the paper's methods, baselines and ablations (section 5 and the 
   ``nbdi-notermdistr`` (skills learnt without termination, SPiRL's model at NBDI's H = 30: the
   novelty module ends a skill at run time, so the skill space was not learnt with terminated skills,
   which is what the paper's ablation removes);
+* ``nbdi-fixed`` (the control that isolates where skills end: NBDI's own skill model, from the same
+  fit as ``nbdi``, with its termination head ignored, so every skill runs H = 30 steps);
 * ``relative-novelty`` (decision points from Simsek & Barto's relative novelty of chi(s) along each
   demonstration).
 """
@@ -110,6 +112,9 @@ def _entries() -> list[Method]:
         Method("nbdi-notermdistr", "skills learnt without termination (SPiRL's model at NBDI's H): a skill ends "
                "when the novelty module scores the transition just taken at or above the threshold, else at H",
                "NBDI-NoTermDistr", skill_mode="spirl", skill_length=MAX_SKILL_LENGTH, termination="novelty"),
+        Method("nbdi-fixed", "NBDI's skill model (the same fit as nbdi) with its termination head ignored: every "
+               "skill runs H steps, so NBDI minus this is the effect of ending skills at decision points",
+               "NBDI (head ignored, fixed H)", termination="horizon"),
         Method("relative-novelty", "decision points where Simsek & Barto's relative novelty of chi(s) along a "
                "demonstration reaches the percentile", "Relative novelty", measure="relative_state"),
     ]

@@ -40,10 +40,36 @@ def test_pipeline_hands_its_novelty_module_to_skill_fits_that_ask(tmp_path):
 
     stages = {st.name: st for st in plan(PipelineConfig(out=str(tmp_path), methods=["spirl"], seeds=[0],
                                                         skills={"view_convs": "novelty"}))}
-    assert "novelty" in stages and "novelty" in stages["skills_spirl"].deps
-    assert stages["skills_spirl"].config["view_convs"] == str(tmp_path / "novelty")
+    assert "novelty" in stages and "novelty" in stages["skills_spirl_s0"].deps
+    assert stages["skills_spirl_s0"].config["view_convs"] == str(tmp_path / "novelty")
     stages = {st.name: st for st in plan(PipelineConfig(out=str(tmp_path), methods=["spirl", "nbdi"], seeds=[0]))}
-    assert "view_convs" not in stages["skills_spirl"].config and "novelty" not in stages["skills_spirl"].deps
+    assert "view_convs" not in stages["skills_spirl_s0"].config and "novelty" not in stages["skills_spirl_s0"].deps
+
+
+def test_a_pipeline_seed_reaches_the_skill_fit_and_shares_what_is_upstream(tmp_path):
+    """``seed_scope: skills`` (default): 2 seeds are 2 skill fits per model (their configs' seeds
+    0 and 1) over one collect, novelty and label stage; seed s's agents (nbdi and its control
+    nbdi-fixed alike) run on fit s. ``seed_scope: rl``: one fit that every seed's agents share."""
+    from nbdi.experiments.pipeline import PipelineConfig, plan
+
+    stages = {st.name: st for st in plan(PipelineConfig(out=str(tmp_path), methods=["nbdi", "nbdi-fixed", "spirl"],
+                                                        seeds=[0, 1]))}
+    assert sorted(n for n in stages if not n.startswith("rl_")) == [
+        "collect", "label", "novelty", "skills_nbdi_s0", "skills_nbdi_s1", "skills_spirl_s0", "skills_spirl_s1"]
+    assert [stages[f"skills_nbdi_s{s}"].config["seed"] for s in (0, 1)] == [0, 1]
+    assert stages["skills_nbdi_s0"].deps == stages["skills_nbdi_s1"].deps == ["label"]
+    for m in ("nbdi", "nbdi-fixed"):
+        for s in (0, 1):
+            rl = stages[f"rl_{m}_maze40_v0_s{s}"]
+            assert rl.deps == [f"skills_nbdi_s{s}"] and rl.argv[rl.argv.index("--skills") + 1].endswith(
+                f"skills_nbdi_s{s}")
+    shared = {st.name: st for st in plan(PipelineConfig(out=str(tmp_path), methods=["nbdi"], seeds=[0, 1],
+                                                        seed_scope="rl"))}
+    assert [n for n in shared if n.startswith("skills")] == ["skills_nbdi"]
+    assert "seed" not in shared["skills_nbdi"].config
+    assert {tuple(shared[f"rl_nbdi_maze40_v0_s{s}"].deps) for s in (0, 1)} == {("skills_nbdi",)}
+    with pytest.raises(ValueError, match="seed_scope"):
+        plan(PipelineConfig(out=str(tmp_path), seed_scope="everything"))
 
 
 def test_pipeline_plans_each_method_and_shares_equal_stages(tmp_path):
@@ -58,15 +84,17 @@ def test_pipeline_plans_each_method_and_shares_equal_stages(tmp_path):
     assert sorted(n for n in stages if n.startswith("label")) == ["label", "label_p95", "label_state"]
     # notermdistr: SPiRL's model at H = 30, learnt without termination
     assert sorted(n for n in stages if n.startswith("skills")) == [
-        "skills_nbdi", "skills_nbdi_p95", "skills_nbdi_state", "skills_spirl", "skills_spirl_h20", "skills_spirl_h30"]
+        "skills_nbdi_p95_s0", "skills_nbdi_s0", "skills_nbdi_state_s0", "skills_spirl_h20_s0", "skills_spirl_h30_s0",
+        "skills_spirl_s0"]
     assert "--measure" in stages["label_state"].argv and stages["label_p95"].argv[
         stages["label_p95"].argv.index("--percentile") + 1] == "95.0"
-    assert stages["skills_spirl_h20"].config["max_skill_length"] == 20
-    assert "max_skill_length" not in (stages["skills_spirl"].config or {})
+    assert stages["skills_spirl_h20_s0"].config["max_skill_length"] == 20
+    assert "max_skill_length" not in (stages["skills_spirl_s0"].config or {})
     rl = {n.split("_maze")[0][3:]: st for n, st in stages.items() if n.startswith("rl_")}
-    assert rl["nbdi-notermdistr"].argv[rl["nbdi-notermdistr"].argv.index("--skills") + 1].endswith("skills_spirl_h30")
-    assert stages["skills_spirl_h30"].config["max_skill_length"] == 30 and "--labels" not in stages[
-        "skills_spirl_h30"].argv
+    argv = rl["nbdi-notermdistr"].argv
+    assert argv[argv.index("--skills") + 1].endswith("skills_spirl_h30_s0")
+    assert stages["skills_spirl_h30_s0"].config["max_skill_length"] == 30 and "--labels" not in stages[
+        "skills_spirl_h30_s0"].argv
     for m in ("nbdi-notermdistr", "sac-novelty"):
         argv = rl[m].argv
         assert argv[argv.index("--labels") + 1].endswith("novelty/labels.h5") and "label" in rl[m].deps
@@ -185,7 +213,7 @@ def test_every_label_stage_runs_without_a_config_file_on_one_thread(tmp_path):
         argv = _command(tmp_path, st, threads=1)
         assert "--config" not in argv, st.name
         assert argv[:4] == ["--threads", "1", "novelty", "label"], st.name
-    skills = next(st for st in stages if st.name == "skills_nbdi_cumsum")
+    skills = next(st for st in stages if st.name == "skills_nbdi_cumsum_s0")
     argv = _command(tmp_path, skills, threads=1)
     assert "--config" in argv and argv[:2] == ["--threads", "1"]
     assert "threads" not in yaml.safe_load(Path(argv[argv.index("--config") + 1]).read_text())
@@ -201,7 +229,7 @@ def test_an_interrupted_stage_whose_section_changed_starts_again(tmp_path):
     from nbdi.experiments.stages import _command
 
     cfg = PipelineConfig(out=str(tmp_path), methods=["nbdi-state"], seeds=[0], skills_nbdi={"epochs": 3})
-    st = next(s for s in plan(cfg) if s.name == "skills_nbdi_state")
+    st = next(s for s in plan(cfg) if s.name == "skills_nbdi_state_s0")
     assert "--overwrite" in _command(tmp_path, st, threads=1)  # never started
     st.outputs[0].parent.mkdir(parents=True)
     st.outputs[0].write_text("")  # interrupted: outputs, no record
@@ -231,3 +259,55 @@ def test_a_finished_stage_whose_section_differs_in_threads_alone_is_reused(tmp_p
     assert is_done(tmp_path, st)
     assert is_done(tmp_path, dataclasses.replace(st, config={**st.config, "threads": 1}))
     assert not is_done(tmp_path, dataclasses.replace(st, config={**st.config, "steps": 2000}))
+
+
+class ActionLoggingCounter(CounterEnv):
+    """CounterEnv that records each (state, action) it is stepped with."""
+
+    def __init__(self, limit):
+        super().__init__(limit=limit)
+        self.log = []
+
+    def step(self, action):
+        self.log.append((float(self.t), float(action[0])))
+        return super().step(action)
+
+
+@pytest.mark.parametrize("backend", ["torch", "auto"])
+def test_nbdi_fixed_runs_the_nbdi_decoder_for_h_steps_with_its_head_ignored(backend):
+    """The control ``nbdi-fixed``: NBDI's own model, its actions the decoder's on the same z and
+    states, every skill H steps long although the head fires at every step (``nbdi`` on the same
+    model: one-step skills)."""
+    from nbdi.rl.train import method_skill_executor
+    from nbdi.skills.model import SkillModel, SkillModelConfig
+
+    torch.manual_seed(0)
+    h, limit = 4, 10
+    model = SkillModel(SkillModelConfig(latent_dim=2, lstm_hidden=8, decoder_hidden=16, decoder_layers=2,
+                                        prior_hidden=16, prior_layers=2, termination_hidden=8,
+                                        termination_layers=1, precision="fp32"), 1, 1)
+    head = model.termination_net[-1]
+    head.weight.data.zero_()
+    head.bias.data.fill_(20.0)  # p_end = 1 everywhere
+    for name, lengths in (("nbdi", [1] * limit), ("nbdi-fixed", [h, h, limit - 2 * h])):
+        envs = EnvBatch(lambda i: ActionLoggingCounter(limit), 1, seed=0)
+        col = SMDPCollector(envs, method_skill_executor(model, get_method(name), backend), horizon=h, gamma=1.0,
+                            choice_dim=2)
+        col.reset()
+        ks, chosen = [], []
+        rng = np.random.default_rng(1)
+        while not col.stats.returns:
+            if col.need_choice.any():
+                z = rng.normal(size=(1, 2)).astype(np.float32)
+                col.set_choices(np.array([0]), z)
+                chosen.append((float(col.state[0, 0]), z[0]))
+            ks += col.step()["k"].astype(int).tolist()
+        assert ks == lengths, name
+        # each executed action: the decoder's on the z in force and the state it was taken in
+        log = envs.envs[0].log
+        starts = [s for s, _ in chosen]
+        for state, action in log:
+            z = chosen[max(i for i, s in enumerate(starts) if s <= state)][1]
+            with torch.no_grad():
+                ref, _ = model.decode(torch.from_numpy(z)[None], torch.tensor([[state]], dtype=torch.float32))
+            assert action == pytest.approx(float(ref.clamp(-1, 1)), abs=1e-5), (name, state)

@@ -35,11 +35,11 @@ def test_only_brings_the_upstream_stages_not_done_and_skip_what_reads_a_skipped_
 def test_pipeline_runs_part_of_its_plan(tmp_path, capsys):
     cfg = tiny_pipeline(tmp_path / "p")
     plan = run_pipeline(cfg, dry_run=True, echo=lambda m: None, only=["rl_spirl_*"])
-    assert plan["to_run"] == ["collect", "skills_spirl", "rl_spirl_mazerandom_v0_s0"]
+    assert plan["to_run"] == ["collect", "skills_spirl_s0", "rl_spirl_mazerandom_v0_s0"]
     assert plan["left_out"] == ["label", "novelty", "rl_nbdi_mazerandom_v0_s0", "rl_sac_mazerandom_v0_s0",
-                                "skills_nbdi"]
+                                "skills_nbdi_s0"]
     plan = run_pipeline(cfg, dry_run=True, echo=lambda m: None, skip=["novelty"])
-    assert plan["to_run"] == ["collect", "skills_spirl", "rl_spirl_mazerandom_v0_s0", "rl_sac_mazerandom_v0_s0"]
+    assert plan["to_run"] == ["collect", "skills_spirl_s0", "rl_spirl_mazerandom_v0_s0", "rl_sac_mazerandom_v0_s0"]
     # the command line: the same selection, and a pattern that matches nothing is one line, exit 2
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump({"out": cfg.out, "collect": cfg.collect, "envs": cfg.envs, "methods": ["sac"],

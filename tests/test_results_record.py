@@ -21,7 +21,7 @@ def _run(method, seed, steps=100000):
 
 
 def _upstream(threshold, loss, overlap_threshold=None):
-    cfg = PipelineConfig(methods=["nbdi-notermdistr"])
+    cfg = PipelineConfig(methods=["nbdi-notermdistr"], seed_scope="rl")
     up = {"pipeline": to_dict(cfg), "labels": {"labels.json": {"threshold": threshold}},
           "skills": {"skills_spirl_h30": {"best_val_loss": loss}}}
     if overlap_threshold is not None:
@@ -31,8 +31,10 @@ def _upstream(threshold, loss, overlap_threshold=None):
 
 def test_notermdistr_runs_on_nbdi_labels_and_spirl_h30(baselines):
     # NoTermDistr: SPiRL's H = 30 skills, ended by the novelty module at NBDI's labels' threshold
-    stages = baselines.run_stages("nbdi-notermdistr", PipelineConfig())
+    stages = baselines.run_stages("nbdi-notermdistr", PipelineConfig(seed_scope="rl"))
     assert stages == {"labels": ["labels.json"], "skills": ["skills_spirl_h30"]}
+    # one skill fit per seed: seed 2's run is made on seed 2's fit
+    assert baselines.run_stages("nbdi-notermdistr", PipelineConfig(), 2)["skills"] == ["skills_spirl_h30_s2"]
     assert baselines.run_stages("sac", PipelineConfig()) == {"labels": [], "skills": []}
 
 

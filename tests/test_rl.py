@@ -413,7 +413,7 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
 
     cfg = tiny_pipeline(tmp_path / "p")
     s = run_pipeline(cfg, echo=lambda m: None)
-    assert set(s["ran"]) == {"collect", "novelty", "label", "skills_nbdi", "skills_spirl",
+    assert set(s["ran"]) == {"collect", "novelty", "label", "skills_nbdi_s0", "skills_spirl_s0",
                              "rl_nbdi_mazerandom_v0_s0", "rl_spirl_mazerandom_v0_s0", "rl_sac_mazerandom_v0_s0"}
     results = (tmp_path / "p" / "report" / "results.md").read_text()
     assert "| SAC | SPiRL | NBDI |" in results and "nbdi/MazeRandom-v0, success" in results
@@ -433,7 +433,7 @@ def test_pipeline_end_to_end_then_reuse(tmp_path):
     # skills; sac-novelty: an intrinsic reward)
     cfg.methods = ["nbdi", "spirl", "sac", "nbdi-notermdistr", "sac-novelty"]
     more = run_pipeline(cfg, echo=lambda m: None)
-    assert set(more["ran"]) == {"skills_spirl_h30", "rl_nbdi-notermdistr_mazerandom_v0_s0",
+    assert set(more["ran"]) == {"skills_spirl_h30_s0", "rl_nbdi-notermdistr_mazerandom_v0_s0",
                                 "rl_sac-novelty_mazerandom_v0_s0"}
     for m in ("nbdi-notermdistr", "sac-novelty"):
         r = read_metrics(tmp_path / "p" / "rl" / f"{m}_mazerandom_v0_s0")

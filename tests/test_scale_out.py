@@ -54,7 +54,7 @@ def test_ray_backend_gives_the_local_backends_metrics(tmp_path, monkeypatch, loc
     monkeypatch.chdir(tmp_path)  # --sync ships paths relative to the current folder
     cfg = tiny_pipeline("p", methods=("nbdi", "sac"))
     s = run_pipeline(cfg, echo=lambda m: None, backend="ray", ray_options=RayOptions(sync=True))
-    assert set(s["ran"]) == {"collect", "novelty", "label", "skills_nbdi", "rl_nbdi_mazerandom_v0_s0",
+    assert set(s["ran"]) == {"collect", "novelty", "label", "skills_nbdi_s0", "rl_nbdi_mazerandom_v0_s0",
                              "rl_sac_mazerandom_v0_s0"} and not s.get("failed")
     assert {row["status"] for row in s["stages"]} == {"ran"} and all(row["node"] for row in s["stages"])
     record = json.loads(Path("p/stages/rl_nbdi_mazerandom_v0_s0.json").read_text())
@@ -62,7 +62,7 @@ def test_ray_backend_gives_the_local_backends_metrics(tmp_path, monkeypatch, loc
         "nbdi --threads 1 rl --env nbdi/MazeRandom-v0")  # one torch thread per CPU the task asks for
     # the outputs and logs came back: the data, the labels, the skills, the agents
     assert Path("p/data.h5").exists() and Path("p/novelty/labels.h5").exists()
-    assert "fitting skills" in Path("p/logs/skills_nbdi.log").read_text()
+    assert "fitting skills" in Path("p/logs/skills_nbdi_s0.log").read_text()
     runs = {m: Path(f"p/rl/{m}_mazerandom_v0_s0") for m in ("nbdi", "sac")}
     on_ray = {m: _metrics(r) for m, r in runs.items()}
     for m in runs:

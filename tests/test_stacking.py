@@ -283,11 +283,11 @@ def test_stacking_pipeline_end_to_end(tmp_path):
             "env_kwargs": {"max_episode_steps": 60}},
         rl_sac={"updates_per_choice": 0.25}, methods=["nbdi", "sac"], seeds=[0], parallel=2)
     s = run_pipeline(cfg, echo=lambda m: None)
-    assert {"collect", "novelty", "label", "skills_nbdi", "rl_nbdi_stackingsparse_v0_s0",
+    assert {"collect", "novelty", "label", "skills_nbdi_s0", "rl_nbdi_stackingsparse_v0_s0",
             "rl_sac_stackingsparse_v0_s0"} <= set(s["ran"])
     novelty = yaml.safe_load((out / "novelty" / "config.yaml").read_text())
     assert novelty["icm"]["forward_hidden"] == 70 and novelty["icm"]["obs"] == "both"
-    skills = yaml.safe_load((out / "skills_nbdi" / "config.yaml").read_text())
+    skills = yaml.safe_load((out / "skills_nbdi_s0" / "config.yaml").read_text())
     assert skills["model"]["alpha"] == 1e-4
     for m in ("nbdi", "sac"):
         rows = read_metrics(out / "rl" / f"{m}_stackingsparse_v0_s0")
@@ -298,8 +298,9 @@ def test_stacking_pipeline_end_to_end(tmp_path):
     from nbdi.analysis.skill_probe import ProbeConfig, probe_skills
 
     with pytest.raises(ValueError, match="own run folder"):  # it would replace the model's checkpoints
-        probe_skills(ProbeConfig(skills=str(out / "skills_nbdi"), env="nbdi/StackingSparse-v0"), out / "skills_nbdi")
-    assert (out / "skills_nbdi" / "checkpoints" / "best.pt").exists()
+        probe_skills(ProbeConfig(skills=str(out / "skills_nbdi_s0"), env="nbdi/StackingSparse-v0"),
+                     out / "skills_nbdi_s0")
+    assert (out / "skills_nbdi_s0" / "checkpoints" / "best.pt").exists()
     from nbdi.analysis.stacking_pictures import decisions_picture
 
     r = decisions_picture(out / "data.h5", out / "novelty" / "labels.h5", tmp_path / "d.png", frames=4)

@@ -14,7 +14,8 @@ time (it holds ``OUT/.pipeline.lock``; a second is refused), and each stage hold
 
 Layout::
 
-    OUT/data.h5  OUT/novelty/  OUT/novelty/labels.h5  OUT/skills_{nbdi,spirl}/
+    OUT/data.h5  OUT/novelty/  OUT/novelty/labels.h5  OUT/skills_{nbdi,spirl}_s{seed}/ (one fit per seed;
+    seed_scope: rl, one OUT/skills_{nbdi,spirl}/ for all)
     OUT/rl/{method}_{env}_s{seed}/  OUT/report/   (``nbdi report`` on the rl runs at the end)
 """
 
@@ -29,11 +30,11 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 import yaml
 
-from ..config import to_dict
+from ..config import require_choice, to_dict
 from ..data import load_dataset, validate
 from ..defaults import DECISION_PERCENTILE
 from ..io import json_line, write_json_atomic, write_text_atomic
@@ -65,6 +66,11 @@ class PipelineConfig:
     rl_methods: dict[str, dict[str, Any]] = field(default_factory=dict)  # per method name, e.g. {sac-novelty: {...}}
     methods: list[str] = field(default_factory=lambda: ["nbdi", "spirl", "sac"])
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    # what a seed of ``seeds`` reaches: "skills" (default): seed s's agents run on skill models fit
+    # with seed s, so that n seeds are n independent skill fits and agents (the novelty module and
+    # its labels stay shared: one dataset, one set of decision points); "rl": one skill fit (seed 0)
+    # shared by every seed's agents, the agents alone vary
+    seed_scope: str = "skills"
     parallel: int = 2
     report: bool = True
 
@@ -142,12 +148,27 @@ def label_suffix(spec: Method, cfg: PipelineConfig) -> str:
     return "_".join(parts)
 
 
-def skills_name(spec: Method, cfg: PipelineConfig) -> str:
-    """The skill stage (and folder) a skill method runs on: skills_nbdi[_LABELS], skills_spirl[_hK]."""
+SEED_SCOPES = ("skills", "rl")
+
+
+def skills_name(spec: Method, cfg: PipelineConfig, seed: Optional[int] = None) -> str:
+    """The skill stage (and folder) a skill method's seed ``seed`` runs on: skills_nbdi[_LABELS],
+    skills_spirl[_hK], then ``_sSEED`` where the seed reaches the skill fit (``seed_scope: skills``)."""
     if spec.skill_mode == "nbdi":
         suffix = label_suffix(spec, cfg)
-        return "skills_nbdi" + (f"_{suffix}" if suffix else "")
-    return "skills_spirl" + (f"_h{spec.skill_length}" if spec.skill_length else "")
+        name = "skills_nbdi" + (f"_{suffix}" if suffix else "")
+    else:
+        name = "skills_spirl" + (f"_h{spec.skill_length}" if spec.skill_length else "")
+    if cfg.seed_scope == "skills":
+        if seed is None:
+            raise ValueError("skills_name: seed_scope 'skills' fits a skill model per seed; name the seed")
+        name += f"_s{seed}"
+    return name
+
+
+def skill_fit_seeds(cfg: PipelineConfig) -> list[Optional[int]]:
+    """The seeds of the skill fits: one per pipeline seed (``seed_scope: skills``), else one shared fit."""
+    return list(dict.fromkeys(cfg.seeds)) if cfg.seed_scope == "skills" else [None]
 
 
 def _label_stage(out: Path, data: Path, spec: Method, cfg: PipelineConfig) -> Stage:
@@ -174,6 +195,25 @@ def _skills_config(cfg: PipelineConfig, sp: Method) -> dict:
     return _deep_merge(cfg.skills, getattr(cfg, f"skills_{sp.skill_mode}"), extra)
 
 
+def _skills_stage(out: Path, data: Path, data_dep: list[str], sp: Method, cfg: PipelineConfig,
+                  seed: Optional[int]) -> Stage:
+    """Method ``sp``'s skill fit for pipeline seed ``seed`` (None: the fit every seed shares)."""
+    name = skills_name(sp, cfg, seed)
+    argv = ["skills", "fit", "--data", str(data), "--mode", sp.skill_mode, "--out", str(out / name)]
+    deps = list(data_dep)
+    if sp.uses_labels:
+        label = _label_stage(out, data, sp, cfg)
+        argv += ["--labels", str(label.outputs[0])]
+        deps = [label.name]
+    stage_cfg = _skills_config(cfg, sp)
+    if seed is not None:
+        stage_cfg["seed"] = seed
+    if stage_cfg.get("view_convs") == NOVELTY_CONVS:  # the convolutions of this pipeline's ICM
+        stage_cfg["view_convs"] = str(out / "novelty")
+        deps = [*deps, "novelty"]
+    return Stage(name, argv, stage_cfg, [out / name / "checkpoints" / "best.pt"], deps, True, True)
+
+
 def check_data(path: str) -> None:
     """The dataset a pipeline is given, validated before any stage starts (shapes, dtypes, values,
     episodes: :func:`nbdi.data.validate`): a malformed file is one error naming it, not a failed
@@ -191,6 +231,7 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
     for key in ("methods", "seeds", "envs"):
         if not getattr(cfg, key):
             raise ValueError(f"pipeline: '{key}' is empty; list at least one")
+    require_choice(cfg.seed_scope, "pipeline: seed_scope", SEED_SCOPES)
     bad = [m for m in cfg.methods if m not in METHODS]
     if bad:
         raise ValueError(f"pipeline: unknown method(s) {bad}; known: {', '.join(METHODS)}")
@@ -236,21 +277,10 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
             add(_label_stage(out, data, sp, cfg))
         if sp.uses_novelty_at_run_time:
             add(nbdi_labels)
-    for sp in specs:
-        if not sp.uses_skills:
-            continue
-        name = skills_name(sp, cfg)
-        argv = ["skills", "fit", "--data", str(data), "--mode", sp.skill_mode, "--out", str(out / name)]
-        deps = list(data_dep)
-        if sp.uses_labels:
-            label = _label_stage(out, data, sp, cfg)
-            argv += ["--labels", str(label.outputs[0])]
-            deps = [label.name]
-        stage_cfg = _skills_config(cfg, sp)
-        if stage_cfg.get("view_convs") == NOVELTY_CONVS:  # the convolutions of this pipeline's ICM
-            stage_cfg["view_convs"] = str(out / "novelty")
-            deps = [*deps, "novelty"]
-        add(Stage(name, argv, stage_cfg, [out / name / "checkpoints" / "best.pt"], deps, True, True))
+    for seed in skill_fit_seeds(cfg):
+        for sp in specs:
+            if sp.uses_skills:
+                add(_skills_stage(out, data, data_dep, sp, cfg, seed))
     for sp in specs:
         if sp.offline:
             run = out / f"offline_{sp.offline}"
@@ -265,8 +295,9 @@ def plan(cfg: PipelineConfig) -> list[Stage]:
                 argv = ["rl", "--env", env, "--method", m, "--seed", str(seed), "--out", str(run)]
                 deps = []
                 if sp.uses_skills:
-                    argv += ["--skills", str(out / skills_name(sp, cfg))]
-                    deps = [skills_name(sp, cfg)]
+                    skills = skills_name(sp, cfg, seed)
+                    argv += ["--skills", str(out / skills)]
+                    deps = [skills]
                 if sp.uses_novelty_at_run_time:
                     argv += ["--novelty", str(out / "novelty"), "--labels", str(nbdi_labels.outputs[0])]
                     deps += [nbdi_labels.name]

@@ -49,6 +49,7 @@ from .sac_updates import make_update, resolve_update
 if TYPE_CHECKING:
     import gymnasium as gym
 
+    from ..skills.model import SkillModel
     from ..skills.train import LoadedSkills
     from .networks import GaussianActor
 
@@ -177,6 +178,16 @@ def _without_termination(executor: Callable) -> Callable:
     return run
 
 
+def method_skill_executor(model: SkillModel, spec: Method, backend: str = "auto") -> Callable:
+    """How method ``spec`` executes the skills of ``model``: the decoder's actions, and its
+    termination head's probability where the method ends skills by the head; a method that ends
+    them at the horizon (``nbdi-fixed`` on an NBDI model, every SPiRL model) runs each for H steps."""
+    executor = make_skill_executor(model, backend)
+    if spec.termination == "horizon" and model.termination:
+        return _without_termination(executor)
+    return executor
+
+
 def novelty_threshold(cfg: RLConfig) -> float:
     """The threshold a run-time novelty method uses: ``novelty_threshold``, or the one the labels
     file ``cfg.labels`` was made with (its summary's ``threshold``)."""
@@ -291,9 +302,7 @@ class Learner:
             self.sac = SAC(cfg.sac, state0.shape[-1], self.skills.latent_dim, image_shape,
                            skill_model=self.skills.model, family=env_family(cfg.env))
             self.horizon = self.skills.horizon
-            self.executor = make_skill_executor(self.skills.model, cfg.executor)
-            if spec.termination == "horizon" and self.skills.meta.get("mode") == "nbdi":
-                self.executor = _without_termination(self.executor)
+            self.executor = method_skill_executor(self.skills.model, spec, cfg.executor)
             self.preprocess = self.skills.normaliser
             choice_dim, prior_dim = self.skills.latent_dim, self.skills.latent_dim
         if not self.sac.reads_views:

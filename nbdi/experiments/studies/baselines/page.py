@@ -112,9 +112,16 @@ RECORD_COLUMNS = ("env_steps", "choices", "skill_len_mean", "skill_frac_short", 
 FIT_FIELDS = {"labels": "threshold", "skills": "best_val_loss"}
 
 
-def run_stages(method: str, cfg: PipelineConfig) -> dict[str, list[str]]:
-    """The label stages and skill model an rl run of ``method`` uses, by their names in the record's
-    tables (labels: the summaries' file names; skills: the stages' names)."""
+def record_pipeline(pipeline: dict, where: str) -> PipelineConfig:
+    """The pipeline config a record keeps. A record whose config has no ``seed_scope`` was made
+    with one skill fit shared by every seed (``seed_scope: rl``)."""
+    return from_dict(PipelineConfig, {"seed_scope": "rl", **pipeline}, where)
+
+
+def run_stages(method: str, cfg: PipelineConfig, seed: Optional[int] = None) -> dict[str, list[str]]:
+    """The label stages and skill model an rl run of ``method`` (and ``seed``, where the seed reaches
+    the skill fit) uses, by their names in the record's tables (labels: the summaries' file names;
+    skills: the stages' names)."""
     spec = METHODS.get(method)
     if spec is None:
         return {}
@@ -124,14 +131,14 @@ def run_stages(method: str, cfg: PipelineConfig) -> dict[str, list[str]]:
         labels.append(f"labels_{suffix}.json" if suffix else "labels.json")
     if spec.uses_novelty_at_run_time:
         labels.append("labels.json")  # run-time novelty ends skills at NBDI's labels' threshold
-    return {"labels": labels, "skills": [skills_name(spec, cfg)] if spec.uses_skills else []}
+    return {"labels": labels, "skills": [skills_name(spec, cfg, seed)] if spec.uses_skills else []}
 
 
-def fit_figures(method: str, cfg: PipelineConfig, tables: dict) -> dict:
-    """The figures (FIT_FIELDS) of the upstream fits a run of ``method`` is made on, read from
-    ``tables`` (a record's or a run folder's labels and skills)."""
+def fit_figures(method: str, seed: Optional[int], cfg: PipelineConfig, tables: dict) -> dict:
+    """The figures (FIT_FIELDS) of the upstream fits a run of ``method`` and ``seed`` is made on, read
+    from ``tables`` (a record's or a run folder's labels and skills)."""
     out: dict[str, dict] = {}
-    for key, names in run_stages(method, cfg).items():
+    for key, names in run_stages(method, cfg, seed).items():
         for name in names:
             entry = tables.get(key, {}).get(name)
             if entry is not None:
@@ -187,18 +194,19 @@ def merge_record(record: dict, runs: dict[str, dict], upstream: dict) -> dict:
     recorded fit of a label stage or skill model stays in the tables while a run made on it is
     recorded; the folder's other fit of it is then kept in its runs' figures alone."""
     merged = {}
-    old_cfg = from_dict(PipelineConfig, record["pipeline"], "the record's pipeline") if record.get("pipeline") else None
+    old_cfg = record_pipeline(record["pipeline"], "the record's pipeline") if record.get("pipeline") else None
     for name, rec in record.get("runs", {}).items():
         if "upstream" not in rec and old_cfg is not None:
             # recorded before runs kept their fits' figures: made on the record's tables
-            rec = {**rec, "upstream": fit_figures(rec["cfg"]["method"], old_cfg, record)}
+            rec = {**rec, "upstream": fit_figures(rec["cfg"]["method"], rec["cfg"].get("seed"), old_cfg, record)}
         merged[name] = rec
-    new_cfg = from_dict(PipelineConfig, upstream["pipeline"], "the folder's pipeline") if upstream.get("pipeline") \
+    new_cfg = record_pipeline(upstream["pipeline"], "the folder's pipeline") if upstream.get("pipeline") \
         else None
     for name, run in runs.items():
         old = merged.get(name)
         if old is None or metric_float(old["rows"][-1]["env_steps"]) <= metric_float(run["rows"][-1]["env_steps"]):
-            fits = fit_figures(run["cfg"]["method"], new_cfg, upstream) if new_cfg is not None else {}
+            fits = {} if new_cfg is None else fit_figures(run["cfg"]["method"], run["cfg"].get("seed"), new_cfg,
+                                                          upstream)
             merged[name] = run_record(run, fits)
     out = {**record, "runs": dict(sorted(merged.items()))}
     if upstream.get("pipeline"):
@@ -243,17 +251,21 @@ def other_fits(record: dict) -> list[str]:
 def labels_and_skills(record: dict, notes: bool = True) -> None:
     """Per method with a variable-length skill model: its labels (the pipeline's label stage) and
     the skill model's held-out termination figures (its skills stage)."""
-    cfg = from_dict(PipelineConfig, record["pipeline"], "the record's pipeline")
+    cfg = record_pipeline(record["pipeline"], "the record's pipeline")
     print("## Labels and skill models\n")
     print("| method | threshold | decision points | mean skill length | skills ending at a decision point "
           "| held-out termination precision / recall / F1 | held-out action MSE |")
     print("|---|---|---|---|---|---|---|")
+    shown = set()  # skill models in the table: nbdi-fixed runs nbdi's, nbdi-pP at the pipeline's percentile is nbdi
     for spec in METHODS.values():  # every method whose labels this pipeline made
         suffix = label_suffix(spec, cfg)
         lab = record["labels"].get(f"labels_{suffix}.json" if suffix else "labels.json")
-        if not spec.uses_labels or lab is None or spec.percentile == cfg.label_percentile:
-            continue  # (nbdi-pP at the pipeline's own percentile is nbdi)
-        model = record["skills"].get(skills_name(spec, cfg))
+        # one fit per seed (seed_scope: skills): the first seed's stands for them
+        name = skills_name(spec, cfg, cfg.seeds[0])
+        if not spec.uses_labels or lab is None or name in shown:
+            continue
+        shown.add(name)
+        model = record["skills"].get(name)
         dps = f"{100 * lab['decision_point_fraction']:.1f} %" if lab and spec.segmentation == "threshold" else "-"
         cells = ["-"] * 4 if lab is None else [
             f"{lab['threshold']:.3g}", dps, f"{lab['mean_skill_length']:.1f}",
