@@ -1,6 +1,7 @@
 """Downstream RL: the SMDP bookkeeping, the critic target by hand, divergences, flat SAC on
 Pendulum, skill SAC end to end on the maze, and resume after SIGKILL."""
 
+import json
 import os
 import signal
 import subprocess
@@ -583,6 +584,38 @@ def test_report_mean_and_confidence_interval(tmp_path):
         plt.Axes.plot = real_plot
     assert rep["skill_lengths"] == "" and not (tmp_path / "rep_sac" / "skill_lengths.md").exists()
     assert any(k.get("marker") == "o" and k["label"] == "SAC (1 seed)" for k in drawn)
+
+
+def test_report_pairs_nbdi_with_each_control_by_seed(tmp_path):
+    """NBDI and its control on seeds 0-3, written in another order per method: the paired table
+    subtracts seed by seed (differences 0.1, 0.2, 0.3, 0.4 on the headline) and gives the 95 %
+    bootstrap interval of their mean; a seed only one method ran is left out of the pairs."""
+    import yaml
+
+    from nbdi.experiments.report import bootstrap_interval, write_report
+
+    paths = []
+    sampled = {"nbdi": {0: 0.5, 1: 0.6, 2: 0.7, 3: 0.8}, "nbdi-fixed": {3: 0.4, 1: 0.4, 0: 0.4, 2: 0.4, 4: 0.9}}
+    for method, by_seed in sampled.items():
+        for seed, value in by_seed.items():
+            run = tmp_path / f"{method}_s{seed}"
+            run.mkdir()
+            (run / "config.yaml").write_text(yaml.safe_dump({"env": "nbdi/Maze40-v0", "method": method, "seed": seed,
+                                                             "steps": 2000, "eval_interval": 1000}))
+            (run / "metrics.csv").write_text("env_steps,success,eval_success,eval_sample_success,choices\n"
+                                             f"1000,0,0,0,10\n2000,0,{value / 2},{value},10\n")
+            paths.append(run)
+    rep = write_report(paths, tmp_path / "rep")
+    pairs = json.loads((tmp_path / "rep" / "paired.json").read_text())["nbdi/Maze40-v0|nbdi-fixed"]
+    assert pairs["seeds"] == [0, 1, 2, 3]
+    head = pairs["figures"]["sampled, 2nd half"]
+    assert head["differences"] == pytest.approx([0.1, 0.2, 0.3, 0.4])
+    assert head["mean"] == pytest.approx(0.25)
+    assert (head["low"], head["high"]) == pytest.approx(bootstrap_interval(np.array([0.1, 0.2, 0.3, 0.4])))
+    assert 0.1 <= head["low"] < 0.25 < head["high"] <= 0.4
+    assert pairs["figures"]["mean choice, 2nd half"]["mean"] == pytest.approx(0.125)
+    row = [ln for ln in rep["paired"].splitlines() if "fixed H" in ln][0]
+    assert row.startswith("| nbdi/Maze40-v0 | NBDI (head ignored, fixed H) | 4 | +0.25 [")
 
 
 def test_report_band_stops_at_zero_for_a_nonnegative_metric(tmp_path):

@@ -8,6 +8,12 @@ mean +- standard deviation over seeds; "train" is the training episodes' success
 mean of every evaluation after half the env steps (per seed, then mean +- std over seeds), a
 steadier figure than the final evaluation's few episodes. The CI is
 ``mean +- t_{0.975, n-1} s / sqrt(n)``.
+
+``paired.md`` (and ``paired.json``) set NBDI against every other method of an env run by run,
+paired by seed: the per-seed differences of the headline (the sampled policy's evaluations over
+the second half), of the sampled final evaluation and of the mean choice's second half, with the
+95 % paired bootstrap interval of their mean. With ``seed_scope: skills`` a seed is one skill fit
+and one agent on the same data, so the pairs differ only by the method.
 """
 
 from __future__ import annotations
@@ -49,6 +55,12 @@ def ci_cell(values: list[float], fmt: str = ".2f") -> str:
         return f"{a[0]:{fmt}}"
     half = t975(len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a))
     return f"{a.mean():{fmt}} +- {half:{fmt}}"
+
+
+def bootstrap_interval(x: np.ndarray, n: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """The 95 % percentile-bootstrap interval of the mean of ``x`` (``n`` resamples, a fixed draw)."""
+    means = np.random.default_rng(seed).choice(np.asarray(x, float), (n, len(x))).mean(1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def load_run(path: Path) -> dict:
@@ -134,6 +146,7 @@ def summarise_group(runs: list[dict]) -> dict:
             "final_mean": float(np.nanmean(f)), "final_std": float(np.nanstd(f)),
             "finals": [float(x) for x in f], "train_late_mean": float(np.nanmean(trains)),
             "late_eval_mean": float(np.nanmean(late_evals)), "late_eval_std": float(np.nanstd(late_evals)),
+            "late_evals": [float(x) for x in late_evals], "run_seeds": [r["cfg"].get("seed") for r in runs],
             "skill_lengths": {k: v / n_choices for k, v in bins_total.items()} if n_choices else {},
             "runs": [str(r["path"]) for r in runs], **_sampled_summary(sampled_finals, sampled_late, len(runs))}
 
@@ -145,7 +158,8 @@ def _sampled_summary(finals: list[float], late: list[float], n_runs: int) -> dic
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         return {"sampled_final_mean": float(np.nanmean(finals)), "sampled_final_std": float(np.nanstd(finals)),
-                "sampled_late_eval_mean": float(np.nanmean(late))}
+                "sampled_late_eval_mean": float(np.nanmean(late)), "sampled_finals": [float(x) for x in finals],
+                "sampled_late_evals": [float(x) for x in late]}
 
 
 def curves(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -169,6 +183,60 @@ def curves(runs: list[dict], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarr
         sd = np.nanstd(y, 0, ddof=1) if len(y) > 1 else np.zeros_like(mean)
         half = np.array([t975(int(k) - 1) for k in n]) * sd / np.sqrt(np.maximum(n, 1))
     return x, mean, np.nan_to_num(half)
+
+
+# the figures a paired comparison sets side by side, per run: the headline first (fixed before the
+# runs: the sampled policy's evaluations over the second half), then the final evaluation and the
+# mean choice's second half
+PAIRED_FIGURES = (("sampled, 2nd half", "sampled_late_evals"), ("sampled, final", "sampled_finals"),
+                  ("mean choice, 2nd half", "late_evals"))
+
+
+def paired_differences(reference: dict, control: dict) -> dict:
+    """``reference`` minus ``control`` (two :func:`summarise_group` summaries of one env), run by run
+    over the seeds both have (same seed: same data, and where the seed scope says so the same
+    upstream fits' seed): per figure of PAIRED_FIGURES the per-seed differences, their mean and the
+    95 % paired bootstrap interval of the mean. Figures a group lacks (no sampled evaluations) are
+    left out."""
+    ref = dict(zip(reference["run_seeds"], range(len(reference["run_seeds"]))))
+    ctl = dict(zip(control["run_seeds"], range(len(control["run_seeds"]))))
+    seeds = sorted(set(ref) & set(ctl), key=str)
+    out: dict = {"seeds": seeds, "figures": {}}
+    for name, key in PAIRED_FIGURES:
+        if key not in reference or key not in control:
+            continue
+        d = np.array([reference[key][ref[s]] - control[key][ctl[s]] for s in seeds], float)
+        d = d[np.isfinite(d)]
+        if not len(d):
+            continue
+        lo, hi = bootstrap_interval(d) if len(d) > 1 else (None, None)  # one seed: no interval
+        out["figures"][name] = {"differences": d.tolist(), "mean": float(d.mean()), "low": lo, "high": hi}
+    return out
+
+
+def paired_table(table: dict, reference: str = "nbdi") -> tuple[str, dict]:
+    """Per env, ``reference`` against every other group of the report, paired by seed: the markdown
+    table (empty where no env has the reference and another group) and the figures."""
+    pairs: dict[str, dict] = {}
+    for key, s in table.items():
+        env, method = key.split("|", 1)
+        ref = table.get(f"{env}|{reference}")
+        if method != reference and ref is not None:
+            pairs[key] = paired_differences(ref, s)
+    names = [n for n, _ in PAIRED_FIGURES]
+    lines = [f"| task | {display_name(reference)} minus | seeds | " + " | ".join(names) + " |",
+             "|---|---|---|" + "---|" * len(names)]
+    order = {m: i for i, m in enumerate(METHOD_ORDER)}
+    for key in sorted(pairs, key=lambda k: (k.split("|")[0], order.get(k.split("|", 1)[1], len(order)), k)):
+        env, method = key.split("|", 1)
+        p = pairs[key]
+        cells = []
+        for n in names:
+            f = p["figures"].get(n)
+            cells.append("-" if f is None else f"{f['mean']:+.2f}" + (
+                f" [{f['low']:+.2f}, {f['high']:+.2f}]" if f["low"] is not None else ""))
+        lines.append(f"| {env} | {display_name(method)} | {len(p['seeds'])} | " + " | ".join(cells) + " |")
+    return ("\n".join(lines) + "\n" if pairs else ""), pairs
 
 
 def group_order(groups: dict) -> list[str]:
@@ -268,7 +336,14 @@ def write_report(run_paths: list[Path | str], out: Path | str, group_of: Optiona
         write_text_atomic(out / "skill_lengths.md", skills_md)
     else:
         (out / "skill_lengths.md").unlink(missing_ok=True)
+    paired_md, pairs = paired_table(table)
+    if paired_md:
+        write_text_atomic(out / "paired.md", paired_md)
+    else:
+        (out / "paired.md").unlink(missing_ok=True)
     write_json_atomic(out / "results.json", table)
+    if pairs:
+        write_json_atomic(out / "paired.json", pairs)
     plots = []
     for e in envs:
         slug = e.split("/")[-1].lower()
@@ -282,7 +357,7 @@ def write_report(run_paths: list[Path | str], out: Path | str, group_of: Optiona
             p = out / f"curves_{slug}_{key}.png"
             plot_curves(groups, e, key, p, ylabel, bounds=(0.0, 1.0) if key.endswith("success") else (-np.inf, np.inf))
             plots.append(str(p))
-    return {"out": str(out), "results": results_md, "skill_lengths": skills_md, "plots": plots}
+    return {"out": str(out), "results": results_md, "skill_lengths": skills_md, "paired": paired_md, "plots": plots}
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -309,9 +384,10 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise ValueError("report: no rl run folders found in " + ", ".join(args.runs))
     rep = write_report(paths, args.out)
     print(rep["results"])
-    if rep["skill_lengths"]:
-        print(rep["skill_lengths"])
-    files = "results.md, skill_lengths.md" if rep["skill_lengths"] else "results.md"
+    for part in ("skill_lengths", "paired"):
+        if rep[part]:
+            print(rep[part])
+    files = ", ".join(["results.md"] + [f"{part}.md" for part in ("skill_lengths", "paired") if rep[part]])
     print(f"wrote {rep['out']}/ ({files}, results.json, curves_*.png)", file=sys.stderr)
     return 0
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .ladder import bootstrap_interval
+from ...report import bootstrap_interval
 
 MODELS = (("spirl10", "SPiRL H 10, 10 epochs"), ("spirl30", "SPiRL H 10, 30 epochs"),
           ("nbdi10", "NBDI H 30, 10 epochs"))

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ...report import bootstrap_interval
+
 RUNGS = {
     "1 spirl H10": {"mode": "spirl", "h": 10, "labels": None, "termination": "threshold"},
     "2 nbdi H10, no decision points, head ignored": {"mode": "nbdi", "h": 10, "labels": "none", "termination": "never"},
@@ -42,11 +44,6 @@ RUNGS = {
 def nbdi(*argv: str) -> None:
     print("nbdi " + " ".join(argv), file=sys.stderr)
     subprocess.run([sys.executable, "-m", "nbdi", *argv], check=True, stdout=subprocess.DEVNULL)
-
-
-def bootstrap_interval(x: np.ndarray, n: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    means = np.random.default_rng(seed).choice(x, (n, len(x))).mean(1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def demonstrations_score(data: Path, steps: int = 280) -> tuple[float, float]:

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .ladder import bootstrap_interval, demonstrations_score
+from ...report import bootstrap_interval
+from .ladder import demonstrations_score
 
 
 def main(argv: list[str] | None = None) -> None:
