@@ -109,10 +109,11 @@ class StudyContext:
 
     def publish_report(self, report: Path, stem: str, curves_prefix: str = "") -> None:
         """An `nbdi report` folder into the docs: ``STEM_results.md``, ``STEM_skill_lengths.md``,
-        ``STEM_results.json`` (those it has) and its curves (``PREFIXcurves_*.png`` beside them);
+        ``STEM_results.json``, ``STEM_paired.md`` (those it has) and its curves (``PREFIXcurves_*.png`` beside them);
         ``stem`` is docs-relative, e.g. ``results/maze/maze``."""
         self.publish(report / "results.md", f"{stem}_results.md")
-        for name, dest in (("skill_lengths.md", "skill_lengths.md"), ("results.json", "results.json")):
+        for name, dest in (("skill_lengths.md", "skill_lengths.md"), ("results.json", "results.json"),
+                           ("paired.md", "paired.md")):
             if (report / name).exists():
                 self.publish(report / name, f"{stem}_{dest}")
         for curve in sorted(Path(report).glob("curves_*.png")):

@@ -197,7 +197,7 @@ class SkillModel(nn.Module):
         reads from a batch's ``dec_conv`` / ``prior_conv`` instead of its images."""
         return self.dec_obs.conv_features(image), self.prior_obs.conv_features(image)
 
-    def _forward_nets(self, batch, state, action, mask, image, lengths, sample):
+    def _forward_nets(self, batch, action, mask, lengths, sample):
         """Posterior, decoder on the valid steps, prior: the part that autocast may run in bf16.
         A batch with cached conv outputs (``dec_conv (n_valid, n)`` for the valid steps, in the order
         of ``state[mask]``, and ``prior_conv (B, n)`` for the first steps) reads them instead of
@@ -205,18 +205,7 @@ class SkillModel(nn.Module):
         float inputs already made (``views (n_valid, C, H, W)``, ``first_views (B, C, H, W)``, as
         :func:`nbdi.images.frames_to_nchw` makes them from the frames) convolves those: the same
         numbers as its uint8 ``image`` (``SkillData.batch`` builds them, a third of the copying)."""
-        cached, prepared = "dec_conv" in batch, "views" in batch
-        if image is not None or cached or prepared:  # encode the valid steps only
-            if cached:
-                valid_feats = self.dec_obs.from_conv(state[mask], batch["dec_conv"])
-            elif prepared:
-                valid_feats = self.dec_obs.from_conv(state[mask], self.dec_obs.conv(batch["views"]))
-            else:
-                valid_feats = self.dec_obs(state[mask], image[mask])
-            feats = valid_feats.new_zeros(*mask.shape, valid_feats.shape[-1])
-            feats[mask] = valid_feats
-        else:
-            feats = self.dec_obs(state)
+        feats = self.step_features(batch)
         mu_q, ls_q = (t.float() for t in self.posterior(feats, action, batch.get("beta"), lengths))
         z = mu_q + ls_q.exp() * torch.randn_like(mu_q) if sample else mu_q  # sampled in float32
         # decode the valid steps only: padding costs nothing and cannot leak into the loss
@@ -224,14 +213,34 @@ class SkillModel(nn.Module):
         flat_feats = feats.reshape(-1, feats.shape[-1])[valid]
         flat_z = z.unsqueeze(1).expand(-1, mask.shape[1], -1).reshape(-1, z.shape[-1])[valid]
         out_flat = self._decode_flat(torch.cat([flat_z.to(flat_feats.dtype), flat_feats], dim=-1))
-        if cached:
-            mu_p, ls_p = gaussian_head(self.prior(self.prior_obs.from_conv(state[:, 0], batch["prior_conv"])))
-        elif prepared:
-            first = self.prior_obs.from_conv(state[:, 0], self.prior_obs.conv(batch["first_views"]))
-            mu_p, ls_p = gaussian_head(self.prior(first))
-        else:
-            mu_p, ls_p = self.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
+        mu_p, ls_p = gaussian_head(self.prior(self.first_features(batch)))
         return mu_q, ls_q, out_flat, mu_p, ls_p
+
+    def step_features(self, batch: dict) -> torch.Tensor:
+        """The decoder's (and posterior's) observation features ``(B, L, n)`` of a batch's steps, zero
+        on padding; from its cached conv outputs, its prepared views or its uint8 ``image``, valid
+        steps only (see ``_forward_nets``)."""
+        state, mask, image = batch["state"], batch["mask"], batch.get("image")
+        if "dec_conv" in batch:
+            valid_feats = self.dec_obs.from_conv(state[mask], batch["dec_conv"])
+        elif "views" in batch:
+            valid_feats = self.dec_obs.from_conv(state[mask], self.dec_obs.conv(batch["views"]))
+        elif image is not None:
+            valid_feats = self.dec_obs(state[mask], image[mask])
+        else:
+            return self.dec_obs(state)
+        feats = valid_feats.new_zeros(*mask.shape, valid_feats.shape[-1])
+        feats[mask] = valid_feats
+        return feats
+
+    def first_features(self, batch: dict) -> torch.Tensor:
+        """The prior's observation features ``(B, n)`` of each segment's first step."""
+        state, image = batch["state"], batch.get("image")
+        if "prior_conv" in batch:
+            return self.prior_obs.from_conv(state[:, 0], batch["prior_conv"])
+        if "first_views" in batch:
+            return self.prior_obs.from_conv(state[:, 0], self.prior_obs.conv(batch["first_views"]))
+        return self.prior_obs(state[:, 0], image[:, 0] if image is not None else None)
 
     # ------------------------------------------------------------------ training loss
     def losses(self, batch: dict, *, sample: bool = True) -> dict[str, torch.Tensor]:
@@ -239,12 +248,10 @@ class SkillModel(nn.Module):
         ``lengths (B,)``, optional ``image (B, L, H, W, C)`` (or its cached features, see
         ``_forward_nets``). Every term averages over valid steps
         (or skills), so padding never changes the loss."""
-        state, action, mask = batch["state"], batch["action"], batch["mask"]
-        image = batch.get("image")
-        lengths = batch["lengths"]
+        action, mask, lengths = batch["action"], batch["mask"], batch["lengths"]
         bf16 = resolve_precision(self.cfg.precision) == "bf16"
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            nets = self._forward_nets(batch, state, action, mask, image, lengths, sample)
+            nets = self._forward_nets(batch, action, mask, lengths, sample)
         mu_q, ls_q, out_flat, mu_p, ls_p = (t.float() for t in nets)
         valid = mask.reshape(-1)
         flat_action = action.reshape(-1, action.shape[-1])[valid]

@@ -27,6 +27,7 @@ import torch
 
 from ...config import load_config
 from ...data import load_dataset
+from ...nets import gaussian_head
 from ...skills.data import SkillData
 from ...skills.train import LoadedSkills, SkillFitConfig, precision_recall_f1, split_segments
 
@@ -47,10 +48,10 @@ def z_sources(run: Path, seed: int = 0) -> dict[str, dict[str, float]]:
     trues = []
     for lo in range(0, len(val_seg[0]), 512):
         b = data.batch(*(a[lo:lo + 512] for a in val_seg), skills.horizon)
-        state, action, mask, image = b["state"], b["action"], b["mask"], b.get("image")
-        feats = model.dec_obs(state, image)
+        state, action, mask = b["state"], b["action"], b["mask"]
+        feats = model.step_features(b)
         mu_q, _ = model.posterior(feats, action, b["beta"], b["lengths"])
-        mu_p, ls_p = model.prior_dist(state[:, 0], image[:, 0] if image is not None else None)
+        mu_p, ls_p = gaussian_head(model.prior(model.first_features(b)))
         z_of = {"posterior": mu_q, "prior mean": mu_p,
                 "prior sample": mu_p + ls_p.exp() * torch.randn(mu_p.shape, generator=gen)}
         for name, z in z_of.items():
