@@ -130,6 +130,44 @@ def test_critic_target_by_hand():
     assert y.tolist() == pytest.approx(expect, rel=1e-6)
 
 
+@pytest.mark.parametrize("update", ["reference", "analytic"])
+def test_critic_learns_the_known_values_of_a_semi_mdp_of_short_and_long_skills(update):
+    """A chain of 12 states to a terminal that pays 1; each stored choice runs 1 step or H = 4 (cut
+    at the terminal), with rewards discounted inside the skill as the collector sums them. The
+    action changes nothing, so Q(s, u) = V(s) = gamma^(steps to the terminal - 1) whatever the
+    policy; the critic, trained on the mixed transitions, reaches those values and never the
+    largest return (1) by more than its fitting error, and its logged largest Q says so."""
+    from nbdi.rl.sac_updates import make_update
+
+    gamma, n, h = 0.9, 12, 4
+    rows = []
+    for s in range(n):
+        for k in (1, h):
+            steps = min(k, n - s)  # the skill stops at the terminal
+            done = s + steps == n
+            rows.append((s, steps, gamma ** (steps - 1) if done else 0.0, float(done), min(s + steps, n - 1)))
+    s0, k, r, d, s1 = (np.array(c, np.float32) for c in zip(*rows))
+    onehot = np.eye(n, dtype=np.float32)
+    torch.manual_seed(0)
+    sac = SAC(SACConfig(gamma=gamma, critic_hidden=64, actor_hidden=64, omega_init=1e-6, tune_omega=False,
+                        update=update, precision="fp32", lr=1e-3), n, 1)
+    step = make_update(sac)
+    rng = np.random.default_rng(0)
+    q_max = []
+    for _ in range(3000):
+        i = rng.integers(len(rows), size=128)
+        b = {"state": torch.from_numpy(onehot[s0[i].astype(int)]), "action": torch.rand(128, 1) * 2 - 1,
+             "reward": torch.from_numpy(r[i]), "k": torch.from_numpy(k[i]), "done": torch.from_numpy(d[i]),
+             "next_state": torch.from_numpy(onehot[s1[i].astype(int)])}
+        q_max.append(step(b)["q_max"])
+    true = gamma ** (n - np.arange(n) - 1.0)
+    with torch.no_grad():
+        for a in (-0.9, 0.0, 0.9):
+            q = sac.critic(torch.from_numpy(onehot), None, torch.full((n, 1), a)).min(0).values.numpy()
+            assert np.abs(q - true).max() < 0.05, (a, q.round(3).tolist(), true.round(3).tolist())
+    assert max(q_max[-500:]) < 1.05
+
+
 def test_update_uses_that_target():
     """One update's critic loss equals the loss against the hand-made target."""
     torch.manual_seed(0)

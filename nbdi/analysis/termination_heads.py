@@ -31,26 +31,15 @@ from typing import Optional, Union
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ..config import load_config, require_choice
 from ..data import TrajectoryDataset, load_dataset
-from ..nets import gaussian_head, mlp
 from ..novelty.data import TransitionData
 from ..novelty.io import read_labels
 from ..novelty.train import NoveltyModel
 from ..skills.data import SkillData
+from ..skills.termination import head_inputs, head_targets, subsample_segments, train_head
 from ..skills.train import LoadedSkills, SkillFitConfig, precision_recall_f1, split_segments
-
-
-def head_targets(decision_point: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Per row, what the termination head is trained to say there: the next row of the same episode
-    is a decision point (``beta`` on a segment's last step, nbdi.skills.data.nbdi_segments)."""
-    dp = np.asarray(decision_point, bool)
-    out = np.zeros(len(dp), bool)
-    out[:-1] = dp[1:]
-    out[(starts + lengths - 1)[lengths > 0]] = False  # an episode's last row has no next row
-    return out
 
 
 @dataclass(frozen=True)
@@ -65,6 +54,7 @@ class HeadLoss:
     # (the target is the row's, whatever the skill: a head may learn it under the z an agent starts
     # from); "state" the features alone
     inputs: str = "posterior"
+    standardise: bool = True  # the inputs centred and scaled by their training statistics
 
     def __post_init__(self) -> None:
         require_choice(self.inputs, "inputs", INPUTS)
@@ -100,41 +90,11 @@ def _pos_weight(loss: HeadLoss, y: np.ndarray) -> float:
     return float(loss.pos_weight)
 
 
-def train_classifier(x: np.ndarray, y: np.ndarray, loss: HeadLoss, *, steps: int = 3000, batch: int = 1024,
-                     hidden: int = 128, layers: int = 3, lr: float = 1e-3, seed: int = 0) -> torch.nn.Module:
-    """An MLP ``x -> logit`` trained on ``(x, y)`` with ``loss`` (Adam, minibatches drawn with
-    replacement); inputs standardised inside the returned module."""
-    gen = torch.Generator().manual_seed(seed)
-    torch.manual_seed(seed)
-    xt, yt = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
-    mean, std = xt.mean(0), xt.std(0).clamp_min(1e-6)
-    net = torch.nn.Sequential(_Standardise(mean, std), mlp(x.shape[1], hidden, layers, 1))
-    opt = torch.optim.Adam(net.parameters(), lr=lr)
-    w = torch.tensor(_pos_weight(loss, y))
-    for _ in range(steps):
-        idx = torch.randint(len(xt), (min(batch, len(xt)),), generator=gen)
-        logit = net(xt[idx])[:, 0]
-        target = yt[idx]
-        bce = F.binary_cross_entropy_with_logits(logit, target, reduction="none")
-        weight = torch.where(target > 0.5, w, torch.ones(()))
-        if loss.focal_gamma:
-            p = torch.sigmoid(logit)
-            p_true = torch.where(target > 0.5, p, 1 - p)
-            weight = weight * (1 - p_true).pow(loss.focal_gamma)
-        opt.zero_grad(set_to_none=True)
-        (weight * bce).mean().backward()
-        opt.step()
-    return net.eval()
-
-
-class _Standardise(torch.nn.Module):
-    def __init__(self, mean: torch.Tensor, std: torch.Tensor):
-        super().__init__()
-        self.register_buffer("mean", mean)
-        self.register_buffer("std", std)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.mean) / self.std
+def train_classifier(x: np.ndarray, y: np.ndarray, loss: HeadLoss, *, steps: int = 3000, hidden: int = 128,
+                     layers: int = 3, seed: int = 0) -> torch.nn.Module:
+    """:func:`nbdi.skills.termination.train_head` with ``loss``'s weighting and standardisation."""
+    return train_head(x, y, hidden=hidden, layers=layers, steps=steps, pos_weight=_pos_weight(loss, y),
+                      focal_gamma=loss.focal_gamma, standardise=loss.standardise, seed=seed)
 
 
 @torch.no_grad()
@@ -192,39 +152,6 @@ def label_ceiling(novelty: NoveltyModel, ds: TrajectoryDataset, target: np.ndarr
 
 # ----------------------------------------------------------------------------- candidate heads
 @torch.no_grad()
-def head_inputs(skills: LoadedSkills, data: SkillData, seg, chunk: int = 512, seed: int = 0) -> dict[str, np.ndarray]:
-    """Per valid step of the segments ``seg``: the decoder's observation ``features``, the skill z
-    from the posterior's mean (``posterior``), the prior's mean and a prior sample at the segment's
-    first state (``prior_mean``, ``prior_sample``), the decoded action (posterior z) and the
-    target ``beta``."""
-    model, h = skills.model, skills.horizon
-    gen = torch.Generator().manual_seed(seed)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("features", "posterior", "prior_mean", "prior_sample",
-                                                          "action", "beta")}
-    for lo in range(0, len(seg[0]), chunk):
-        b = data.batch(*(a[lo:lo + chunk] for a in seg), h)
-        state, m = b["state"], b["mask"]
-        feats = model.step_features(b)
-        mu_q, _ = model.posterior(feats, b["action"], b["beta"], b["lengths"])
-        mu_p, ls_p = gaussian_head(model.prior(model.first_features(b)))
-        z_p = mu_p + ls_p.exp() * torch.randn(mu_p.shape, generator=gen)
-        parts["features"].append(feats[m].numpy())
-        for name, z in (("posterior", mu_q), ("prior_mean", mu_p), ("prior_sample", z_p)):
-            parts[name].append(z.unsqueeze(1).expand(*feats.shape[:2], z.shape[-1])[m].numpy())
-        action, _ = model.decode(mu_q.unsqueeze(1), state, obs_feats=feats)
-        parts["action"].append(action[m].numpy())
-        parts["beta"].append((b["beta"] > 0.5)[m].numpy())
-    return {k: np.concatenate(v) for k, v in parts.items()}
-
-
-def _subsample(seg, n: int, seed: int):
-    if len(seg[0]) <= n:
-        return seg
-    pick = np.sort(np.random.default_rng(seed).choice(len(seg[0]), n, replace=False))
-    return tuple(a[pick] for a in seg)
-
-
-@torch.no_grad()
 def fitted_head(skills: LoadedSkills, x: np.ndarray) -> Optional[np.ndarray]:
     """The fitted model's own termination probabilities on head inputs ``x`` (a separate head), or None."""
     net = skills.model.termination_net
@@ -254,8 +181,9 @@ def compare_heads(skills_run: str | Path, novelty_run: Optional[str | Path] = No
     data = SkillData(ds, normaliser=skills.normaliser, use_images=skills.uses_images, frame_stack=skills.frame_stack)
     train_seg, val_seg = split_segments(cfg, ds, skills.horizon, train_eps)
     echo(f"head inputs: {min(train_segments, len(train_seg[0]))} training and {len(val_seg[0])} held-out segments")
-    tr = head_inputs(skills, data, _subsample(train_seg, train_segments, seed), seed=seed)
-    va = head_inputs(skills, data, val_seg, seed=seed + 1)
+    tr = head_inputs(skills.model, data, subsample_segments(train_seg, train_segments, seed), skills.horizon,
+                     seed=seed)
+    va = head_inputs(skills.model, data, val_seg, skills.horizon, seed=seed + 1)
     out["held_out_rate"] = float(va["beta"].mean())
     rows = []
     own = fitted_head(skills, head_input(va, "posterior", "posterior"))

@@ -81,7 +81,8 @@ class KitchenTaskEnv(gym.Env):
         obs, _ = self._env.reset(seed=seed)
         self.completed, self._t = [], 0
         o59 = np.array(obs["observation"], copy=True)  # the env reuses its buffers
-        return state30(o59), self._info(self.tasks_done(), o59)
+        # return_bound: the largest episode return (reward 1 per subtask, each once)
+        return state30(o59), {**self._info(self.tasks_done(), o59), "return_bound": float(len(self.tasks))}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         obs, _, _, _, _ = self._env.step(np.clip(np.asarray(action, np.float64), -1.0, 1.0))

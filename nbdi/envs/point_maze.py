@@ -157,8 +157,10 @@ class PointMazeNavEnv(gym.Env):
         self._frames = []
         state = raw["observation"]
         success = bool(np.linalg.norm(state[:2] - self.goal_xy) <= self.success_distance)
+        # return_bound: the largest episode return (reward 1 at the goal, where the episode ends); no
+        # value of a state can exceed it (nbdi rl logs its critic's largest Q against it)
         info = {"success": success, "cell": self.cell_of(state[:2]), "goal_cell": goal, "start_cell": start,
-                "goal": self.goal_xy.copy()}
+                "goal": self.goal_xy.copy(), "return_bound": 1.0}
         return self._obs(state), info
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:

@@ -286,7 +286,8 @@ class StackingEnv(gym.Env):
         self._mj.mj_forward(self.model, self.data)
         self._t = 0
         self._frames = []
-        return self._obs(), self._info()
+        # return_bound: the largest episode return (every block stacked at every step)
+        return self._obs(), {**self._info(), "return_bound": float(self.n_blocks * self.max_episode_steps)}
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
         a = np.clip(np.asarray(action, np.float64).reshape(3), -1.0, 1.0)

@@ -291,7 +291,8 @@ class SAC:
                 target.lerp_(source, self.cfg.tau)
         self.updates += 1
         return {"critic_loss": float(critic_loss.detach()), "actor_loss": float(actor_loss.detach()),
-                "divergence": float(d_mean), "omega": float(omega), "q": float(q.detach().mean())}
+                "divergence": float(d_mean), "omega": float(omega), "q": float(q.detach().mean()),
+                "q_max": float(q.detach().max())}
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:

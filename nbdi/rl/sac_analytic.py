@@ -256,7 +256,7 @@ class AnalyticUpdate:
 
     def _critic_grads(self, critic_p, target_p, actor_p, state, action, reward, k, done, next_state,
                       next_prior_mu, next_prior_logstd, omega, noise):
-        """The critic's gradients, its loss and mean Q; y from the target critic at (s', u' ~ pi(s')).
+        """The critic's gradients, its loss, mean and largest Q; y from the target critic at (s', u' ~ pi(s')).
 
         The actor steps last, so its samples at s' (for y) and at s (for its own step) come from
         the same weights: one forward pass over both batches, the s half kept for the actor."""
@@ -274,7 +274,7 @@ class AnalyticUpdate:
         err = q - y
         critic_loss = 0.5 * err.square().mean(-1).sum()
         grads, _ = self.critic.backward((err / batch).unsqueeze(-1), inputs, critic_w, critic_p)
-        return grads, critic_loss, q.mean(), policy_at_s
+        return grads, critic_loss, q.mean(), q.max(), policy_at_s
 
     def _actor_grads(self, critic_p, actor_p, state, prior_mu, prior_logstd, omega, policy_at_s):
         """The actor's gradients, its loss and mean divergence: through the (updated) critic into
@@ -313,7 +313,7 @@ class AnalyticUpdate:
     def _eager(self, b: dict, noise: torch.Tensor) -> dict[str, float]:
         sac = self.sac
         omega = sac.log_omega.exp()
-        grads, critic_loss, q_mean, policy_at_s = self._critic_grads(
+        grads, critic_loss, q_mean, q_max, policy_at_s = self._critic_grads(
             self.critic.params, self.target.params, self.actor.params, b["state"], b["action"], b["reward"],
             b["k"], b["done"], b["next_state"], b.get("next_prior_mu"), b.get("next_prior_logstd"), omega, noise)
         for p, g in zip(self.critic.params, grads):
@@ -333,7 +333,7 @@ class AnalyticUpdate:
             target.lerp_(source, self.tau)
         sac.updates += 1
         return {"critic_loss": float(critic_loss), "actor_loss": float(actor_loss),
-                "divergence": float(d_mean), "omega": float(omega), "q": float(q_mean)}
+                "divergence": float(d_mean), "omega": float(omega), "q": float(q_mean), "q_max": float(q_max)}
 
 
 class CompiledUpdate(AnalyticUpdate):
@@ -361,10 +361,10 @@ class CompiledUpdate(AnalyticUpdate):
         """The whole update, in place: the critic's gradients and Adam step, the target critic's
         step toward it, the actor's gradients (on the updated critic) and Adam step, omega's.
         ``*_adam``: ``(exp_avgs, exp_avg_sqs, steps)``; ``hyper``: (3, 5), each optimiser's
-        :func:`_adam_hyper`. Returns (critic loss, actor loss, mean divergence, omega, mean Q),
+        :func:`_adam_hyper`. Returns (critic loss, actor loss, mean divergence, omega, mean Q, largest Q),
         omega's before its step."""
         omega = log_omega.exp()
-        grads, critic_loss, q_mean, policy_at_s = self._critic_grads(
+        grads, critic_loss, q_mean, q_max, policy_at_s = self._critic_grads(
             critic_p, target_p, actor_p, state, action, reward, k, done, next_state, next_prior_mu,
             next_prior_logstd, omega, noise)
         _adam_inplace(critic_p, grads, *critic_adam, hyper[0])
@@ -376,7 +376,7 @@ class CompiledUpdate(AnalyticUpdate):
         _adam_inplace(actor_p, grads, *actor_adam, hyper[1])
         if self.tune_omega:
             _adam_inplace([log_omega], [-(d_mean - self.delta)], *omega_adam, hyper[2])
-        return torch.stack([critic_loss, actor_loss, d_mean, omega, q_mean])
+        return torch.stack([critic_loss, actor_loss, d_mean, omega, q_mean, q_max])
 
     def _adam_tensors(self):
         """The three optimisers' state tensors, cached while their state dicts are the same
@@ -428,4 +428,4 @@ class CompiledUpdate(AnalyticUpdate):
                                 b.get("prior_mu"), b.get("prior_logstd"), b.get("next_prior_mu"),
                                 b.get("next_prior_logstd"), noise).tolist()
         sac.updates += 1
-        return dict(zip(("critic_loss", "actor_loss", "divergence", "omega", "q"), metrics))
+        return dict(zip(("critic_loss", "actor_loss", "divergence", "omega", "q", "q_max"), metrics))

@@ -275,6 +275,8 @@ class Learner:
         probe, probe_info = self.envs.first_reset()
         # an environment that scores its episodes (info["score"], e.g. blocks stacked) gets score columns
         self.scored = "score" in probe_info
+        # the largest return the task allows (the env's reset info; NaN where it gives none): no Q may exceed it
+        self.return_bound = float(probe_info.get("return_bound", math.nan))
         state0, view0 = split_obs(probe, cfg.env)
         action_dim = self.envs.action_low.shape[0]
         if cfg.sac.critic_obs == "auto":  # the env's default (nbdi.envs.sac_reads_views)
@@ -539,6 +541,9 @@ def metrics_row(learner: Learner, ep_seen: int, last_eval: dict, losses: dict[st
             **_length_histogram(col.skill_lengths, learner.horizon),
             **{k: float(np.mean(losses[k])) if losses.get(k) else math.nan
                for k in ("critic_loss", "actor_loss", "divergence", "omega", "q")},
+            # the largest Q of the row's batches, beside the task's bound on any return
+            "q_max": float(np.max(losses["q_max"])) if losses.get("q_max") else math.nan,
+            "return_bound": learner.return_bound,
             "env_steps_per_s": (s - steps0) / dt, "updates_per_s": (learner.sac.updates - upd0) / dt}
 
 
@@ -558,11 +563,16 @@ def finish_run(cfg: RLConfig, saved: RLConfig, learner: Learner, run: Any) -> di
         plot_curves(run.path / "plots" / "score.png", x, {"train": series("score"), "eval": series("eval_score")},
                     xlabel="env steps", ylabel="episode score", title=title)
     final = rows[-1]
+    q_max = max((metric_float(r.get("q_max")) for r in rows if np.isfinite(metric_float(r.get("q_max")))),
+                default=math.nan)
+    if q_max > learner.return_bound:  # (False where the env gives no bound)
+        print(f"nbdi rl: warning: the critic's largest Q, {q_max:.3g}, exceeds the largest return {cfg.env} allows, "
+              f"{learner.return_bound:g} (metrics.csv: q_max)", file=sys.stderr)
     return {"method": cfg.method, "env": cfg.env, "seed": cfg.seed, "env_steps": learner.env_steps,
             "episodes": int(final["episodes"]), "updates": learner.sac.updates,
             "final_eval_return": float(final["eval_return"]), "final_eval_success": metric_float(final["eval_success"]),
             **({"final_eval_score": metric_float(final["eval_score"])} if learner.scored else {}),
-            "run_folder": str(run.path)}
+            "q_max": q_max, "return_bound": learner.return_bound, "run_folder": str(run.path)}
 
 
 def train_rl(cfg: RLConfig, run_dir: str | Path, *, resume: bool = False, overwrite: bool = False,

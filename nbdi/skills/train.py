@@ -49,6 +49,7 @@ from .calibration import (
 )
 from .data import SkillData, cumsum_segments, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
+from .termination import retrain_head
 
 MODES = ("nbdi", "spirl")
 CHECKPOINT_RULES = ("last", "loss")  # SkillFitConfig.checkpoint
@@ -92,11 +93,18 @@ class SkillFitConfig:
     # can be lowest before the decoder has learnt anything (a maze NBDI fit kept epoch 1 of 10, its
     # termination head silent: docs/skills.md "Which epoch is kept")
     checkpoint: str = "last"
+    # nbdi mode, separate head: after the epochs, a fresh head trained alone for this many steps
+    # (batches of 1,024 rows, at most 30 passes over them) on the kept model's frozen inputs of at
+    # most termination_segments training segments (nbdi.skills.termination; docs/skills.md, "Which
+    # termination head"); 0: the head that trained with the VAE is kept
+    termination_steps: int = 3000
+    termination_segments: int = 4000
 
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
-                                           "batch_size", "val_segments"),
-                       at_least_zero=("threads", "encoder_steps"), positive_finite=("lr",), fraction=("val_fraction",))
+                                           "batch_size", "val_segments", "termination_segments"),
+                       at_least_zero=("threads", "encoder_steps", "termination_steps"), positive_finite=("lr",),
+                       fraction=("val_fraction",))
         require(not (self.view_convs and self.encoder_steps), "encoder_steps",
                 "unset or 0 with view_convs (it freezes the convolutions from the first step)", self.encoder_steps)
         require_choice(self.checkpoint, "checkpoint", CHECKPOINT_RULES)
@@ -414,6 +422,39 @@ def end_epoch(fit: _Fit, sums: dict[str, float], t0: float) -> dict:
     return {"val": f"{score:.3f}", "f1": f"{val.get('termination_f1', float('nan')):.2f}"}
 
 
+def termination_phase(fit: _Fit) -> None:
+    """The head phase (nbdi.skills.termination.retrain_head) on the model ``best.pt`` keeps: its
+    new head goes into ``best.pt``, the held-out figures after it into the kept row, and the phase
+    is marked done for this epoch in ``last.pt`` (a resume of the finished fit does not run it again;
+    one that trains more epochs does, on its new kept model)."""
+    checkpoints = fit.run.path / "checkpoints"
+    fit.model.load_state_dict(load_checkpoint(checkpoints / "best.pt")["model"])
+    before = fit.state["kept_row"].get("val_termination_f1", math.nan)
+    t = time.perf_counter()
+    info = retrain_head(fit.model, fit.data, fit.train_seg, fit.h, steps=fit.cfg.termination_steps,
+                        segments=fit.cfg.termination_segments, seed=derive_seed(fit.cfg.seed, "termination-head"))
+    if info is None:
+        fit.run.log("termination phase: none (the termination logit is on the decoder: "
+                    f"termination_head {fit.model.cfg.termination_head})")
+        fit.state["termination_phase"] = {"steps": 0, "after_epoch": fit.state["epoch"]}
+    else:
+        val = held_out_figures(fit.model, fit.data, fit.val_seg, fit.h)
+        for k in ("termination_precision", "termination_recall", "termination_f1"):
+            fit.state["kept_row"][f"val_{k}"] = val.get(k, math.nan)
+        info.update(f1_before=before, f1_after=val.get("termination_f1", math.nan),
+                    seconds=time.perf_counter() - t, after_epoch=fit.state["epoch"])
+        fit.run.log(f"termination phase: a fresh head, {info['steps']} steps on the frozen inputs of "
+                    f"{info['rows']} training steps ({100 * info['positives']:.1f} % positives); held-out F1 "
+                    f"{before:.3f} -> {info['f1_after']:.3f} ({info['seconds']:.0f} s)")
+        fit.state["termination_phase"] = info
+        fit.save(checkpoints / "best.pt", with_opt=False)
+    last = load_checkpoint(checkpoints / "last.pt")
+    last["state"] = {**last["state"], "termination_phase": fit.state["termination_phase"],
+                     "kept_row": fit.state["kept_row"]}
+    with atomic_path(checkpoints / "last.pt", suffix=".pt") as tmp:
+        torch.save(last, tmp)
+
+
 def fit_summary(fit: _Fit, t0: float) -> dict:
     """The loss curves' plot and the summary of the fit: the held-out figures of the epoch that
     ``best.pt`` keeps (the model RL loads), not the last epoch's."""
@@ -433,6 +474,8 @@ def fit_summary(fit: _Fit, t0: float) -> dict:
               "val_kl", "val_prior_nll"):
         if k in kept and math.isfinite(float(kept[k])):  # spirl mode has no termination metrics
             summary[k] = float(kept[k])
+    if fit.state.get("termination_phase"):
+        summary["termination_phase"] = fit.state["termination_phase"]
     return summary
 
 
@@ -490,6 +533,9 @@ def fit_skills(cfg: SkillFitConfig, run_dir: str | Path, *, resume: bool = False
     while fit.state["epoch"] < cfg.epochs:
         bar.set_postfix(**end_epoch(fit, train_epoch(fit, freeze_at, bar), t0))
     bar.close()
+    if cfg.mode == "nbdi" and cfg.termination_steps and \
+            fit.state.get("termination_phase", {}).get("after_epoch") != fit.state["epoch"]:
+        termination_phase(fit)
     summary = fit_summary(fit, t0)
     ds.close()
     if cfg.calibrate:
