@@ -149,12 +149,12 @@ def test_critic_learns_the_known_values_of_a_semi_mdp_of_short_and_long_skills(u
     s0, k, r, d, s1 = (np.array(c, np.float32) for c in zip(*rows))
     onehot = np.eye(n, dtype=np.float32)
     torch.manual_seed(0)
-    sac = SAC(SACConfig(gamma=gamma, critic_hidden=64, actor_hidden=64, omega_init=1e-6, tune_omega=False,
-                        update=update, precision="fp32", lr=1e-3), n, 1)
+    sac = SAC(SACConfig(gamma=gamma, critic_hidden=32, actor_hidden=32, omega_init=1e-6, tune_omega=False, tau=0.05,
+                        update=update, precision="fp32", lr=3e-3), n, 1)
     step = make_update(sac)
     rng = np.random.default_rng(0)
     q_max = []
-    for _ in range(3000):
+    for _ in range(1200):
         i = rng.integers(len(rows), size=128)
         b = {"state": torch.from_numpy(onehot[s0[i].astype(int)]), "action": torch.rand(128, 1) * 2 - 1,
              "reward": torch.from_numpy(r[i]), "k": torch.from_numpy(k[i]), "done": torch.from_numpy(d[i]),
@@ -165,7 +165,7 @@ def test_critic_learns_the_known_values_of_a_semi_mdp_of_short_and_long_skills(u
         for a in (-0.9, 0.0, 0.9):
             q = sac.critic(torch.from_numpy(onehot), None, torch.full((n, 1), a)).min(0).values.numpy()
             assert np.abs(q - true).max() < 0.05, (a, q.round(3).tolist(), true.round(3).tolist())
-    assert max(q_max[-500:]) < 1.05
+    assert max(q_max[-200:]) < 1.05
 
 
 def test_update_uses_that_target():

@@ -49,7 +49,7 @@ from .calibration import (
 )
 from .data import SkillData, cumsum_segments, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
-from .termination import retrain_head
+from .termination import Z_SOURCES, retrain_head
 
 MODES = ("nbdi", "spirl")
 CHECKPOINT_RULES = ("last", "loss")  # SkillFitConfig.checkpoint
@@ -99,6 +99,12 @@ class SkillFitConfig:
     # termination head"); 0: the head that trained with the VAE is kept
     termination_steps: int = 3000
     termination_segments: int = 4000
+    # the z the phase's head learns under: "prior" (a sample of p(z | s_0) per segment, as an agent
+    # that starts from the prior draws its skills; the row's label does not depend on the skill),
+    # "posterior" (its mean: z was told where the segment ends, so a head that learns under it
+    # fires on what the posterior wrote into z, which no prior or policy z carries: on the maze it
+    # fired at 0.005 % of closed-loop steps), or "mixed" (each row under both)
+    termination_z: str = "prior"
 
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
@@ -108,6 +114,7 @@ class SkillFitConfig:
         require(not (self.view_convs and self.encoder_steps), "encoder_steps",
                 "unset or 0 with view_convs (it freezes the convolutions from the first step)", self.encoder_steps)
         require_choice(self.checkpoint, "checkpoint", CHECKPOINT_RULES)
+        require_choice(self.termination_z, "termination_z", Z_SOURCES)
 
 
 def horizon(cfg: SkillFitConfig) -> int:
@@ -432,7 +439,8 @@ def termination_phase(fit: _Fit) -> None:
     before = fit.state["kept_row"].get("val_termination_f1", math.nan)
     t = time.perf_counter()
     info = retrain_head(fit.model, fit.data, fit.train_seg, fit.h, steps=fit.cfg.termination_steps,
-                        segments=fit.cfg.termination_segments, seed=derive_seed(fit.cfg.seed, "termination-head"))
+                        segments=fit.cfg.termination_segments, z=fit.cfg.termination_z,
+                        seed=derive_seed(fit.cfg.seed, "termination-head"))
     if info is None:
         fit.run.log("termination phase: none (the termination logit is on the decoder: "
                     f"termination_head {fit.model.cfg.termination_head})")
@@ -443,7 +451,7 @@ def termination_phase(fit: _Fit) -> None:
             fit.state["kept_row"][f"val_{k}"] = val.get(k, math.nan)
         info.update(f1_before=before, f1_after=val.get("termination_f1", math.nan),
                     seconds=time.perf_counter() - t, after_epoch=fit.state["epoch"])
-        fit.run.log(f"termination phase: a fresh head, {info['steps']} steps on the frozen inputs of "
+        fit.run.log(f"termination phase: a fresh head, {info['steps']} steps on the frozen inputs ({info['z']} z) of "
                     f"{info['rows']} training steps ({100 * info['positives']:.1f} % positives); held-out F1 "
                     f"{before:.3f} -> {info['f1_after']:.3f} ({info['seconds']:.0f} s)")
         fit.state["termination_phase"] = info
