@@ -63,6 +63,7 @@ class HeadLoss:
 INPUTS = ("posterior", "posterior+action", "prior", "state")
 CANDIDATES = (
     HeadLoss("BCE"),
+    HeadLoss("BCE, prior z", inputs="prior"),
     HeadLoss("BCE, positives x4", 4.0),
     HeadLoss("BCE, balanced", "balanced"),
     HeadLoss("focal (gamma 2), balanced", "balanced", 2.0),
@@ -189,7 +190,8 @@ def compare_heads(skills_run: str | Path, novelty_run: Optional[str | Path] = No
     own = fitted_head(skills, head_input(va, "posterior", "posterior"))
     if own is not None:
         own_prior = fitted_head(skills, head_input(va, "posterior", "prior_mean"))
-        rows.append({"head": "the fit's own (separate, trained with the VAE)",
+        phase = (f"its own phase, {cfg.termination_z} z" if cfg.termination_steps else "trained with the VAE")
+        rows.append({"head": f"the fit's own ({phase})",
                      "posterior": scores(own, va["beta"], 0.5), "prior_mean": scores(own_prior, va["beta"], 0.5)})
     for loss in candidates:
         echo(f"candidate head: {loss.name}")
