@@ -66,6 +66,8 @@ def pictures_and_probes(cfg: PipelineConfig, out: Path, probe_episodes: int = 32
     from .analysis.novelty_pictures import novelty_figures
     from .analysis.skill_probe import ProbeConfig, probe_skills
     from .data import load_dataset
+    from .experiments.pipeline import skills_name
+    from .methods import get_method
     from .novelty.train import NoveltyModel
 
     pictures = out / "pictures"
@@ -75,7 +77,8 @@ def pictures_and_probes(cfg: PipelineConfig, out: Path, probe_episodes: int = 32
     for method in ("nbdi", "spirl"):
         folder = out / f"probe_{method}"
         if not (folder / "probe.json").exists():
-            probe_skills(ProbeConfig(skills=str(out / f"skills_{method}"), env=cfg.envs[0],
+            skills = out / skills_name(get_method(method), cfg, cfg.seeds[0])  # the first seed's fit
+            probe_skills(ProbeConfig(skills=str(skills), env=cfg.envs[0],
                                      env_kwargs=dict(cfg.rl.get("env_kwargs", {})), episodes=probe_episodes),
                          folder, progress=False)
         probes[method] = json.loads((folder / "probe.json").read_text())

@@ -80,7 +80,9 @@ def assert_same(got: dict, want: dict, rel: float) -> None:
     by a full step of either sign, so a few such weights differ by ~lr between implementations."""
     for step, (m_got, m_want) in enumerate(zip(got["metrics"], want["metrics"], strict=True)):
         for key, value in m_want.items():
-            assert m_got[key] == pytest.approx(value, rel=rel, abs=1e-6), f"update {step}: {key}"
+            # the largest Q is one element, not a mean over the batch: its rounding is not averaged away
+            tol = 1e-5 if key == "q_max" else 1e-6
+            assert m_got[key] == pytest.approx(value, rel=rel, abs=tol), f"update {step}: {key}"
     for name, (total, squares) in want["sums"].items():
         assert got["sums"][name][0] == pytest.approx(total, rel=rel, abs=5e-3), f"{name}: sum of parameters"
         assert got["sums"][name][1] == pytest.approx(squares, rel=rel), f"{name}: sum of squares"

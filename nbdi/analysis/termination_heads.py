@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Union
+from typing import Callable, Optional, Union
 
 import numpy as np
 import torch
@@ -163,7 +163,7 @@ def fitted_head(skills: LoadedSkills, x: np.ndarray) -> Optional[np.ndarray]:
 
 def compare_heads(skills_run: str | Path, novelty_run: Optional[str | Path] = None, *,
                   candidates: tuple[HeadLoss, ...] = CANDIDATES, steps: int = 3000, train_segments: int = 4000,
-                  seed: int = 0, echo=lambda msg: None) -> dict:
+                  seed: int = 0, echo: Callable[[str], None] = lambda msg: None) -> dict:
     """The labels' ceiling (with ``novelty_run``) and every candidate head on the NBDI skill run's
     frozen inputs, against the run's own head: the figures of docs/skills.md's head table."""
     cfg = load_config(SkillFitConfig, Path(skills_run) / "config.yaml")

@@ -21,6 +21,8 @@ from ..data import DatasetError, TrajectoryDataset
 from ..data.preprocess import Normaliser
 from ..images import frames_to_nchw
 
+Segments = tuple[np.ndarray, np.ndarray, np.ndarray]  # (first row, length, ended at a decision point)
+
 
 def nbdi_segments(decision_point: np.ndarray, starts: np.ndarray, lengths: np.ndarray, h: int,
                   end_cut: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from ..nets import gaussian_head, mlp
-from .data import SkillData
+from .data import Segments, SkillData
 from .model import SkillModel
 
 
@@ -38,7 +38,7 @@ def head_targets(decision_point: np.ndarray, starts: np.ndarray, lengths: np.nda
 
 
 @torch.no_grad()
-def head_inputs(model: SkillModel, data: SkillData, seg, h: int, chunk: int = 512, seed: int = 0
+def head_inputs(model: SkillModel, data: SkillData, seg: Segments, h: int, chunk: int = 512, seed: int = 0
                 ) -> dict[str, np.ndarray]:
     """Per valid step of the segments ``seg``: the decoder's observation ``features``, the skill z
     from the posterior's mean (``posterior``), the prior's mean and a prior sample at the segment's
@@ -106,7 +106,7 @@ def _train_head(x, y, hidden, layers, steps, batch, lr, pos_weight, focal_gamma,
     return net.eval()
 
 
-def subsample_segments(seg, n: int, seed: int):
+def subsample_segments(seg: Segments, n: int, seed: int) -> Segments:
     """At most ``n`` of the segments ``seg`` (a fixed draw from ``seed``), in their order."""
     if len(seg[0]) <= n:
         return seg
@@ -121,7 +121,7 @@ HEAD_PASSES = 30  # the phase's steps stop at this many passes over its rows (sm
 Z_SOURCES = ("posterior", "prior", "mixed")
 
 
-def retrain_head(model: SkillModel, data: SkillData, train_seg, h: int, *, steps: int, segments: int = 4000,
+def retrain_head(model: SkillModel, data: SkillData, train_seg: Segments, h: int, *, steps: int, segments: int = 4000,
                  z: str = "posterior", seed: int = 0) -> Optional[dict]:
     """The head phase: a fresh separate head trained on the frozen inputs of (at most ``segments``)
     training segments, in place of ``model``'s, for ``steps`` batches of HEAD_BATCH rows or

@@ -47,7 +47,7 @@ from .calibration import (
     held_out_actions,
     read_action_gain,
 )
-from .data import SkillData, cumsum_segments, fixed_segments, nbdi_segments
+from .data import Segments, SkillData, cumsum_segments, fixed_segments, nbdi_segments
 from .model import DEFAULT_ALPHA, SkillModel, SkillModelConfig
 from .termination import Z_SOURCES, retrain_head
 
@@ -119,9 +119,6 @@ class SkillFitConfig:
 
 def horizon(cfg: SkillFitConfig) -> int:
     return cfg.max_skill_length or (MAX_SKILL_LENGTH if cfg.mode == "nbdi" else SPIRL_SKILL_LENGTH)
-
-
-Segments = tuple[np.ndarray, np.ndarray, np.ndarray]  # (first row, length, ended at a decision point)
 
 
 def split_segments(cfg: SkillFitConfig, ds: TrajectoryDataset, h: int, train_eps: np.ndarray

@@ -83,8 +83,8 @@ def phase_variants(ctx: StudyContext, run: Path, env_id: str) -> list[dict]:
             with atomic_path(dst / "checkpoints" / "best.pt", suffix=".pt") as tmp:
                 torch.save({**ck, "model": sk.model.state_dict()}, tmp)
         val = json.loads((dst / "held_out.json").read_text())
-        rows.append({"z": z, "seed": seed, "held_out": {k: val.get(f"termination_{k}") for k in ("precision", "recall", "f1")},
-                     "closed_loop": closed_loop(ctx, run, env_id, name)})
+        held_out = {k: val.get(f"termination_{k}") for k in ("precision", "recall", "f1")}
+        rows.append({"z": z, "seed": seed, "held_out": held_out, "closed_loop": closed_loop(ctx, run, env_id, name)})
     ds.close()
     return rows
 
