@@ -3,15 +3,19 @@ again, alone, on the converged model's frozen inputs (docs/skills.md, "Which ter
 
 Why a phase of its own. While the VAE trains, the head's inputs (the posterior's z and the
 decoder's observation features) move under it; at the results' budgets the maze head that trained
-alongside reached held-out F1 0.09 (recall 0.05), against 0.33 for the same MLP trained afterwards
-on the frozen inputs (the labels' own ceiling, an (s_t, a_t) classifier: 0.41;
-``nbdi study termination``). The phase draws a fresh head, trains it with the BCE of the fit on
-standardised inputs, and folds the standardisation into its first layer, so that the model keeps
-its architecture and every executor runs it unchanged.
+alongside reached held-out F1 0.09 (recall 0.05) and fired at 0.08 % of closed-loop steps against
+the data's 3.0 %, while the same MLP trained afterwards on the frozen inputs reached 0.29-0.33 (the
+labels' own ceiling, an (s_t, a_t) classifier: 0.41; ``nbdi study termination``). The phase draws
+a fresh head, trains it with the BCE of the fit on standardised inputs, and folds the
+standardisation into its first layer, so that the model keeps its architecture and every
+executor runs it unchanged.
 
 What the head learns at a row is the row's own label (the next row is a decision point), whatever
-segment the row sits in (:func:`head_targets`); its inputs are ``[z, features]`` with z the
-posterior's mean of a training segment through that row.
+segment the row sits in (:func:`head_targets`); its inputs are ``[z, features]``. Under the
+posterior's z (which saw beta) a head reads the end from z, and in closed loop, where z comes from
+the prior or a policy started from it, it never fires (0.01 % of the maze's steps); under prior
+samples of z it must read the end from the state (held-out F1 0.13-0.17, 0.9 % of closed-loop
+steps): ``z="prior"``, the fit's default.
 """
 
 from __future__ import annotations
