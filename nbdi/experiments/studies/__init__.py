@@ -22,6 +22,7 @@ STUDY_MODULES = [
     "nbdi.experiments.studies.baselines.study",  # every baseline and ablation, maze and kitchen
     "nbdi.experiments.studies.kitchen.study",  # the kitchen experiment, its calibration and min-length studies
     "nbdi.experiments.studies.termination",  # which termination head learns the labels, against their ceiling
+    "nbdi.experiments.studies.compare",  # NBDI against the controls that isolate where skills end, 5 seeds
 ]
 
 
