@@ -13,9 +13,11 @@ executor runs it unchanged.
 What the head learns at a row is the row's own label (the next row is a decision point), whatever
 segment the row sits in (:func:`head_targets`); its inputs are ``[z, features]``. Under the
 posterior's z (which saw beta) a head reads the end from z, and in closed loop, where z comes from
-the prior or a policy started from it, it never fires (0.01 % of the maze's steps); under prior
-samples of z it must read the end from the state (held-out F1 0.13-0.17, 0.9 % of closed-loop
-steps): ``z="prior"``, the fit's default.
+the prior or a policy started from it, it fired at 0.01 % of the unseen maze's steps; under prior
+samples of z it must read the end from the state (maze: held-out F1 0.13-0.14, 0.6-1.0 % of
+closed-loop steps). On the stacking data the state does not predict the labels (the ceiling's F1
+0.02): the prior-z head never fires and the posterior-z head does (0.67 %). ``z="posterior"`` is
+the fit's default (higher held-out F1 on both).
 """
 
 from __future__ import annotations

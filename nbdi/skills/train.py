@@ -99,12 +99,14 @@ class SkillFitConfig:
     # termination head"); 0: the head that trained with the VAE is kept
     termination_steps: int = 3000
     termination_segments: int = 4000
-    # the z the phase's head learns under: "prior" (a sample of p(z | s_0) per segment, as an agent
-    # that starts from the prior draws its skills; the row's label does not depend on the skill),
-    # "posterior" (its mean: z was told where the segment ends, so a head that learns under it
-    # fires on what the posterior wrote into z, which no prior or policy z carries: on the maze it
-    # fired at 0.005 % of closed-loop steps), or "mixed" (each row under both)
-    termination_z: str = "prior"
+    # the z the phase's head learns under: "posterior" (its mean, as the head trains beside the VAE;
+    # z was told where the segment ends), "prior" (a sample of p(z | s_0) per segment, as an agent
+    # that starts from the prior draws its skills: the head must read the end from the state), or
+    # "mixed" (each row under both). Measured (docs/skills_termination.md): posterior has the higher
+    # held-out F1 on the maze and stacking data and is the one that fires in closed loop on stacking
+    # (0.67 % of steps; prior 0 %, the state there does not predict the labels: ceiling F1 0.02);
+    # on the unseen 40x40 maze only prior fires (0.6-1.0 %; posterior 0.01 %)
+    termination_z: str = "posterior"
 
     def __post_init__(self) -> None:
         require_ranges(self, at_least_one=("max_skill_length", "frame_stack", "epochs", "steps_per_epoch",
