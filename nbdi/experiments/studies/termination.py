@@ -116,22 +116,25 @@ def heads(ctx: StudyContext, env: str) -> dict:
     ctx.write_page(f"results/termination/heads_{env}.md", page)
     ctx.write_page(f"results/termination/heads_{env}.json", json.dumps(finite_or_none(res), indent=2) + "\n")
     _gather(ctx)
-    return {"env": env, "f1": res["heads"][0]["posterior"]["f1"], "ceiling_f1": res.get("ceiling", {}).get("f1"),
-            "fire_rate_ratio": loop["fire_rate_ratio"]}
+    return {"env": env, "ceiling_f1": res.get("ceiling", {}).get("f1"), "fire_rate_ratio": loop["fire_rate_ratio"]}
 
 
 def _gather(ctx: StudyContext) -> None:
-    """docs/results/termination.json: per env, the fit's head's figures beside the ceiling."""
-    out = {}
+    """docs/results/termination.json: per env, the default head's figures beside the ceiling: the
+    phase under the fit config's default z, the draw of pipeline seed 0 (the head a fit with the
+    default trains)."""
+    default_z, out = SkillFitConfig().termination_z, {}
     for env in ENVS:
         path = ctx.doc_path("results", "termination", f"heads_{env}.json")
         if not path.exists():
             continue
         res = json.loads(path.read_text())
-        own, loop = res["heads"][0], res.get("closed_loop", {})
-        out[env] = {"f1": own["posterior"]["f1"], "ceiling_f1": (res.get("ceiling") or {}).get("f1"),
+        head = next(v for v in res["phase_variants"] if v["z"] == default_z and v["seed"] == 0)
+        loop = head["closed_loop"]
+        out[env] = {"f1": head["held_out"]["f1"], "ceiling_f1": (res.get("ceiling") or {}).get("f1"),
                     "mse_ratio": None, "fire_rate_ratio": loop.get("fire_rate_ratio"),
-                    "short_share_excess": loop.get("short_share_excess"), "head": own["head"]}
+                    "short_share_excess": loop.get("short_share_excess"),
+                    "head": f"the head's own phase, {default_z} z"}
     ctx.write_page("results/termination.json", json.dumps(out, indent=2) + "\n")
 
 
