@@ -47,8 +47,11 @@ PHASE_SEEDS = {"maze": (0, 1, 2), "stacking": (0,)}
 def closed_loop(ctx: StudyContext, run: Path, env_id: str, skills: str = "skills_nbdi") -> dict:
     """The head of ``run/skills`` with the prior's z on the downstream task, against its labelled data."""
     probe = run / f"probe_{skills}"
-    ctx.nbdi("skills", "probe", "--skills", run / skills, "--env", env_id, "--episodes", PROBE_EPISODES,
-             "--out", probe, threads=None)
+    made = probe / "probe.json"
+    # a probe newer than the model it probed is reused (a rerun of the part probes only what changed)
+    if not made.exists() or made.stat().st_mtime < (run / skills / "checkpoints" / "best.pt").stat().st_mtime:
+        ctx.nbdi("skills", "probe", "--skills", run / skills, "--env", env_id, "--episodes", PROBE_EPISODES,
+                 "--out", probe, threads=None)
     res = json.loads((probe / "probe.json").read_text())
     lengths = read_labels(run / "novelty" / "labels.h5").skill_length
     rate = res["labelled_data"]["decision_point_fraction"]
