@@ -37,11 +37,11 @@ from ...skills.train import LoadedSkills, SkillFitConfig, held_out_figures, spli
 from ..study import Part, Study, StudyContext
 
 # env: the downstream task its closed-loop probe runs on
-ENVS = {"maze": "nbdi/Maze40-v0", "stacking": "nbdi/StackingSparse-v0"}
+ENVS = {"maze": "nbdi/Maze40-v0", "stacking": "nbdi/StackingSparse-v0", "kitchen": "nbdi/KitchenMKBL-v0"}
 PROBE_EPISODES = 64
 # the head's phase is one draw of a fresh head: its spread over draws, per env (a stacking probe
 # of 64 episodes of 1,000 steps takes minutes)
-PHASE_SEEDS = {"maze": (0, 1, 2), "stacking": (0,)}
+PHASE_SEEDS = {"maze": (0, 1, 2), "stacking": (0,), "kitchen": (0,)}
 
 
 def closed_loop(ctx: StudyContext, run: Path, env_id: str, skills: str = "skills_nbdi") -> dict:
