@@ -80,17 +80,13 @@ def train_head(x: np.ndarray, y: np.ndarray, *, hidden: int = 128, layers: int =
     with ``focal_gamma`` > 0, the focal loss's factor). With ``standardise`` it trains on inputs
     centred and scaled by their statistics, then folds that into its first layer: the returned
     MLP reads raw inputs. Torch's global random state is left as it was."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        return _train_head(x, y, hidden, layers, steps, batch, lr, pos_weight, focal_gamma, standardise, seed)
-
-
-def _train_head(x, y, hidden, layers, steps, batch, lr, pos_weight, focal_gamma, standardise, seed):
     gen = torch.Generator().manual_seed(seed)
     xt, yt = torch.as_tensor(x, dtype=torch.float32), torch.as_tensor(y, dtype=torch.float32)
     mean = xt.mean(0) if standardise else torch.zeros(xt.shape[1])
     std = xt.std(0).clamp_min(1e-6) if standardise else torch.ones(xt.shape[1])
-    net = mlp(x.shape[1], hidden, layers, 1)
+    with torch.random.fork_rng(devices=[]):  # the initial weights from seed; the global stream untouched
+        torch.manual_seed(seed)
+        net = mlp(x.shape[1], hidden, layers, 1)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     w = torch.tensor(float(pos_weight))
     for _ in range(steps):
